@@ -38,14 +38,23 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
     import sys
 
     with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch=…"
+        extra = {}
+        threads = os.environ.get("TI_TENDON_CPU_THREADS")
+        if threads:  # e.g. 1 in each worker of a process pool
+            extra["cpu_max_num_threads"] = max(1, int(threads))
         ti.init(arch=want, default_fp=ti.f64 if precision == "f64" else ti.f32,
-                log_level=ti.WARN, offline_cache=True)
+                log_level=ti.WARN, offline_cache=True, **extra)
     got = ti.lang.impl.current_cfg().arch
     if arch != "cpu" and got in (ti.x64, ti.arm64):
         _current = None
         raise BackendError(f"arch {arch!r} is not available on this machine "
                            "(Taichi fell back to the CPU)")
     _current = (arch, precision)
+
+
+def on_cpu() -> bool:
+    """Whether Taichi runs on the CPU (or is not initialised yet)."""
+    return _current is None or _current[0] == "cpu"
 
 
 def float_dtype():

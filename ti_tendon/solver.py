@@ -154,7 +154,7 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
     if not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
         raise ValueError("max_iter must be a non-negative whole number")
     runtime.ensure(arch, precision)
-    from .kernels.relax import relax
+    from .kernels.relax import CPU_GRAIN, relax
 
     fdt = runtime.float_dtype()
     n, ne = model.n_nodes, model.n_elements
@@ -261,7 +261,8 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
               inc_sign, pk.fixed, plane_n, plane_p, pk.can_contact, pk.bones, bone_r,
               step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force, knode,
               cforce, cbone, ct, cn, this, ALPHA[method], BETA_MAX, momentum,
-              1 if first else 0, CONTACT_EPS[prec], pk.n_bones > 0, pk.has_planes)
+              1 if first else 0, CONTACT_EPS[prec], pk.n_bones > 0, pk.has_planes,
+              CPU_GRAIN if runtime.on_cpu() else 1)
         first = False
         remaining -= this
         if callback is not None:

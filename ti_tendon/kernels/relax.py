@@ -34,6 +34,8 @@ load + contact shares on bone ends) and the contact force per node.
 """
 import taichi as ti
 
+CPU_GRAIN = 512  # see `relax`
+
 vec3 = ti.math.vec3
 mat3 = ti.math.mat3
 
@@ -150,8 +152,15 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           contact_n: ti.types.ndarray(),
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
-          has_bones: ti.template(), has_planes: ti.template()):
+          has_bones: ti.template(), has_planes: ti.template(), grain: ti.template()):
     """Relax networks ``b`` with ``done[b] == 0`` for up to ``max_iter`` sweeps.
+
+    ``grain`` (compile-time): iterations of the parallel loop per network.
+    Taichi 1.7's CPU backend hands a range-for out to its threads in blocks of
+    at least 512 iterations (whatever ``loop_config`` says), so with one
+    iteration per network a batch of fewer than ~1000 networks ran on one
+    core; with ``grain = CPU_GRAIN`` every network is its own block (the idle
+    iterations cost a compare).  On GPUs ``grain = 1``.
 
     ``has_bones`` / ``has_planes`` (compile-time) drop the contact and plane
     code for networks without them (e.g. GA lattices).
@@ -160,8 +169,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
     n_nodes = x.shape[1]
     n_elem = ends.shape[0]
     n_bones = bones.shape[0]
-    for b in range(n_net):
-        if done[b] == 0:
+    for slot in range(n_net * grain):
+        b = slot // grain
+        if slot % grain == 0 and done[b] == 0:
             if ti.static(has_bones):
                 if init_contacts != 0:
                     for i in range(n_nodes):
@@ -171,11 +181,16 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                                       n_bones, contact_bone, contact_t,
                                                       contact_n, contact_eps)
                             _set3(x, b, i, p)
+            # per-network counters live in registers until the network stops:
+            # neighbouring networks share cache lines, and run on other threads
+            k_count = kcount[b]
+            n_iter = iters[b]
+            tol_b = tol[b]
             for it in range(max_iter + 1):
                 # ---- extrapolate (Nesterov) to the evaluation point y -------
                 beta = 0.0
                 if momentum != 0:
-                    kc = ti.cast(kcount[b], float)
+                    kc = ti.cast(k_count, float)
                     beta = ti.min(kc / (kc + 3.0), beta_max)
                 for i in range(n_nodes):
                     p = _get3(x, b, i)
@@ -290,23 +305,25 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         _set3(v, b, i, vi)
                         _set3(x, b, i, p)
                 res = ti.sqrt(res)
-                residual[b] = res
-                if res <= tol[b] or it == max_iter:
+                if res <= tol_b or it == max_iter:
                     # stop at y, where the residual was measured (undo the step)
-                    if res <= tol[b]:
+                    residual[b] = res
+                    if res <= tol_b:
                         done[b] = 1
-                        kcount[b] = 0
+                        k_count = 0
+                    kcount[b] = k_count
+                    iters[b] = n_iter
                     for i in range(n_nodes):
                         if fixed[i] == 0:
                             p = _get3(y, b, i)
-                            if res <= tol[b]:  # at rest: a warm start has no momentum
+                            if res <= tol_b:  # at rest: a warm start has no momentum
                                 _set3(v, b, i, vec3(0.0))
                             else:
                                 _set3(v, b, i, _get3(v, b, i) - (_get3(x, b, i) - p))
                             _set3(x, b, i, p)
                     break
                 if power < 0.0:
-                    kcount[b] = 0  # gradient restart: the force opposes the motion
+                    k_count = 0  # gradient restart: the force opposes the motion
                 else:
-                    kcount[b] += 1
-                iters[b] += 1
+                    k_count += 1
+                n_iter += 1

@@ -207,8 +207,9 @@ def _run_pool(specs, workers, on_msg) -> None:
 
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
+    # one solver thread per worker: the workers already fill the cores
     env = {"TI_SKIP_VERSION_CHECK": "ON", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-           "MKL_NUM_THREADS": "1"}
+           "MKL_NUM_THREADS": "1", "TI_TENDON_CPU_THREADS": "1"}
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)          # inherited by the workers (started as jobs are submitted)
     pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
