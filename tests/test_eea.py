@@ -375,3 +375,67 @@ def test_cli_explore(tmp_path, capsys, monkeypatch):
     assert (out / "summary.json").exists() and (out / "fig11_error.png").exists()
     assert (out / "runs" / "intelligent_00.npz").exists()
     assert "objective error" in capsys.readouterr().err
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in __import__("os").listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_no_worker_outlives_the_study(tmp_path, sig):
+    """Stopping ``explore`` (SIGTERM: the pool is shut down; SIGKILL: the workers
+    notice their parent is gone) leaves no worker computing."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if not __import__("os").path.isdir("/proc"):
+        pytest.skip("needs /proc")
+    code = ("import sys; from ti_tendon.studies import eea; from ti_tendon import cli;"
+            "from ti_tendon.inference.eea import EEAConfig;"
+            "eea.default_config = lambda: EEAConfig(population=6, stagnation=10**6,"
+            " max_generations=10**6, candidates=40, heldout=12);"
+            f"sys.exit(cli.main(['explore', 'winslow', '--runs', '2', '--tests', '3',"
+            f" '--workers', '2', '--out', {str(tmp_path / 'out')!r}]))")
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.time() + 60
+        workers = []
+        while time.time() < deadline and len(workers) < 2:   # spawn: a resource tracker too
+            time.sleep(0.5)
+            workers = [p for p in _children(proc.pid)
+                       if "spawn_main" in open(f"/proc/{p}/cmdline").read()]
+        assert len(workers) == 2, "the workers did not start"
+        time.sleep(3)                                        # let them compute
+        proc.send_signal(getattr(signal, sig))
+        proc.wait(timeout=30)
+        deadline = time.time() + 15
+        while time.time() < deadline and any(_alive(p) for p in workers):
+            time.sleep(0.5)
+        assert not any(_alive(p) for p in workers), "a worker outlived the study"
+        if sig == "SIGTERM":
+            assert proc.returncode == 130
+            assert "interrupted" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -78,6 +78,23 @@ def _init_worker(queue) -> None:
     global _QUEUE
     os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
     _QUEUE = queue
+    _exit_with_parent()
+
+
+def _exit_with_parent(poll_s: float = 2.0) -> None:
+    """End this worker when the study process is gone (killed with SIGKILL, say),
+    so no orphan keeps computing; its last checkpoint is already on disk."""
+    import threading
+
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def _report(msg) -> None:
@@ -183,6 +200,12 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
             state[(arm, k)] = f"{arm[0]}{k}: test {msg[3]} gen {msg[4]}"
         bar.set_postfix_str(" | ".join(state[key] for key in sorted(state)[-4:]), refresh=True)
 
+    import signal
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")   # unwinds through the pool's cleanup
+
+    previous = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
         if workers == 1:
             for spec in specs:
@@ -191,11 +214,18 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
             _run_pool(specs, workers, on_msg)
     finally:
         bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     summary = _write_summary(out, target, specs, runs, n_tests, seed, config, arms,
                              time.perf_counter() - t0, workers, finished=True)
     if figures:
         fig11(out / "fig11_error.png", summary, target=target)
     return summary
+
+
+def _main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
 
 
 def _run_pool(specs, workers, on_msg) -> None:
