@@ -439,3 +439,24 @@ def test_no_worker_outlives_the_study(tmp_path, sig):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_summary_statistics_by_hand():
+    from scipy import stats
+
+    intel = [[1.0, 0.30], [1.0, 0.40], [1.0, 0.35]]
+    rand = [[1.0, 0.60], [1.0, 0.50], [1.0, 0.70], [1.0, 0.65]]
+    s = study.summarize({"intelligent": intel, "random": rand}, 2)
+    a, b = np.array([0.30, 0.40, 0.35]), np.array([0.60, 0.50, 0.70, 0.65])
+    va, vb = a.var(ddof=1) / 3, b.var(ddof=1) / 4
+    t = (a.mean() - b.mean()) / np.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 3)
+    assert s["p_values"][1] == pytest.approx(stats.t.cdf(t, df), rel=1e-9)   # one-sided, less
+    assert s["p_values"][1] < 0.01
+    assert s["p_values"][0] is None                   # no spread: undefined, not 0 or 1
+    assert s["mean"]["intelligent"][1] == pytest.approx(0.35)
+    assert s["se"]["random"][1] == pytest.approx(np.sqrt(vb))
+    assert s["se_separated"] == [False, True]
+    # the other direction is not significant
+    flip = study.summarize({"intelligent": rand, "random": intel}, 2)
+    assert flip["p_values"][1] > 0.99 and flip["se_separated"][1] is False

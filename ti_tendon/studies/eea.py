@@ -307,8 +307,10 @@ def welch_less(a, b) -> float | None:
 
 
 def summarize(errors: dict, n_tests: int) -> dict:
-    """Means, standard errors and per-test-count p-values from {arm: [[per run]]}."""
-    out = {"mean": {}, "se": {}, "p_values": []}
+    """Means, standard errors and per-test-count p-values from {arm: [[per run]]};
+    ``se_separated[k]``: the paper's criterion after k + 1 tests — the
+    intelligent mean + SE lies below the random mean − SE."""
+    out = {"mean": {}, "se": {}, "p_values": [], "se_separated": []}
     for arm, runs in errors.items():
         mean, se = [], []
         for k in range(n_tests):
@@ -321,6 +323,10 @@ def summarize(errors: dict, n_tests: int) -> dict:
             a = [r[k] for r in errors["intelligent"] if len(r) > k]
             b = [r[k] for r in errors["random"] if len(r) > k]
             out["p_values"].append(welch_less(a, b))
+            mi, si = out["mean"]["intelligent"][k], out["se"]["intelligent"][k]
+            mr, sr = out["mean"]["random"][k], out["se"]["random"][k]
+            out["se_separated"].append(None if None in (mi, si, mr, sr)
+                                       else bool(mi + si < mr - sr))
     return out
 
 
@@ -353,7 +359,8 @@ def _write_summary(out, target, specs, runs, n_tests, seed, config, arms, wall, 
             best = {"run": k, "n_tests": rec["n_tests"], "error": e, "rest": rec["best_rest"]}
     summary = {
         "target": target.name, "runs": int(runs), "n_tests": int(n_tests), "seed": int(seed),
-        "arms": arms_out, "p_values": stats["p_values"], "mean": stats["mean"],
+        "arms": arms_out, "p_values": stats["p_values"],
+        "se_separated": stats["se_separated"], "mean": stats["mean"],
         "se": stats["se"], "heldout_mean_error": mean_stats, "best_intelligent": best, "workers": int(workers),
         "wall_seconds": float(wall), "finished": bool(finished), "config": config.to_dict(),
         "objective_error": "max over held-out tests of |d_model - d_target| / |d_target|, "
