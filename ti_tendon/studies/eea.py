@@ -395,10 +395,17 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
         m = np.array([np.nan if v is None else v for v in summary["mean"][arm]], float)
         s = np.array([np.nan if v is None else v for v in summary["se"][arm]], float)
         x = np.arange(1, len(m) + 1)
-        n = len(summary["arms"][arm]["error"])
-        ax.plot(x, m, marker="o", ms=3, **{**st, "label": f"{st['label']}, n = {n}"})
+        counts = [sum(len(r) > k for r in summary["arms"][arm]["error"]) for k in range(len(m))]
+        counts = [c for c in counts if c]
+        n = (f"{min(counts)}" if min(counts) == max(counts) else
+             f"{max(counts)} → {min(counts)}") if counts else "0"
+        ax.plot(x, m, marker="o", ms=3, **{**st, "label": f"{st['label']}, n = {n} runs"})
         ax.fill_between(x, m - np.nan_to_num(s), m + np.nan_to_num(s), color=st["color"],
                         alpha=0.18, lw=0)
+        hm = (summary.get("heldout_mean_error") or {}).get("mean", {}).get(arm)
+        if hm:
+            ax.plot(x, [np.nan if v is None else v for v in hm], ls=":", lw=1.2,
+                    color=st["color"], label=f"  its mean over the held-out tests")
     pv = summary.get("p_values") or []
     sig = [k + 1 for k, p in enumerate(pv) if p is not None and p < 0.05]
     if sig:
@@ -409,10 +416,10 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     ax.set_xlabel("number of tests on the target")
     ax.set_ylabel("objective error (max over held-out tests)")
     ax.set_title(f"{summary['target']}: intelligent vs random tests "
-                 f"(mean ± SE of {summary['runs']} runs)", fontsize=10)
+                 f"(mean ± SE over runs)", fontsize=10)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8)
     if side:
         try:
             _side(fig, gs, target, best)
