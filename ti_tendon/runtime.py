@@ -3,6 +3,8 @@
 ``ti.init`` is global to the process; `ensure` (re)initialises only when the
 requested ``(arch, precision)`` changes.  ``arch="gpu"`` in Taichi silently
 falls back to the CPU; here an arch that is not really available is an error.
+``TI_TENDON_CPU_THREADS=N`` (environment) caps the CPU threads Taichi uses
+(the estimation–exploration workers set 1: the processes fill the cores).
 """
 from __future__ import annotations
 
@@ -39,9 +41,9 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
 
     with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch=…"
         extra = {}
-        threads = os.environ.get("TI_TENDON_CPU_THREADS")
-        if threads:  # e.g. 1 in each worker of a process pool
-            extra["cpu_max_num_threads"] = max(1, int(threads))
+        threads = os.environ.get("TI_TENDON_CPU_THREADS", "")
+        if threads.isdigit() and int(threads) > 0:  # e.g. 1 in each worker of a pool
+            extra["cpu_max_num_threads"] = int(threads)
         ti.init(arch=want, default_fp=ti.f64 if precision == "f64" else ti.f32,
                 log_level=ti.WARN, offline_cache=True, **extra)
     got = ti.lang.impl.current_cfg().arch

@@ -255,6 +255,8 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
     inc_sign = c(pk.inc_sign)
     step_cap = c(pk.step_cap)
     bone_r = c(pk.bone_r)
+    # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
+    grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
     while True:
         this = min(chunk, remaining)
         relax(x, vel, kcount, load, rest, k_axial, k_floor, pk.ends, pk.kind, pk.inc_ptr, pk.inc_elem,
@@ -262,7 +264,7 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
               step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force, knode,
               cforce, cbone, ct, cn, this, ALPHA[method], BETA_MAX, momentum,
               1 if first else 0, CONTACT_EPS[prec], pk.n_bones > 0, pk.has_planes,
-              CPU_GRAIN if runtime.on_cpu() else 1)
+              grain)
         first = False
         remaining -= this
         if callback is not None:
