@@ -8,6 +8,7 @@ candidates and held-out tests) so the file stays around a minute.
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ import pytest
 from ti_tendon import cli
 from ti_tendon.inference import build_lattice, load_target, target_from_model
 from ti_tendon.inference.eea import (ARMS, EEAConfig, EEARun, Heldout, Observation,
-                                     add_test, choose_test, disagreement,
+                                     choose_test, disagreement,
                                      evaluate_population, gaussian_crossover, generation,
                                      make_heldout, objective_error, objective_from, observe, pair_errors, Pairs,
                                      pick_candidate,
@@ -379,7 +380,7 @@ def test_cli_explore(tmp_path, capsys, monkeypatch):
 
 def _children(pid: int) -> list[int]:
     out = []
-    for entry in __import__("os").listdir("/proc"):
+    for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
                 with open(f"/proc/{entry}/stat") as fh:
@@ -408,7 +409,7 @@ def test_no_worker_outlives_the_study(tmp_path, sig):
     import sys
     import time
 
-    if not __import__("os").path.isdir("/proc"):
+    if not os.path.isdir("/proc"):
         pytest.skip("needs /proc")
     code = ("import sys; from ti_tendon.studies import eea; from ti_tendon import cli;"
             "from ti_tendon.inference.eea import EEAConfig;"

@@ -15,7 +15,6 @@ meaningful comparison on a shared machine.
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -149,16 +148,16 @@ def bench_finger_study() -> dict:
                 "cold_s": float(vals["COLD"]), "warm_s": float(vals["WARM"])}
 
 
-def bench_test_choice(arch: str = "cpu", n_candidates: int = 2000, n_tests: int = 10) -> dict:
-    """The estimation–exploration test choice on ``winslow``: two models (random
-    genomes, as after a restart) in equilibrium under ``n_tests`` tests, the
-    most disagreeing of ``n_candidates`` random candidate tests, chosen by the
-    default linear screening and by solving every candidate on both models."""
+def bench_test_choice(n_candidates: int = 2000, n_tests: int = 10) -> dict:
+    """The estimation–exploration test choice on ``winslow`` (CPU, as the study
+    runs): two models (random genomes, as after a restart) in equilibrium under
+    ``n_tests`` tests, the most disagreeing of ``n_candidates`` random candidate
+    tests, chosen by the default linear screening and by solving every
+    candidate on both models."""
     from .inference.eea import EEAConfig, choose_test, observe, solve_pairs
     from .inference.ga import init_population
     from .inference.lattice import build_lattice
     from .inference.targets import load_target
-    from .solver import solve
 
     target = load_target("winslow")
     lattice = build_lattice(target)
@@ -175,20 +174,18 @@ def bench_test_choice(arch: str = "cpu", n_candidates: int = 2000, n_tests: int 
     cand = target.random_tests(rng, n_candidates)
     kw = dict(anchors=anchors, warm=cfg.candidate_warm, max_iter=cfg.candidate_max_iter,
               tol=cfg.candidate_tol)
-    solve(lattice.model, arch=arch)  # compile outside the timings
-    choose_test(lattice, models, cand[:4], scales, mode="exact", **kw)
+    choose_test(lattice, models, cand[:4], scales, mode="exact", **kw)   # compile first
     lin = choose_test(lattice, models, cand, scales, mode="linear",
                       verify=cfg.candidate_verify, **kw)
     ex = choose_test(lattice, models, cand, scales, mode="exact", **kw)
-    d = np.where(ex.converged, ex.disagreement, -np.inf)
     return {"candidates": n_candidates, "tests_so_far": n_tests,
             "linear": {"seconds": lin.seconds, "sweeps": lin.sweeps,
                        "solved": int(min(cfg.candidate_verify, n_candidates))},
             "exact": {"seconds": ex.seconds, "sweeps": ex.sweeps,
                       "converged": float(ex.converged.mean())},
-            "linear_pick_rank_in_exact": int((d > d[lin.index]).sum()),
+            "linear_pick_rank_in_exact": ex.rank_of(lin.index),
             "linear_pick_disagreement_over_best": float(ex.disagreement[lin.index]
-                                                        / d[ex.index])}
+                                                        / ex.disagreement[ex.index])}
 
 
 def _fmt_lattice(r: dict) -> list[str]:
@@ -235,14 +232,15 @@ def main(args) -> int:
     c = report["chain"]
     print(f"  20-segment hanging chain: accelerated {c['accelerated']['sweeps']} sweeps, "
           f"Jacobi {c['jacobi']['sweeps']} sweeps ({c['sweep_ratio']:.0f}× fewer)", flush=True)
-    report["test_choice"] = t = bench_test_choice(arch)
-    print(f"  EEA test choice (winslow, {t['candidates']} candidates x 2 models, "
-          f"{t['tests_so_far']} tests so far): linear screening {t['linear']['seconds']:.2f} s "
-          f"({t['linear']['solved']} solved), every candidate solved "
-          f"{t['exact']['seconds']:.2f} s; the screened pick ranks "
-          f"#{t['linear_pick_rank_in_exact'] + 1} exactly "
-          f"({t['linear_pick_disagreement_over_best']:.0%} of the largest disagreement)",
-          flush=True)
+    if arch == "cpu":  # the study's solves run on the CPU
+        report["test_choice"] = t = bench_test_choice()
+        print(f"  EEA test choice (winslow, {t['candidates']} candidates x 2 models, "
+              f"{t['tests_so_far']} tests so far): linear screening {t['linear']['seconds']:.2f} s "
+              f"({t['linear']['solved']} solved), every candidate solved "
+              f"{t['exact']['seconds']:.2f} s; the screened pick ranks "
+              f"#{t['linear_pick_rank_in_exact'] + 1} exactly "
+              f"({t['linear_pick_disagreement_over_best']:.0%} of the largest disagreement)",
+              flush=True)
     if arch == "cpu" or not quick:
         report["lattice_f32"] = bench_lattices(n, n_jacobi=0, n_reference=0, arch=arch,
                                                precision="f32")

@@ -579,6 +579,13 @@ class Choice:
     seconds: float
     sweeps: int                 # relaxation sweeps, all candidate solves together
 
+    def rank_of(self, index: int) -> int:
+        """How many converged candidates disagree more than candidate ``index``
+        (0: it is this choice's pick) — for auditing another choice against an
+        exact one."""
+        d = np.where(self.converged, self.disagreement, -np.inf)
+        return int((d > d[index]).sum())
+
 
 def tangent_stiffness(lattice: Lattice, rest, positions) -> np.ndarray:
     """In-plane tangent stiffness (U, 2N, 2N) of genome ``rest`` (L,) at
@@ -621,7 +628,6 @@ def tangent_response(lattice: Lattice, rest, positions, reactions, tests, querie
     3), positions (C, N, 3))."""
     m = lattice.model
     pos = np.asarray(positions, float)
-    N = pos.shape[1]
     free = np.nonzero(~m.fixed)[0]
     grounded = lattice.grounded_index
     fdof = (2 * free[:, None] + np.arange(2)).ravel()
@@ -857,10 +863,10 @@ class EEARun:
             ex = choose_test(self.lattice, models, cand, self.obs.scales(), anchors=anchors,
                              mode="exact", warm=c.candidate_warm,
                              max_iter=c.candidate_max_iter, tol=c.candidate_tol)
-            d = np.where(ex.converged, ex.disagreement, -np.inf)
-            how["audit"] = {"exact_index": ex.index, "exact_max": float(d[ex.index]),
+            how["audit"] = {"exact_index": ex.index,
+                            "exact_max": float(ex.disagreement[ex.index]),
                             "chosen_exact": float(ex.disagreement[ch.index]),
-                            "chosen_rank": int((d > d[ch.index]).sum()),
+                            "chosen_rank": ex.rank_of(ch.index),
                             "exact_seconds": ex.seconds}
         return ch.test, how
 

@@ -205,7 +205,10 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     def on_term(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")   # unwinds through the pool's cleanup
 
-    previous = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()   # signals need it
+    previous = signal.signal(signal.SIGTERM, on_term) if in_main else None
     try:
         if workers == 1:
             for spec in specs:
@@ -221,11 +224,6 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     if figures:
         fig11(out / "fig11_error.png", summary, target=target)
     return summary
-
-
-def _main_thread() -> bool:
-    import threading
-    return threading.current_thread() is threading.main_thread()
 
 
 def _run_pool(specs, workers, on_msg) -> None:
@@ -405,7 +403,7 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
         hm = (summary.get("heldout_mean_error") or {}).get("mean", {}).get(arm)
         if hm:
             ax.plot(x, [np.nan if v is None else v for v in hm], ls=":", lw=1.2,
-                    color=st["color"], label=f"  its mean over the held-out tests")
+                    color=st["color"], label="  its mean over the held-out tests")
     pv = summary.get("p_values") or []
     sig = [k + 1 for k, p in enumerate(pv) if p is not None and p < 0.05]
     if sig:
