@@ -30,17 +30,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import ModelError
+
 STRING, ROD, BONE = 0, 1, 2
 KIND_NAMES = {STRING: "string", ROD: "rod", BONE: "bone"}
 BONE_MODULUS = 8000.0  # MPa, paper §II-C ("high stiffness of 8 GPa")
 
 
-class ModelError(ValueError):
-    """An invalid model description.  ``str(err)`` is one line naming the entry."""
-
-    def __init__(self, message: str, source: str | None = None):
-        self.source = source
-        super().__init__(f"{source}: {message}" if source else message)
 
 
 def _finite_vector(value, what: str, source) -> np.ndarray:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+from .errors import BackendError
+
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")  # ti.init otherwise phones home
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for results
 
@@ -18,8 +20,6 @@ PRECISIONS = ("f64", "f32")
 _current: tuple[str, str] | None = None
 
 
-class BackendError(RuntimeError):
-    """The requested Taichi backend or precision cannot be used here."""
 
 
 def ensure(arch: str = "cpu", precision: str = "f64") -> None:
