@@ -32,14 +32,29 @@ import numpy as np
 
 from .errors import ModelError
 
-STRING, ROD, BONE = 0, 1, 2
-KIND_NAMES = {STRING: "string", ROD: "rod", BONE: "bone"}
+from .physics import BONE, KIND_NAMES, ROD, STRING  # noqa: F401  (re-exported)
+
 BONE_MODULUS = 8000.0  # MPa, paper §II-C ("high stiffness of 8 GPa")
 
 
 
 
+def _is_number(x) -> bool:
+    """A real number, not text or a boolean (``"1000"`` and ``true`` are mistakes,
+    not numbers: NumPy and ``float`` would silently coerce them)."""
+    return (isinstance(x, (int, float, np.integer, np.floating))
+            and not isinstance(x, (bool, np.bool_)))
+
+
 def _finite_vector(value, what: str, source) -> np.ndarray:
+    if isinstance(value, np.ndarray):
+        numeric = value.dtype.kind in "iuf"
+    else:
+        numeric = (isinstance(value, (list, tuple)) and all(_is_number(c) for c in value))
+    if not numeric:
+        quoted = isinstance(value, (list, tuple)) and any(isinstance(c, str) for c in value)
+        raise ModelError(f"{what} must be 2 or 3 numbers, got {value!r}"
+                         + (" (numbers in quotes are text)" if quoted else ""), source)
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -52,6 +67,9 @@ def _finite_vector(value, what: str, source) -> np.ndarray:
 
 
 def _positive(value, what: str, source) -> float:
+    if isinstance(value, str):
+        raise ModelError(f"{what} must be a positive number, got the text {value!r} "
+                         "(numbers in quotes are text)", source)
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -81,6 +99,10 @@ class Model:
 
     Node arrays cover all ``n_nodes`` nodes (user nodes first, then string
     particles); element arrays cover all ``n_internal`` internal elements.
+    The derived arrays (incidence, step caps, flags) are computed from the
+    description whenever a Model is made — by `ModelBuilder.finalize` and by
+    every copy (`with_rest_lengths`) — and nothing is cached into a Model
+    afterwards (MuJoCo's mjModel: the compiler derives, the solver reads).
     """
 
     name: str
@@ -103,6 +125,51 @@ class Model:
     bone_names: tuple[str, ...]
     source: str | None = None
     extras: dict = field(default_factory=dict, compare=False)   # e.g. [inference] sections
+    # ---- derived in __post_init__ (never passed, never written later) -------
+    incidence_ptr: np.ndarray = field(init=False, repr=False, compare=False)
+    """(N + 1,) int32 CSR row pointers: node i's elements are incidence_element[ptr[i]:ptr[i+1]]."""
+    incidence_element: np.ndarray = field(init=False, repr=False, compare=False)
+    """(2E,) int32 element of each incidence (at least one entry: Taichi needs non-empty arrays)."""
+    incidence_sign: np.ndarray = field(init=False, repr=False, compare=False)
+    """(2E,) +1 where the node is the element's first end (the element pulls it towards the second)."""
+    step_cap: np.ndarray = field(init=False, repr=False, compare=False)
+    """(N,) mm: largest relaxation step of a node, a quarter of its shortest element
+    (initial length or rest length, whichever is shorter)."""
+    has_planes: bool = field(init=False, repr=False, compare=False)
+    has_bones: bool = field(init=False, repr=False, compare=False)
+    has_segmented: bool = field(init=False, repr=False, compare=False)
+    """Whether any string has segments > 1 (particles)."""
+
+    def __post_init__(self):
+        n, ends = self.positions.shape[0], self.ends
+        incident = [[] for _ in range(n)]
+        for e, (a, b) in enumerate(ends):
+            incident[a].append((e, 1.0))
+            incident[b].append((e, -1.0))
+        seg = np.linalg.norm(self.positions[ends[:, 1]] - self.positions[ends[:, 0]], axis=1)
+        seg = np.minimum(seg, self.rest_length)
+        cap = np.full(n, np.inf)
+        np.minimum.at(cap, ends[:, 0], seg)
+        np.minimum.at(cap, ends[:, 1], seg)
+        cap[~np.isfinite(cap)] = 1.0
+        derived = dict(
+            incidence_ptr=np.cumsum([0] + [len(x) for x in incident]).astype(np.int32),
+            incidence_element=np.array([e for x in incident for e, _ in x] or [0], np.int32),
+            incidence_sign=np.array([s for x in incident for _, s in x] or [0.0]),
+            step_cap=0.25 * cap)
+        for k, v in derived.items():
+            object.__setattr__(self, k, _readonly(v))
+        object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
+        object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
+        object.__setattr__(self, "has_segmented",
+                           any(e.kind == STRING and e.segments > 1 for e in self.elements))
+
+    @property
+    def is_planar(self) -> bool:
+        """Every node on z = 0, no bones, no plane constraints, no loads out of plane."""
+        return (not self.has_bones and not self.has_planes
+                and bool(np.all(self.positions[:, 2] == 0.0))
+                and bool(np.all(self.loads[:, 2] == 0.0)))
 
     @property
     def n_nodes(self) -> int:
@@ -302,7 +369,12 @@ class ModelBuilder:
         """A force (2 or 3 numbers, N) on a node; loads on one node add up."""
         where = self._where(f"load on {node!r}")
         i = self._node(node, where)
-        self._loads.append((i, _finite_vector(force, "force", where)))
+        force = _finite_vector(force, "force", where)
+        if self._nodes[i]["fixed"]:
+            # it would go straight into the node's reaction and load nothing
+            raise ModelError("the node is fixed, so the load would only change its reaction; "
+                             "load a free node", where)
+        self._loads.append((i, force))
 
     # --- finalize ----------------------------------------------------------
     def finalize(self) -> Model:

@@ -5,40 +5,33 @@ stationary point of Π(x) = Σ_e ½ (EA/L0)(L − L0)² [taut strings and all ro
 − Σ_i F_i · x_i over the free coordinates.  This module minimises Π with
 SciPy's ``trust-exact`` using the analytic gradient and the dense Hessian
 (material + geometric stiffness), one network at a time.  It is the baseline
-that ``ti-tendon bench`` compares the batched Taichi solver against; it shares
-no code with the kernels.
+that ``ti-tendon bench`` compares the batched Taichi solver against and the
+tests' oracle: it shares no code with the kernels except the element law of
+`ti_tendon.physics` (itself tested against closed forms), and it finds the
+equilibrium by a different principle (minimum energy, not force balance).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .model import BONE, STRING, Model
-
-
-def _terms(model: Model, rest, ea):
-    ends = model.ends
-    k = ea / rest
-    tension_only = model.kind == STRING
-    return ends, k, tension_only
+from .model import BONE, Model
+from .physics import element_energy, element_stiffness, element_tension, tension_only
 
 
 def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
     """Π, ∇Π (N, 3) and the dense Hessian (3N, 3N) at positions x (N, 3)."""
-    ends, k, tension_only = _terms(model, rest, ea)
+    ends = model.ends
+    is_string = tension_only(model.kind)
     d = x[ends[:, 1]] - x[ends[:, 0]]
     length = np.linalg.norm(d, axis=1)
     n = d / length[:, None]
-    stretch = length - rest
-    active = ~tension_only | (stretch > 0)
-    t = np.where(active, k * stretch, 0.0)
-    energy = 0.5 * np.sum(np.where(active, k * stretch ** 2, 0.0)) - np.sum(loads * x)
+    t = element_tension(length, rest, ea, is_string)
+    energy = np.sum(element_energy(length, rest, ea, is_string)) - np.sum(loads * x)
     grad = -loads.copy()
     np.add.at(grad, ends[:, 1], t[:, None] * n)
     np.add.at(grad, ends[:, 0], -t[:, None] * n)
-    nn = n[:, :, None] * n[:, None, :]
-    eye = np.eye(3)[None]
-    kel = np.where(active, k, 0.0)[:, None, None] * nn \
-        + (t / length)[:, None, None] * (eye - nn)
+    # the exact Hessian: nothing from a slack string, the full geometric term
+    kel = element_stiffness(n, length, t, ea / rest, is_slack=is_string & (t <= 0.0))
     N = x.shape[0]
     H = np.zeros((N, 3, N, 3))
     for (a, b), blk in zip(ends, kel):

@@ -14,12 +14,13 @@ from functools import cached_property
 import numpy as np
 
 from .model import BONE, ROD, STRING, Model
+from .state import State
 
 
 @dataclass
 class Result:
     model: Model
-    state: "object"                 # solver.State: positions, velocity, momentum count
+    state: State                    # positions, velocity, momentum count, contact set
     rest_length: np.ndarray         # (B, E_internal) mm
     stiffness: np.ndarray           # (B, E_internal) E·A, N
     loads: np.ndarray               # (B, N, 3) N
@@ -31,7 +32,7 @@ class Result:
     residual: np.ndarray            # (B,) N, largest unbalanced force on a free node
     tolerance: np.ndarray           # (B,) N
     converged: np.ndarray           # (B,) bool
-    method: str = "accelerated"
+    method: str = "relax"           # the solver that produced it: relax, jacobi, newton
     precision: str = "f64"
 
     # ---- arrays -----------------------------------------------------------

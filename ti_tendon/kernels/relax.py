@@ -36,7 +36,10 @@ import taichi as ti
 
 CPU_GRAIN = 512  # see `relax`
 
-vec3 = ti.math.vec3
+from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
+                      capsule_surface_point, element_stiffness, element_tension, lever_weights,
+                      solve_sym3, unpack_sym3, vec3)
+
 mat3 = ti.math.mat3
 
 
@@ -58,6 +61,11 @@ def _get3s(a: ti.template(), i):
 
 
 @ti.func
+def _get6(a: ti.template(), b, i):
+    return ti.Vector([a[b, i, 0], a[b, i, 1], a[b, i, 2], a[b, i, 3], a[b, i, 4], a[b, i, 5]])
+
+
+@ti.func
 def _tangent(K, n, scale):
     """K restricted to the plane ⟂ n, made invertible along n."""
     P = mat3([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) - n.outer_product(n)
@@ -67,16 +75,8 @@ def _tangent(K, n, scale):
 @ti.func
 def _onto_surface(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
     """Closest point to p on the surface of capsule c (p off its axis)."""
-    xa = _get3(x, b, bones[c, 0])
-    ab = _get3(x, b, bones[c, 1]) - xa
-    t = ti.math.clamp((p - xa).dot(ab) / ab.dot(ab), 0.0, 1.0)
-    q = xa + t * ab
-    d = p - q
-    dist = d.norm()
-    out = p
-    if dist > 1e-12 * bone_r[c]:
-        out = q + d * (bone_r[c] / dist)
-    return out
+    return capsule_surface_point(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]),
+                                 bone_r[c])
 
 
 @ti.func
@@ -90,7 +90,7 @@ def _project_out_of_bones(x: ti.template(), b, i, p, bones: ti.template(),
             xa = _get3(x, b, bones[c, 0])
             xb = _get3(x, b, bones[c, 1])
             ab = xb - xa
-            t = ti.math.clamp((p - xa).dot(ab) / ab.dot(ab), 0.0, 1.0)
+            t = capsule_parameter(p, xa, xb)
             q = xa + t * ab
             d = p - q
             dist = d.norm()
@@ -110,28 +110,6 @@ def _project_out_of_bones(x: ti.template(), b, i, p, bones: ti.template(),
                 contact_t[b, i] = t
                 _set3(contact_n, b, i, n)
     return p
-
-
-@ti.func
-def _node_stiffness(knode: ti.template(), b, i):
-    return mat3([[knode[b, i, 0], knode[b, i, 3], knode[b, i, 4]],
-                 [knode[b, i, 3], knode[b, i, 1], knode[b, i, 5]],
-                 [knode[b, i, 4], knode[b, i, 5], knode[b, i, 2]]])
-
-
-@ti.func
-def _solve_sym3(K, r):
-    """K⁻¹ r for a symmetric positive definite 3×3 K (adjugate, one division)."""
-    c00 = K[1, 1] * K[2, 2] - K[1, 2] * K[1, 2]
-    c01 = K[0, 2] * K[1, 2] - K[0, 1] * K[2, 2]
-    c02 = K[0, 1] * K[1, 2] - K[0, 2] * K[1, 1]
-    c11 = K[0, 0] * K[2, 2] - K[0, 2] * K[0, 2]
-    c12 = K[0, 1] * K[0, 2] - K[0, 0] * K[1, 2]
-    c22 = K[0, 0] * K[1, 1] - K[0, 1] * K[0, 1]
-    inv_det = 1.0 / (K[0, 0] * c00 + K[0, 1] * c01 + K[0, 2] * c02)
-    return vec3(c00 * r[0] + c01 * r[1] + c02 * r[2],
-                c01 * r[0] + c11 * r[1] + c12 * r[2],
-                c02 * r[0] + c12 * r[1] + c22 * r[2]) * inv_det
 
 
 @ti.kernel
@@ -221,19 +199,14 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     inv = 1.0 / ti.max(length, 1e-30)
                     n = d * inv
                     k = k_axial[b, e]
-                    t = k * (length - rest[b, e])
-                    if kind[e] == 0 and t <= 0.0:
-                        t = 0.0  # slack; its k n nᵀ stays in the step's stiffness
+                    t = element_tension(length, rest[b, e], k, kind[e] == STRING)
                     tension[b, e] = t
                     _set3(fe, b, e, t * n)
-                    kg = ti.max(t, 0.0) * inv
-                    km = k - kg
-                    ke[b, e, 0] = km * n[0] * n[0] + kg
-                    ke[b, e, 1] = km * n[1] * n[1] + kg
-                    ke[b, e, 2] = km * n[2] * n[2] + kg
-                    ke[b, e, 3] = km * n[0] * n[1]
-                    ke[b, e, 4] = km * n[0] * n[2]
-                    ke[b, e, 5] = km * n[1] * n[2]
+                    # a slack string keeps its k n nᵀ in the step (slack_scale 1):
+                    # no over-shoot when it tightens, no slack↔taut limit cycles
+                    kb = element_stiffness(n, ti.max(length, 1e-30), t, k, t <= 0.0, 1.0, True)
+                    for c in ti.static(range(6)):
+                        ke[b, e, c] = kb[c]
                 # ---- node pass: gather forces and stiffness ----------------
                 for i in range(n_nodes):
                     f = _get3(load, b, i)
@@ -241,9 +214,8 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     for s in range(inc_ptr[i], inc_ptr[i + 1]):
                         e = inc_elem[s]
                         f += inc_sign[s] * _get3(fe, b, e)
-                        for c in ti.static(range(6)):
-                            kk[c] += ke[b, e, c]
-                    for c in ti.static(range(3)):  # a node with nothing taut around it
+                        kk += _get6(ke, b, e)
+                    for c in ti.static((XX, YY, ZZ)):  # a node with nothing taut around it
                         kk[c] += k_floor[b, i]
                     _set3(force, b, i, f)
                     for c in ti.static(range(6)):
@@ -259,18 +231,18 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                             if lam > 0.0:  # pressing in: the bone pushes back
                                 cf = lam * n
                                 _set3(contact_force, b, i, cf)
-                                tb = contact_t[b, i]
+                                w = lever_weights(contact_t[b, i])
                                 ia = bones[c, 0]
                                 ib = bones[c, 1]
-                                _set3(force, b, ia, _get3(force, b, ia) - (1.0 - tb) * cf)
-                                _set3(force, b, ib, _get3(force, b, ib) - tb * cf)
+                                _set3(force, b, ia, _get3(force, b, ia) - w[0] * cf)
+                                _set3(force, b, ib, _get3(force, b, ib) - w[1] * cf)
                 # ---- node pass: residual, block-Jacobi step, constraints ---
                 res = 0.0
                 power = 0.0
                 for i in range(n_nodes):
                     if fixed[i] == 0:
                         r = _get3(force, b, i)
-                        K = _node_stiffness(knode, b, i)
+                        K = unpack_sym3(_get6(knode, b, i))
                         trace = K[0, 0] + K[1, 1] + K[2, 2]
                         pressing = False
                         if ti.static(has_bones):
@@ -284,7 +256,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                 r -= r.dot(pn) * pn
                                 K = _tangent(K, pn, trace)
                         res = ti.max(res, r.dot(r))  # squared until the end
-                        step = _solve_sym3(K, r)
+                        step = solve_sym3(K, r)
                         sn2 = step.dot(step)
                         if sn2 > step_cap[i] * step_cap[i]:
                             step *= step_cap[i] / ti.sqrt(sn2)

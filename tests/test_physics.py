@@ -1,0 +1,180 @@
+"""Physics written once: each ti.func twin against its NumPy twin on random inputs,
+and the Model's derived arrays (no cache that goes stale)."""
+import numpy as np
+import pytest
+import taichi as ti
+
+from ti_tendon import ModelBuilder, physics, runtime, solve
+from ti_tendon.kernels import physics as tp
+
+
+@ti.kernel
+def _elements(d: ti.types.ndarray(), rest: ti.types.ndarray(), k: ti.types.ndarray(),
+              is_string: ti.types.ndarray(), slack_scale: float,
+              t_out: ti.types.ndarray(), e_out: ti.types.ndarray(), k_out: ti.types.ndarray(),
+              kpos_out: ti.types.ndarray()):
+    for i in range(d.shape[0]):
+        v = ti.Vector([d[i, 0], d[i, 1], d[i, 2]])
+        length = v.norm()
+        n = v / length
+        t = tp.element_tension(length, rest[i], k[i], is_string[i] != 0)
+        t_out[i] = t
+        e_out[i] = tp.element_energy(length, rest[i], k[i], is_string[i] != 0)
+        slack = is_string[i] != 0 and t <= 0.0
+        kb = tp.element_stiffness(n, length, t, k[i], slack, slack_scale, False)
+        kp = tp.element_stiffness(n, length, t, k[i], slack, slack_scale, True)
+        for c in ti.static(range(6)):
+            k_out[i, c] = kb[c]
+            kpos_out[i, c] = kp[c]
+
+
+@ti.kernel
+def _capsules(p: ti.types.ndarray(), a: ti.types.ndarray(), b: ti.types.ndarray(),
+              r: ti.types.ndarray(), t_out: ti.types.ndarray(), s_out: ti.types.ndarray(),
+              w_out: ti.types.ndarray()):
+    for i in range(p.shape[0]):
+        pi = ti.Vector([p[i, 0], p[i, 1], p[i, 2]])
+        ai = ti.Vector([a[i, 0], a[i, 1], a[i, 2]])
+        bi = ti.Vector([b[i, 0], b[i, 1], b[i, 2]])
+        t = tp.capsule_parameter(pi, ai, bi)
+        t_out[i] = t
+        s = tp.capsule_surface_point(pi, ai, bi, r[i])
+        for c in ti.static(range(3)):
+            s_out[i, c] = s[c]
+        w = tp.lever_weights(t)
+        w_out[i, 0] = w[0]
+        w_out[i, 1] = w[1]
+
+
+@ti.kernel
+def _solves(K: ti.types.ndarray(), r: ti.types.ndarray(), out3: ti.types.ndarray(),
+            out2: ti.types.ndarray()):
+    for i in range(K.shape[0]):
+        p = ti.Vector([K[i, c] for c in ti.static(range(6))], dt=float)
+        M = tp.unpack_sym3(p)
+        v = tp.solve_sym3(M, ti.Vector([r[i, 0], r[i, 1], r[i, 2]]))
+        for c in ti.static(range(3)):
+            out3[i, c] = v[c]
+        w = tp.solve_sym2(p[tp.XX], p[tp.YY], p[tp.XY], ti.Vector([r[i, 0], r[i, 1]]))
+        out2[i, 0] = w[0]
+        out2[i, 1] = w[1]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _taichi():
+    runtime.ensure("cpu", "f64")
+
+
+def test_element_law_and_stiffness_twins():
+    rng = np.random.default_rng(1)
+    n = 400
+    d = rng.normal(size=(n, 3)) * rng.uniform(1, 50, (n, 1))
+    length = np.linalg.norm(d, axis=1)
+    rest = length * rng.uniform(0.8, 1.2, n)          # taut and slack, tension and compression
+    k = rng.uniform(1.0, 500.0, n)
+    is_string = rng.random(n) < 0.6
+    for slack_scale in (1.0, 1e-3):
+        t, e, K, Kp = (np.zeros(n), np.zeros(n), np.zeros((n, 6)), np.zeros((n, 6)))
+        _elements(d, rest, k, is_string.astype(np.int32), slack_scale, t, e, K, Kp)
+        t_np = physics.element_tension(length, rest, k * rest, is_string)
+        assert np.allclose(t, t_np, rtol=1e-13, atol=1e-12)
+        assert np.any(t_np == 0) and np.any(t_np < 0) and np.any(t_np > 0)
+        assert np.allclose(e, physics.element_energy(length, rest, k * rest, is_string),
+                           rtol=1e-13, atol=1e-12)
+        slack = is_string & (t_np <= 0)
+        for blocks, pos in ((K, False), (Kp, True)):
+            ref = physics.element_stiffness(d / length[:, None], length, t_np, k, slack,
+                                            slack_scale, positive_geometric=pos)
+            assert np.allclose(blocks, physics.pack_sym3(ref), rtol=1e-12, atol=1e-10)
+
+
+def test_stiffness_is_the_hessian_of_the_energy():
+    """The NumPy stiffness is the derivative of the element force (finite differences)."""
+    rng = np.random.default_rng(2)
+    for is_string in (True, False):
+        for _ in range(20):
+            d = rng.normal(size=3) * 20
+            rest = np.linalg.norm(d) * rng.uniform(0.85, 1.15)
+            if is_string:
+                rest = np.linalg.norm(d) * rng.uniform(0.85, 0.99)   # taut: smooth there
+            ea = 800.0
+
+            def force(v):
+                length = np.linalg.norm(v)
+                return physics.element_tension(length, rest, ea, is_string) * v / length
+            h = 1e-6
+            fd = np.stack([(force(d + h * e) - force(d - h * e)) / (2 * h) for e in np.eye(3)],
+                          axis=1)
+            length = np.linalg.norm(d)
+            K = physics.element_stiffness(d / length, length,
+                                          physics.element_tension(length, rest, ea, is_string),
+                                          ea / rest)
+            assert np.allclose(K, fd, rtol=1e-6, atol=1e-6)
+
+
+def test_capsule_and_lever_twins():
+    rng = np.random.default_rng(3)
+    n = 300
+    a = rng.normal(size=(n, 3)) * 20
+    b = a + rng.normal(size=(n, 3)) * 30
+    p = a + rng.normal(size=(n, 3)) * 40
+    r = rng.uniform(1, 10, n)
+    t, s, w = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 2))
+    _capsules(p, a, b, r, t, s, w)
+    q, t_np = physics.capsule_closest_point(p, a, b)
+    assert np.allclose(t, t_np, rtol=1e-13, atol=1e-14)
+    assert np.any(t_np == 0) and np.any(t_np == 1) and np.any((t_np > 0) & (t_np < 1))
+    s_np, n_np, _ = physics.capsule_surface_point(p, a, b, r)
+    assert np.allclose(s, s_np, rtol=1e-12, atol=1e-10)
+    # the surface point is at the radius from the axis, along the outward normal
+    assert np.allclose(np.linalg.norm(s_np - q, axis=1), r)
+    assert np.allclose(np.cross(s_np - q, p - q), 0, atol=1e-8)
+    f = rng.normal(size=(n, 3))
+    fa, fb = physics.lever_rule(f, t_np)
+    assert np.allclose(w[:, :1] * f, fa) and np.allclose(w[:, 1:] * f, fb)
+    # same resultant, and no moment about the point of application
+    assert np.allclose(fa + fb, f)
+    assert np.allclose(np.cross(a - q, fa) + np.cross(b - q, fb), 0, atol=1e-9)
+
+
+def test_small_solves_twins():
+    rng = np.random.default_rng(4)
+    n = 200
+    A = rng.normal(size=(n, 3, 3))
+    K = A @ np.transpose(A, (0, 2, 1)) + 0.5 * np.eye(3)
+    r = rng.normal(size=(n, 3))
+    out3, out2 = np.zeros((n, 3)), np.zeros((n, 2))
+    _solves(physics.pack_sym3(K), r, out3, out2)
+    assert np.allclose(out3, np.linalg.solve(K, r[..., None])[..., 0], rtol=1e-10, atol=1e-12)
+    assert np.allclose(out2, np.linalg.solve(K[:, :2, :2], r[:, :2, None])[..., 0],
+                       rtol=1e-10, atol=1e-12)
+    assert np.allclose(physics.unpack_sym3(physics.pack_sym3(K)), K)
+
+
+def _two_strings():
+    b = ModelBuilder("two strings")
+    b.add_node("a", [0, 0], fixed=True)
+    b.add_node("m", [50, 0])
+    b.add_node("c", [100, 0], fixed=True)
+    b.add_string("s1", "a", "m", modulus=1000, radius=0.5)
+    b.add_string("s2", "m", "c", modulus=1000, radius=0.5)
+    b.add_load("m", [0, -5])
+    return b.finalize()
+
+
+def test_derived_arrays_follow_rest_lengths():
+    """The step cap is derived from the description: a copy with shorter rest
+    lengths gets its own (a cache written into the model used to survive
+    `with_rest_lengths`: 12.5 mm cached vs 5.0 mm fresh)."""
+    m = _two_strings()
+    solve(m)
+    assert m.step_cap[1] == pytest.approx(12.5)
+    short = m.with_rest_lengths([20.0, 20.0])
+    assert short.step_cap[1] == pytest.approx(5.0)
+    assert "_packed" not in short.extras and "_packed" not in m.extras
+    # the incidence is the model's: node m has both strings, with opposite signs
+    lo, hi = m.incidence_ptr[1], m.incidence_ptr[2]
+    assert sorted(m.incidence_element[lo:hi]) == [0, 1]
+    assert sorted(m.incidence_sign[lo:hi]) == [-1.0, 1.0]
+    with pytest.raises(Exception):
+        m.step_cap[0] = 1.0    # read-only

@@ -1,0 +1,107 @@
+"""``ti.func`` twins of `ti_tendon.physics`: the element law, stiffness, capsule
+geometry and lever rule, for use inside Taichi kernels (the package's own and
+users').  Units: mm, N, MPa.  Each function is tested against its NumPy twin on
+random inputs (tests/test_physics.py); see `ti_tendon.physics` for the
+mechanics and the conventions (packed symmetric slots, slack scale).
+"""
+import taichi as ti
+
+from ..physics import BONE, ROD, STRING, XX, XY, XZ, YY, YZ, ZZ  # noqa: F401  (named constants)
+
+vec2 = ti.math.vec2
+vec3 = ti.math.vec3
+mat2 = ti.math.mat2
+mat3 = ti.math.mat3
+# A packed symmetric 3×3 (6 numbers in SYM3_SLOTS order) is built with ti.Vector([...]):
+# a type made here with ti.types.vector(6, float) is bound to f32 at import time
+# (found by tests/test_physics.py: twins agreed to 1e-8 only).
+
+
+@ti.func
+def element_tension(length, rest_length, k_axial, is_string):
+    """T = k (L − L0), N; 0 for a slack string (``is_string`` true and L ≤ L0).
+    ``k_axial`` = EA/L0 (N/mm)."""
+    t = k_axial * (length - rest_length)
+    if is_string and t <= 0.0:
+        t = 0.0
+    return t
+
+
+@ti.func
+def element_energy(length, rest_length, k_axial, is_string):
+    """½ k (L − L0)², N·mm; 0 for a slack string."""
+    s = length - rest_length
+    e = 0.5 * k_axial * s * s
+    if is_string and s <= 0.0:
+        e = 0.0
+    return e
+
+
+@ti.func
+def element_stiffness(n, length, tension, k_axial, is_slack, slack_scale,
+                      positive_geometric: ti.template()):
+    """Packed stiffness ``k' n nᵀ + T/L (I − n nᵀ)`` (6 numbers, N/mm) of an element
+    with unit direction n (vec3): k' = k, or slack_scale·k for a slack string."""
+    t = tension
+    if ti.static(positive_geometric):
+        t = ti.max(tension, 0.0)
+    k = k_axial
+    if is_slack:
+        k = slack_scale * k_axial
+    kg = t / length
+    km = k - kg
+    return ti.Vector([km * n[0] * n[0] + kg, km * n[1] * n[1] + kg, km * n[2] * n[2] + kg,
+                      km * n[0] * n[1], km * n[0] * n[2], km * n[1] * n[2]])
+
+
+@ti.func
+def unpack_sym3(p):
+    """Packed symmetric (6 numbers, SYM3_SLOTS order) → mat3."""
+    return mat3([[p[XX], p[XY], p[XZ]], [p[XY], p[YY], p[YZ]], [p[XZ], p[YZ], p[ZZ]]])
+
+
+@ti.func
+def solve_sym3(K, r):
+    """K⁻¹ r for a symmetric positive definite mat3 K (adjugate, one division)."""
+    c00 = K[1, 1] * K[2, 2] - K[1, 2] * K[1, 2]
+    c01 = K[0, 2] * K[1, 2] - K[0, 1] * K[2, 2]
+    c02 = K[0, 1] * K[1, 2] - K[0, 2] * K[1, 1]
+    c11 = K[0, 0] * K[2, 2] - K[0, 2] * K[0, 2]
+    c12 = K[0, 1] * K[0, 2] - K[0, 0] * K[1, 2]
+    c22 = K[0, 0] * K[1, 1] - K[0, 1] * K[0, 1]
+    inv_det = 1.0 / (K[0, 0] * c00 + K[0, 1] * c01 + K[0, 2] * c02)
+    return vec3(c00 * r[0] + c01 * r[1] + c02 * r[2],
+                c01 * r[0] + c11 * r[1] + c12 * r[2],
+                c02 * r[0] + c12 * r[1] + c22 * r[2]) * inv_det
+
+
+@ti.func
+def solve_sym2(kxx, kyy, kxy, r):
+    """The 2×2 symmetric positive definite solve [[kxx, kxy], [kxy, kyy]]⁻¹ r (vec2)."""
+    inv_det = 1.0 / (kxx * kyy - kxy * kxy)
+    return vec2(kyy * r[0] - kxy * r[1], kxx * r[1] - kxy * r[0]) * inv_det
+
+
+@ti.func
+def capsule_parameter(p, a, b):
+    """t ∈ [0, 1] of the point of segment a–b closest to p."""
+    ab = b - a
+    return ti.math.clamp((p - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
+
+
+@ti.func
+def capsule_surface_point(p, a, b, radius):
+    """Closest point of the capsule's surface to p (p itself when on the axis)."""
+    q = a + capsule_parameter(p, a, b) * (b - a)
+    d = p - q
+    dist = d.norm()
+    out = p
+    if dist > 1e-12 * radius:
+        out = q + d * (radius / dist)
+    return out
+
+
+@ti.func
+def lever_weights(t):
+    """Shares (1 − t, t) of a force on a bone's axis at parameter t for its end nodes."""
+    return vec2(1.0 - t, t)

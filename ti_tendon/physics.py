@@ -1,0 +1,135 @@
+"""The physics, written once (NumPy): element law, stiffness, capsule geometry, lever rule.
+
+Units: mm, N, MPa (N/mm²).  Every function here is vectorised over leading
+axes.  The Taichi kernels use ``ti.func`` twins of these functions
+(`ti_tendon.kernels.physics`), each tested against its NumPy twin on random
+inputs (tests/test_physics.py); the SciPy reference, the finger's draping, the
+inference's tangent stiffness and the tests call this module.
+
+Element law.  An element of axial stiffness ``k = E·A / L0`` (N/mm) between two
+nodes at distance ``L`` carries the tension ``T = k (L − L0)``; a *string* is
+tension-only (``T = 0`` when ``L ≤ L0``, slack), a *rod* or *bone* is
+two-sided.  Its potential energy is ``½ k (L − L0)²`` while it carries load.
+The stiffness of the element (the Hessian of its energy with respect to one
+end node) is the material plus geometric term
+
+    K = k n nᵀ + T/L (I − n nᵀ),      n = (x_b − x_a)/L,
+
+(zero for a slack string).  Solvers modify it in two documented ways:
+``slack_scale`` keeps a fraction of ``k n nᵀ`` on slack strings (the
+relaxation keeps all of it, so its step never over-shoots a string that
+tightens; Newton keeps a shrinking fraction, its continuation), and
+``positive_geometric`` drops a negative geometric term (a rod in
+compression) so a block stays positive semi-definite.
+
+Packed symmetric 3×3 blocks are stored as 6 numbers in the slot order
+`SYM3_SLOTS` = (xx, yy, zz, xy, xz, yz).
+
+Capsule.  A bone is the set of points within ``r`` of the segment a–b.  The
+closest point of the axis to p is ``a + t (b − a)`` with
+``t = clamp((p − a)·(b − a)/|b − a|², 0, 1)``.  A force ``f`` applied to the
+axis at parameter ``t`` goes to the bone's end nodes by the lever rule:
+``(1 − t) f`` to a and ``t f`` to b (same resultant and moment about the axis
+point).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# element kinds (Model.kind)
+STRING, ROD, BONE = 0, 1, 2
+KIND_NAMES = {STRING: "string", ROD: "rod", BONE: "bone"}
+
+# packed symmetric 3×3 slots
+XX, YY, ZZ, XY, XZ, YZ = range(6)
+SYM3_SLOTS = ("xx", "yy", "zz", "xy", "xz", "yz")
+
+
+def tension_only(kind) -> np.ndarray:
+    """True where the element kind is a tension-only string."""
+    return np.asarray(kind) == STRING
+
+
+def element_tension(length, rest_length, ea, is_string) -> np.ndarray:
+    """Axial force T (N) of elements of length L (mm), rest length L0 (mm) and
+    E·A (N): ``EA/L0 · (L − L0)``, zero for a slack string (negative = compression)."""
+    length, rest_length, ea = map(np.asarray, (length, rest_length, ea))
+    t = ea / rest_length * (length - rest_length)
+    return np.where(np.asarray(is_string) & (t <= 0.0), 0.0, t)
+
+
+def element_energy(length, rest_length, ea, is_string) -> np.ndarray:
+    """Strain energy ½ k (L − L0)² (N·mm) of each element (0 for a slack string)."""
+    length, rest_length, ea = map(np.asarray, (length, rest_length, ea))
+    stretch = length - rest_length
+    active = ~np.asarray(is_string) | (stretch > 0.0)
+    return np.where(active, 0.5 * ea / rest_length * stretch ** 2, 0.0)
+
+
+def element_stiffness(direction, length, tension, k_axial, is_slack=False,
+                      slack_scale: float = 0.0, positive_geometric: bool = False) -> np.ndarray:
+    """Stiffness blocks (..., 3, 3), N/mm: ``k' n nᵀ + T/L (I − n nᵀ)``.
+
+    ``direction`` (..., 3) unit vectors a→b, ``length`` (...) mm, ``tension``
+    (...) N, ``k_axial`` (...) = EA/L0 in N/mm.  ``k' = k`` for a loaded
+    element and ``slack_scale · k`` for a slack string (``is_slack``);
+    ``positive_geometric`` uses max(T, 0) in the geometric term.
+    """
+    n = np.asarray(direction, float)
+    t = np.asarray(tension, float)
+    if positive_geometric:
+        t = np.maximum(t, 0.0)
+    k = np.where(is_slack, slack_scale, 1.0) * np.asarray(k_axial, float)
+    nn = n[..., :, None] * n[..., None, :]
+    kg = (t / np.asarray(length, float))[..., None, None]
+    return k[..., None, None] * nn + kg * (np.eye(3) - nn)
+
+
+def pack_sym3(m) -> np.ndarray:
+    """(..., 3, 3) symmetric → (..., 6) in `SYM3_SLOTS` order."""
+    m = np.asarray(m)
+    return np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2],
+                     m[..., 0, 1], m[..., 0, 2], m[..., 1, 2]], axis=-1)
+
+
+def unpack_sym3(p) -> np.ndarray:
+    """(..., 6) in `SYM3_SLOTS` order → (..., 3, 3) symmetric."""
+    p = np.asarray(p)
+    rows = [[p[..., XX], p[..., XY], p[..., XZ]],
+            [p[..., XY], p[..., YY], p[..., YZ]],
+            [p[..., XZ], p[..., YZ], p[..., ZZ]]]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def capsule_parameter(p, a, b) -> np.ndarray:
+    """Parameter t ∈ [0, 1] of the point of segment a–b closest to p (…, 3)."""
+    p, a, b = map(np.asarray, (p, a, b))
+    ab = b - a
+    return np.clip(np.sum((p - a) * ab, axis=-1) / np.sum(ab * ab, axis=-1), 0.0, 1.0)
+
+
+def capsule_closest_point(p, a, b):
+    """(q, t): the point q of the axis a–b closest to p, and its parameter t."""
+    t = capsule_parameter(p, a, b)
+    a, b = np.asarray(a), np.asarray(b)
+    return a + t[..., None] * (b - a), t
+
+
+def capsule_surface_point(p, a, b, radius):
+    """(s, n, dist): the point s of the capsule surface closest to p, the outward
+    unit normal n there, and p's distance from the axis (mm).  A point on the
+    axis has no normal (n = 0, s = p)."""
+    q, _ = capsule_closest_point(p, a, b)
+    d = np.asarray(p) - q
+    dist = np.linalg.norm(d, axis=-1)
+    safe = dist > 1e-12 * np.asarray(radius)
+    n = np.where(safe[..., None], d / np.where(safe, dist, 1.0)[..., None], 0.0)
+    s = np.where(safe[..., None], q + n * np.asarray(radius)[..., None], p)
+    return s, n, dist
+
+
+def lever_rule(force, t):
+    """Shares ``((1 − t) f, t f)`` of a force f applied to a bone's axis at
+    parameter t, for its first and second end node."""
+    force, t = np.asarray(force), np.asarray(t)[..., None]
+    return (1.0 - t) * force, t * force

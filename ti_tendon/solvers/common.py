@@ -1,0 +1,81 @@
+"""What every solver shares: tolerances, array packing and the `Result` it returns."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import runtime
+from ..model import Model
+from ..results import Result
+from ..state import Params, State
+
+DEFAULT_TOL = {"f64": 1e-6, "f32": 1e-3}      # relative to the largest load
+DEFAULT_ABS_TOL = {"f64": 1e-9, "f32": 1e-5}  # N, for unloaded networks
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Convergence test shared by every method: a network has converged when
+    every free degree of freedom's unbalanced force (after its constraint) is
+    at most ``tol × max |load|`` N, or ``abs_tol`` N when it carries no load.
+    ``None`` takes the precision's default (f64: 1e-6 and 1e-9 N)."""
+
+    tol: float | None = None
+    abs_tol: float | None = None
+    max_iter: int = 200_000
+
+    def tolerances(self, params: Params) -> np.ndarray:
+        """(B,) absolute force tolerance of each network, N."""
+        prec = precision()
+        rel = DEFAULT_TOL[prec] if self.tol is None else float(self.tol)
+        absolute = DEFAULT_ABS_TOL[prec] if self.abs_tol is None else float(self.abs_tol)
+        peak = params.peak_load()
+        return np.where(peak > 0, rel * peak, absolute)
+
+
+def precision() -> str:
+    return "f64" if runtime.float_dtype() == np.float64 else "f32"
+
+
+def contiguous(a, dtype=None):
+    return np.ascontiguousarray(a, dtype=runtime.float_dtype() if dtype is None else dtype)
+
+
+def empty_result(model: Model, params: Params, state: State, method: str, tol_b) -> dict:
+    """Scratch arrays every solver fills (as the kwargs of `Result`)."""
+    b, n, e = params.batch, model.n_nodes, model.n_internal
+    return dict(model=model, state=state, rest_length=params.rest_length,
+                stiffness=params.stiffness, loads=params.loads,
+                tension_internal=np.zeros((b, e)), node_force=np.zeros((b, n, 3)),
+                contact_force=np.zeros((b, n, 3)), contact_bone=np.full((b, n), -1, np.int32),
+                iterations=np.zeros(b, int), residual=np.zeros(b), tolerance=tol_b,
+                converged=np.zeros(b, bool), method=method, precision=precision())
+
+
+def merge(results: list[tuple[np.ndarray, Result]], model: Model, params: Params, method: str,
+          tol_b) -> Result:
+    """One Result of the whole batch from Results of parts (index arrays into it)."""
+    first = results[0][1]
+    out = {}
+    for name in ("tension_internal", "node_force", "contact_force", "contact_bone",
+                 "iterations", "residual", "converged"):
+        proto = getattr(first, name)
+        arr = np.zeros((params.batch,) + proto.shape[1:], proto.dtype)
+        for idx, r in results:
+            arr[idx] = getattr(r, name)
+        out[name] = arr
+    st = first.state
+    pos = np.zeros((params.batch,) + st.positions.shape[1:])
+    vel = np.zeros_like(pos)
+    kc = np.zeros(params.batch, np.int32)
+    cb = np.full(pos.shape[:2], -1, np.int32)
+    for idx, r in results:
+        pos[idx] = r.state.positions
+        vel[idx] = r.state.velocity
+        kc[idx] = r.state.momentum_count
+        if r.state.contact_bone is not None:
+            cb[idx] = r.state.contact_bone
+    return Result(model=model, state=State(pos, vel, kc, cb), rest_length=params.rest_length,
+                  stiffness=params.stiffness, loads=params.loads, tolerance=tol_b,
+                  method=method, precision=first.precision, **out)

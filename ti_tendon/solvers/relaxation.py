@@ -1,0 +1,149 @@
+"""The relaxation (paper §II-A) as a solver object: Nesterov-accelerated block
+Jacobi with gradient restart (`momentum=True`) or plain damped block Jacobi.
+
+Kernels: the general 3-D kernel (`ti_tendon.kernels.relax`, bones, planes,
+particles, topology read at run time) and, for planar models without bones
+or particles, the specialised 2-D kernel with the topology baked in at
+compile time (`ti_tendon.kernels.planar`): same algorithm, same sweeps,
+answers equal to rounding.  ``kernel="auto"`` picks the specialised one where
+it applies.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import runtime
+from ..model import Model
+from ..results import Result
+from ..state import Params, State
+from .common import SolverOptions, contiguous, precision
+
+# Step factor and momentum cap of the block-Jacobi relaxation.  The node
+# stiffness includes every element's k n nᵀ, so λmax(D⁻¹K) ≤ 2 and a step of
+# 1/2 is safe for Nesterov on any network; 0.9 was 1.4× faster on GA lattices
+# but diverges on segmented (chain-like) strings.  Jacobi alone is stable to ~1.
+ALPHA = {True: 0.5, False: 0.7}
+BETA_MAX = 0.9995
+# A node within this relative distance of a bone surface touches it (float rounding).
+CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
+KERNELS = ("auto", "general", "planar")
+
+
+def planar_applies(model: Model, params: Params, state: State) -> bool:
+    """The specialised 2-D kernel applies: a planar model (no bones, no planes),
+    no particles, and every start position and load in the plane z = 0."""
+    return (not model.has_bones and not model.has_planes and not model.has_segmented
+            and bool(np.all(state.positions[..., 2] == 0.0))
+            and bool(np.all(params.loads[..., 2] == 0.0)))
+
+
+class Relaxation:
+    """The relaxation solver.
+
+    ``momentum``: Nesterov acceleration with restart (True) or plain damped
+    block Jacobi (False); ``kernel``: 'auto', 'general' or 'planar';
+    ``callback(sweep, state, residual, internal_tension)`` is called every
+    ``callback_every`` sweeps (the kernel is then launched in chunks).
+    """
+
+    def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
+                 kernel: str = "auto", callback=None, callback_every: int = 0):
+        if kernel not in KERNELS:
+            raise ValueError(f"unknown kernel {kernel!r}; choose {', '.join(KERNELS)}")
+        self.options = options
+        self.momentum = bool(momentum)
+        self.kernel = kernel
+        self.callback = callback
+        self.callback_every = int(callback_every)
+
+    @property
+    def name(self) -> str:
+        return "relax" if self.momentum else "jacobi"
+
+    def solve(self, model: Model, params: Params, state: State) -> Result:
+        """Relax the B networks of ``params`` from ``state`` to equilibrium."""
+        use_planar = self.kernel == "planar" or (
+            self.kernel == "auto" and self.callback is None
+            and planar_applies(model, params, state))
+        if self.kernel == "planar" and not planar_applies(model, params, state):
+            raise ValueError("the planar kernel needs a planar model without bones, planes "
+                             "or particles, with loads and positions in z = 0")
+        if use_planar:
+            from .planar import relax_planar
+            return relax_planar(self, model, params, state)
+        return self._solve_general(model, params, state)
+
+    def _solve_general(self, model: Model, params: Params, state: State) -> Result:
+        from ..kernels.relax import CPU_GRAIN, relax
+
+        opts = self.options
+        batch, n, E = params.batch, model.n_nodes, model.n_internal
+        prec = precision()
+        tol_b = opts.tolerances(params)
+        c = contiguous
+        x, vel = c(state.positions), c(state.velocity)
+        kcount = np.ascontiguousarray(state.momentum_count, np.int32).copy()
+        load, rest, stiff = c(params.loads), c(params.rest_length), c(params.stiffness)
+        plane_n, plane_p = c(model.plane_normal), c(model.plane_point)
+        tol_arr = c(tol_b)
+        k_axial = c(params.k_axial)
+        # Stiffness floor at each node (N/mm): 1e-6 of its elements' axial stiffness.
+        k_floor = np.full((batch, n), 1e-12)
+        np.add.at(k_floor.T, model.ends[:, 0], 1e-6 * k_axial.T)
+        np.add.at(k_floor.T, model.ends[:, 1], 1e-6 * k_axial.T)
+        k_floor = c(k_floor)
+        bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
+        bone_r = c(model.bone_radius)
+        if not model.has_bones:   # Taichi needs non-empty arrays
+            bones, bone_r = np.zeros((1, 2), np.int32), c(np.zeros(1))
+        ends = np.ascontiguousarray(model.ends, np.int32)
+        kind = np.ascontiguousarray(model.kind, np.int32)
+        fixed = model.fixed.astype(np.int32)
+        can_contact = model.contact.astype(np.int32)
+        iters = np.zeros(batch, np.int32)
+        residual = np.zeros(batch, x.dtype)
+        done = np.zeros(batch, np.int32)
+        fe = np.zeros((batch, E, 3), x.dtype)
+        y = np.zeros((batch, n, 3), x.dtype)
+        ke = np.zeros((batch, E, 6), x.dtype)
+        tension = np.zeros((batch, E), x.dtype)
+        force = np.zeros((batch, n, 3), x.dtype)
+        knode = np.zeros((batch, n, 6), x.dtype)
+        cforce = np.zeros((batch, n, 3), x.dtype)
+        cbone = np.full((batch, n), -1, np.int32)
+        ct = np.zeros((batch, n), x.dtype)
+        cn = np.zeros((batch, n, 3), x.dtype)
+        callback = self.callback
+        chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
+        remaining = int(opts.max_iter)
+        first = True
+        inc_sign = c(model.incidence_sign)
+        step_cap = c(model.step_cap)
+        # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
+        grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
+        while True:
+            this = min(chunk, remaining)
+            relax(x, vel, kcount, load, rest, k_axial, k_floor, ends, kind, model.incidence_ptr,
+                  model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
+                  bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
+                  knode, cforce, cbone, ct, cn, this, ALPHA[self.momentum], BETA_MAX,
+                  1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
+                  model.has_bones, model.has_planes, grain)
+            first = False
+            remaining -= this
+            if callback is not None:
+                callback(int(iters.max()), State(x.astype(float), vel.astype(float),
+                                                 kcount.copy(), cbone.copy()),
+                         residual.astype(float), tension.astype(float))
+            if remaining <= 0 or done.all() or this == 0:
+                break
+            # The kernel ends each chunk after evaluating (not applying) a step;
+            # the next chunk re-evaluates the same state, so nothing is lost.
+        return Result(model=model,
+                      state=State(x.astype(float), vel.astype(float), kcount, cbone),
+                      rest_length=params.rest_length, stiffness=params.stiffness,
+                      loads=params.loads, tension_internal=tension.astype(float),
+                      node_force=force.astype(float), contact_force=cforce.astype(float),
+                      contact_bone=cbone, iterations=iters.astype(int),
+                      residual=residual.astype(float), tolerance=tol_b,
+                      converged=done.astype(bool), method=self.name, precision=prec)

@@ -1,0 +1,76 @@
+"""Per-network quantities (`Params`) and solver state (`State`) for B networks of one `Model`.
+
+The roles follow MuJoCo's mjModel / mjData and Warp's Model / State:
+
+* `Model` (ti_tendon.model) — topology and defaults, immutable;
+* `Params` — what differs between the B networks of one batch: rest lengths,
+  stiffnesses, loads and the positions of the supports;
+* `State` — what a solve changes and a warm start needs: positions, velocity
+  and momentum counter (relaxation), and the contact set (which bone each node
+  touches).
+
+Units: mm, N.  All arrays have a leading batch axis B.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Params:
+    """Per-network quantities of B networks of one model (internal elements)."""
+
+    rest_length: np.ndarray   # (B, E_internal) mm
+    stiffness: np.ndarray     # (B, E_internal) E·A, N
+    loads: np.ndarray         # (B, N, 3) N
+    supports: np.ndarray      # (B, N, 3) mm: positions that place the fixed nodes
+
+    @property
+    def batch(self) -> int:
+        return self.loads.shape[0]
+
+    @property
+    def k_axial(self) -> np.ndarray:
+        """(B, E_internal) axial stiffness EA/L0, N/mm."""
+        return self.stiffness / self.rest_length
+
+    def peak_load(self) -> np.ndarray:
+        """(B,) the largest load magnitude of each network, N."""
+        return np.linalg.norm(self.loads, axis=2).max(axis=1)
+
+    def take(self, index) -> "Params":
+        """The networks ``index`` (an index array or mask) as their own Params."""
+        return Params(self.rest_length[index], self.stiffness[index], self.loads[index],
+                      self.supports[index])
+
+
+@dataclass
+class State:
+    """What changes during a solve, for B networks: positions (B, N, 3) mm,
+    velocity (B, N, 3) mm per sweep, the momentum counter (B,), and the contact
+    set: ``contact_bone`` (B, N), the bone each node touches (-1: none)."""
+
+    positions: np.ndarray
+    velocity: np.ndarray
+    momentum_count: np.ndarray
+    contact_bone: np.ndarray | None = None
+
+    @classmethod
+    def at(cls, positions: np.ndarray) -> "State":
+        """A state at rest at ``positions`` (B, N, 3), no contacts known."""
+        positions = np.array(positions, dtype=float)
+        return cls(positions, np.zeros_like(positions),
+                   np.zeros(positions.shape[0], np.int32),
+                   np.full(positions.shape[:2], -1, np.int32))
+
+    @property
+    def batch(self) -> int:
+        return self.positions.shape[0]
+
+    def take(self, index) -> "State":
+        """The networks ``index`` as their own State."""
+        cb = None if self.contact_bone is None else self.contact_bone[index]
+        return State(self.positions[index], self.velocity[index], self.momentum_count[index], cb)
+
