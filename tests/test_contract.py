@@ -112,8 +112,9 @@ def check_schema(d, model):
         assert path.shape == (e.segments + 1, 3)
         np.testing.assert_array_equal(path[0], d["nodes"][model.node_names[e.nodes[0]]]["position"])
         np.testing.assert_array_equal(path[-1], d["nodes"][model.node_names[e.nodes[1]]]["position"])
+        # the JSON carries 12 significant digits (f64), so the rebuilt length agrees to ~1e-11
         assert entry["length"] == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum(),
-                                                rel=1e-12)
+                                                rel=1e-10)
         if e.segments > 1:
             assert entry["tension_min"] <= entry["tension"] <= entry["tension_max"]
     if not d["converged"]:
@@ -138,7 +139,8 @@ def test_cli_solve_converged_writes_json(tmp_path, capsys, models_dir):
         p = np.array(s["path"])
         force += s["tension"] * (p[0] - p[1]) / np.linalg.norm(p[0] - p[1])
         assert s["slack"] is False
-    assert np.abs(force).max() <= d["residual"] * (1 + 1e-9) + 1e-12
+    # 12 significant digits in the JSON: the rebuilt balance is within ~1e-11 N of the residual
+    assert np.abs(force).max() <= d["residual"] * (1 + 1e-9) + 1e-10
     total = sum(np.array(n["reaction"]) for n in d["nodes"].values() if "reaction" in n)
     np.testing.assert_allclose(total, [0.0, 10.0, 0.0], atol=1e-5)
 
@@ -486,25 +488,29 @@ def test_cli_rerun_recording_reads_back(tmp_path, capsys, models_dir):
     assert code == 0
     d = finite_json(out)
     chunks = read_rrd(rrd)
-    for entity in ("/network/strings", "/network/bones", "/residual"):
+    for entity in ("/network/strings/tendon", "/network/bones/cylinder", "/residual",
+                   "/tension/tendon", "/legend/network"):
         assert entity in chunks, sorted(chunks)
-    # the residual is a time series over the relaxation sweeps
-    its = column(chunks["/residual"], "iteration")
+    # the residual is a time series over the relaxation sweeps, from sweep 0
+    its = column(chunks["/residual"], "sweep")
     res = [v[0] for v in column(chunks["/residual"], "Scalars:scalars")]
     order = np.argsort(its)
     its, res = np.asarray(its)[order], np.asarray(res)[order]
-    assert len(its) >= 2 and np.all(np.diff(its) > 0)
+    assert its[0] == 0 and len(its) >= 20 and np.all(np.diff(its) > 0)
     assert its[-1] == d["iterations"]
-    assert res[-1] == pytest.approx(d["residual"], rel=1e-12)
+    assert res[-1] == pytest.approx(d["residual"], rel=1e-11)     # JSON: 12 digits
     assert res[0] > res[-1]
-    # the last frame of the strings is the answer
-    it_s = column(chunks["/network/strings"], "iteration")
-    strips = column(chunks["/network/strings"], "LineStrips3D:strips")
+    # the last frame of the string is the answer, and so is its tension series
+    it_s = column(chunks["/network/strings/tendon"], "sweep")
+    strips = column(chunks["/network/strings/tendon"], "LineStrips3D:strips")
     last = strips[int(np.argmax(it_s))]
     assert len(last) == 1
     np.testing.assert_allclose(np.array(last[0]), d["strings"]["tendon"]["path"], atol=1e-4)
+    it_t = column(chunks["/tension/tendon"], "sweep")
+    ten = [v[0] for v in column(chunks["/tension/tendon"], "Scalars:scalars")]
+    assert ten[int(np.argmax(it_t))] == pytest.approx(d["strings"]["tendon"]["tension"], rel=1e-9)
     # one capsule for the one bone
-    lengths = column(chunks["/network/bones"], "Capsules3D:lengths")
+    lengths = column(chunks["/network/bones/cylinder"], "Capsules3D:lengths")
     assert all(len(v) == 1 for v in lengths)
     assert lengths[-1][0] == pytest.approx(40.0, rel=1e-6)
 

@@ -1,14 +1,23 @@
-"""The ``ti-tendon`` command line.
+"""The ti-tendon command line.
 
-  ti-tendon solve MODEL.toml --json OUT.json [--rerun OUT.rrd] [--tol] [--max-iter]
+  ti-tendon solve MODEL [--json OUT.json] [--rerun OUT.rrd] [--tol] [--max-iter]
                   [--arch] [--precision] [--method]
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
-  ti-tendon bench [--quick]
+  ti-tendon bench [--quick] [--arch] [--json OUT.json]
+  ti-tendon --version;  --verbose (anywhere) shows Taichi's start-up messages
 
 Exit status: 0 success (converged); 2 invalid input (one line on stderr, no
-traceback, nothing written); 3 not converged (results still written).
+traceback, nothing written, checked before any work); 3 not converged
+(results still written); 130 interrupted.
+
+Every user mistake is an `ti_tendon.errors.InputError` (bad model or target
+file, unavailable backend, unusable output path, a study that cannot run on
+its input); `main` catches it once and prints it as one line.  Output paths
+are checked up front (`ti_tendon.artifacts.check_output_file` /
+`check_output_dir`), and a non-CPU ``--arch`` is probed in a child process
+before any work (`ti_tendon.runtime.probe`).
 """
 from __future__ import annotations
 
@@ -18,11 +27,27 @@ import sys
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
-EXIT_OK, EXIT_INVALID, EXIT_NOT_CONVERGED = 0, 2, 3
+from .errors import InputError, UsageError  # noqa: E402,F401  (UsageError re-exported)
+
+EXIT_OK, EXIT_INVALID, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+ARCH_CHOICES = ["cpu", "cuda", "vulkan", "metal", "gpu"]
+
+DESCRIPTION = ("Quasi-static tendon networks on Taichi kernels (units: mm, N, MPa): "
+               "relax a model file, run the paper's studies, infer a hidden network's "
+               "topology, measure the solver's speed.")
+EPILOG = ("exit status: 0 success; 2 invalid input (one line on stderr, nothing written); "
+          "3 not converged (results still written); 130 interrupted.  "
+          "'ti-tendon COMMAND --help' shows each command's options and defaults.")
 
 
-class UsageError(Exception):
-    """Bad input from the user: reported as one line, exit status 2."""
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows '(default: …)' for every option that has one; options whose
+    default is decided later (None) or a flag (False) say so in their help."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or action.default is True:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _positive_float(text):
@@ -45,45 +70,81 @@ def _positive_int(text):
     return v
 
 
+def _verbose_option(p, top: bool = False):
+    # SUPPRESS in the sub-commands, so their absence does not overwrite the top-level flag
+    p.add_argument("--verbose", action="store_true",
+                   default=False if top else argparse.SUPPRESS,
+                   help="show Taichi's start-up messages (quiet by default)")
+
+
 def _solver_options(p):
     p.add_argument("--tol", type=_positive_float, default=None,
-                   help="relative force tolerance × largest load (default 1e-6 f64, 1e-3 f32)")
-    p.add_argument("--max-iter", type=_positive_int, default=200_000, help="sweep limit")
-    p.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
-    p.add_argument("--precision", default="f64", choices=["f64", "f32"])
-    p.add_argument("--method", default="accelerated", choices=["accelerated", "jacobi"])
+                   help="convergence tolerance, relative to the largest load "
+                        "(default 1e-6 in f64, 1e-3 in f32)")
+    p.add_argument("--max-iter", type=_positive_int, default=200_000,
+                   help="most relaxation sweeps")
+    p.add_argument("--arch", default="cpu", choices=ARCH_CHOICES,
+                   help="Taichi backend; a GPU arch this machine lacks is refused (exit 2)")
+    p.add_argument("--precision", default="f64", choices=["f64", "f32"],
+                   help="floating-point precision of the solve")
+    p.add_argument("--method", default="accelerated", choices=["accelerated", "jacobi"],
+                   help="relaxation scheme (accelerated: Nesterov momentum; jacobi: plain)")
+
+
+# --- solve ---------------------------------------------------------------------------
+def _summary_table(data: dict) -> str:
+    """The result as plain text: element tensions, then support reactions."""
+    rows = [("element", "kind", "tension (N)", "length (mm)", "strain")]
+    for group, kind in (("strings", "string"), ("rods", "rod")):
+        for name, e in data[group].items():
+            slack = " (slack)" if e.get("slack") else ""
+            rows.append((name, kind, f"{e['tension']:.6g}{slack}", f"{e['length']:.6g}",
+                         f"{e['strain']:.4g}"))
+    for name, e in data["bones"].items():
+        f = e["contact_force"]
+        rows.append((name, "bone", f"{e['tension']:.6g}",
+                     "", "contact " + ", ".join(f"{c:.4g}" for c in f) + " N"))
+    lines = _columns(rows)
+    react = [("node", "reaction x (N)", "y (N)", "z (N)")]
+    for name, n in data["nodes"].items():
+        if "reaction" in n:
+            react.append((name, *(f"{c + 0.0:.6g}" for c in n["reaction"])))
+    if len(react) > 1:
+        lines += [""] + _columns(react)
+    return "\n".join(lines)
+
+
+def _columns(rows) -> list[str]:
+    widths = [max(len(str(r[c])) for r in rows) for c in range(len(rows[0]))]
+    return ["  ".join(str(v).ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
 
 
 def _cmd_solve(args) -> int:
-    from pathlib import Path
+    from .artifacts import (JSON_SIGNIFICANT_F32, JSON_SIGNIFICANT_F64, check_output_file,
+                            write_json)
+    from .io import load_model
+    from .runtime import ensure
 
-    from .io import load_model, write_json
-    from .model import ModelError
-    from .runtime import BackendError
-
-    try:
-        model = load_model(args.model)
-    except ModelError as exc:
-        raise UsageError(str(exc)) from None
+    if args.json is not None:
+        check_output_file(args.json, "JSON result")
+    if args.rerun is not None:
+        check_output_file(args.rerun, "Rerun recording")
+    model = load_model(args.model)
+    ensure(args.arch, args.precision)          # an unavailable backend: exit 2, nothing run
     kw = dict(tol=args.tol, max_iter=args.max_iter, arch=args.arch, precision=args.precision,
               method=args.method)
-    for out in (args.json, args.rerun):
-        if out is not None and not Path(out).resolve().parent.is_dir():
-            raise UsageError(f"{out}: folder does not exist")
-        if out is not None and Path(out).is_dir():
-            raise UsageError(f"{out}: is a folder, give a file name")
-    try:
-        if args.rerun:
-            from .recording import record_solve
-            result = record_solve(args.rerun, model, **kw)
-        else:
-            from .solver import solve
-            result = solve(model, **kw)
-    except BackendError as exc:
-        raise UsageError(str(exc)) from None
+    if args.rerun:
+        from .recording import record_solve
+        result = record_solve(args.rerun, model, **kw)
+    else:
+        from .solver import solve
+        result = solve(model, **kw)
     data = result.to_dict(0)
     if args.json:
-        write_json(args.json, data)
+        write_json(args.json, data, significant=JSON_SIGNIFICANT_F64 if args.precision == "f64"
+                   else JSON_SIGNIFICANT_F32)
+    else:
+        print(_summary_table(data))
     status = "converged" if data["converged"] else "NOT converged"
     print(f"{model.name}: {status} in {data['iterations']} sweeps, residual "
           f"{data['residual']:.3g} N (tolerance {data['tolerance']:.3g} N)", file=sys.stderr)
@@ -97,82 +158,145 @@ def _cmd_solve(args) -> int:
     return EXIT_OK
 
 
+# --- the studies (their modules never import this one) -------------------------------
+def _check_out_dir(args) -> None:
+    if getattr(args, "out", None) is not None:
+        from .artifacts import check_output_dir
+        check_output_dir(args.out)
+
+
 def _cmd_study(args) -> int:
+    _check_out_dir(args)
     from .studies import sensitivity
     return sensitivity.main(args)
 
 
 def _cmd_infer(args) -> int:
+    _check_out_dir(args)
     from .studies import planar_ga
     return planar_ga.main(args)
 
 
 def _cmd_explore(args) -> int:
+    _check_out_dir(args)
     from .studies import eea
     return eea.main(args)
 
 
 def _cmd_bench(args) -> int:
+    if args.json is not None:
+        from .artifacts import check_output_file
+        check_output_file(args.json, "benchmark JSON")
+    from .runtime import ensure
+    ensure(args.arch, "f64")
     from . import bench
     return bench.main(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ti-tendon", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
+# --- canonical forms (issue 13; the work is in ti_tendon.inference.canonical) --------
+def _cmd_canonical(args) -> int:
+    from .inference import canonical
+    return canonical.main(args)
 
-    s = sub.add_parser("solve", help="relax one model file to equilibrium")
-    s.add_argument("model", help="model file (TOML)")
-    s.add_argument("--json", help="write the result here")
+
+def _add_canonical(command) -> None:
+    c = command("canonical", "canonical form of an inferred model; equivalence classes")
+    c.add_argument("model", nargs="?", default=None,
+                   help="model file with a [lattice] section (e.g. infer's best_after_test_KK.toml)")
+    c.add_argument("--group", nargs="+", metavar="FILE", default=None,
+                   help="instead of MODEL: group these models into network and function classes")
+    c.add_argument("--target", required=True,
+                   help="bundled target name (a, winslow) or a target file: supplies the tests")
+    c.add_argument("--tests", choices=["systematic", "random"], default=None,
+                   help="tests the canonical form is built on (default: the target's own kind)")
+    c.add_argument("--n-tests", type=_positive_int, default=None,
+                   help="number of tests (default: every systematic test, or 30 random ones)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the random and held-out tests")
+    c.add_argument("--out", default=None,
+                   help="CANON.toml to write; with --group a folder "
+                        "(default results/equivalent-TARGET)")
+    c.add_argument("--json", default=None, help="write the reduction report here (MODEL mode)")
+    c.add_argument("--held-out", type=_positive_int, default=100,
+                   help="--group: held-out random tests for the function classes")
+    c.add_argument("--agree", type=_positive_float, default=0.05,
+                   help="--group: models agree when max held-out |dR|/|R_target| is at most this")
+    c.set_defaults(func=_cmd_canonical)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="ti-tendon", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=_Formatter)
+    p.add_argument("--version", action="version", version=f"ti-tendon {__version__}")
+    _verbose_option(p, top=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, help_text):
+        c = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        _verbose_option(c)
+        return c
+
+    s = command("solve", "relax one model file to equilibrium")
+    s.add_argument("model", help="model file (TOML, see the README)")
+    s.add_argument("--json", help="write the result here (default: print a summary table)")
     s.add_argument("--rerun", help="write a Rerun recording (.rrd) of the relaxation here")
     _solver_options(s)
     s.set_defaults(func=_cmd_solve)
 
-    st = sub.add_parser("study", help="run a study of the paper")
-    st.add_argument("name", choices=["sensitivity"])
+    st = command("study", "run a study of the paper")
+    st.add_argument("name", choices=["sensitivity"], help="which study")
     st.add_argument("--out", default="results/sensitivity", help="output folder")
     st.add_argument("--postures", nargs="+", default=["extended", "flexed"],
-                    choices=["extended", "flexed"])
+                    choices=["extended", "flexed"], help="finger postures to solve")
     st.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
     st.set_defaults(func=_cmd_study)
 
-    inf = sub.add_parser("infer", help="infer a hidden planar network with the GA")
+    inf = command("infer", "infer a hidden planar network with the GA")
     inf.add_argument("target", help="bundled target name (a, winslow) or a target model file")
-    inf.add_argument("--tests", choices=["systematic", "random"], default=None)
-    inf.add_argument("--n-tests", type=_positive_int, default=None)
-    inf.add_argument("--seed", type=int, default=0)
+    inf.add_argument("--tests", choices=["systematic", "random"], default=None,
+                     help="kind of force tests (default: the target's own)")
+    inf.add_argument("--n-tests", type=_positive_int, default=None,
+                     help="number of tests (default: every systematic test, or the "
+                          "study's default number of random tests)")
+    inf.add_argument("--seed", type=int, default=0, help="random seed (runs are reproducible)")
     inf.add_argument("--out", default=None, help="output folder (default results/infer-TARGET)")
     inf.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     inf.set_defaults(func=_cmd_infer)
 
-    ex = sub.add_parser("explore", help="estimation–exploration: intelligent vs random tests")
+    ex = command("explore", "estimation–exploration: intelligent vs random tests")
     ex.add_argument("target", help="bundled target name or a target model file")
-    ex.add_argument("--runs", type=_positive_int, default=10)
-    ex.add_argument("--tests", type=_positive_int, default=20)
-    ex.add_argument("--seed", type=int, default=0)
-    ex.add_argument("--workers", type=_positive_int, default=None)
+    ex.add_argument("--runs", type=_positive_int, default=10, help="runs per arm")
+    ex.add_argument("--tests", type=_positive_int, default=20, help="tests per run")
+    ex.add_argument("--seed", type=int, default=0, help="random seed of the study")
+    ex.add_argument("--workers", type=_positive_int, default=None,
+                    help="worker processes (default: one per CPU, at most one per run)")
     ex.add_argument("--out", default=None, help="output folder (default results/explore-TARGET)")
-    ex.add_argument("--resume", action="store_true")
+    ex.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     ex.set_defaults(func=_cmd_explore)
 
-    b = sub.add_parser("bench", help="measure solver speed on this machine")
+    b = command("bench", "measure solver speed on this machine")
     b.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
-    b.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
+    b.add_argument("--arch", default="cpu", choices=ARCH_CHOICES, help="Taichi backend")
     b.add_argument("--json", help="also write the measurements here")
     b.set_defaults(func=_cmd_bench)
+    _add_canonical(command)
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "verbose", False):
+        from .runtime import set_verbose
+        set_verbose(True)
     try:
         return args.func(args)
-    except UsageError as exc:
-        print(f"ti-tendon: {exc}", file=sys.stderr)
+    except InputError as exc:
+        print("ti-tendon: " + " ".join(str(exc).split()), file=sys.stderr)   # one line
         return EXIT_INVALID
     except KeyboardInterrupt:
         print("ti-tendon: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

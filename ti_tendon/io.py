@@ -1,4 +1,4 @@
-"""Model files (TOML) in and out, and atomic writes.
+"""Model files (TOML) in and out (atomic writes: see `ti_tendon.artifacts`).
 
 The file format is the contract in the README.  Files are data: parsed with
 `tomllib`, never executed.  Every problem raises `ModelError` whose one-line
@@ -9,14 +9,12 @@ modules that own them.
 from __future__ import annotations
 
 import json
-import math
-import os
-import tempfile
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from .artifacts import write_atomic, write_json  # noqa: F401 (re-exported: callers import them here)
 from .model import BONE, ROD, STRING, Model, ModelBuilder, ModelError
 
 _NODE_KEYS = {"name", "position", "fixed", "plane"}
@@ -181,38 +179,3 @@ def _toml_value(v) -> str:
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def write_atomic(path, data: str | bytes) -> None:
-    """Write a file so that readers see the old or the new content, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_json(path, obj) -> None:
-    """Atomically write ``obj`` as JSON (non-finite floats become null)."""
-    write_atomic(path, json.dumps(_finite(obj), indent=1) + "\n")
-
-
-def _finite(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _finite(obj.item())
-    return obj

@@ -2,7 +2,15 @@
 
 ``ti.init`` is global to the process; `ensure` (re)initialises only when the
 requested ``(arch, precision)`` changes.  ``arch="gpu"`` in Taichi silently
-falls back to the CPU; here an arch that is not really available is an error.
+falls back to the CPU — or, on a machine without any GPU driver, crashes the
+process (segfault inside ``ti.init``, measured with Taichi 1.7.4).  So a
+non-CPU arch is first tried in a child process (`probe`, once per process and
+arch): an arch that is not really available is a `BackendError` (exit 2 from
+the CLI), never a crash or a silent CPU run.
+
+Quiet by default: Taichi's ``[Taichi] Starting on arch=…`` line is swallowed
+unless `set_verbose` (the CLI's ``--verbose``) or ``TI_TENDON_VERBOSE=1`` is set
+(the environment variable reaches worker processes too).
 ``TI_TENDON_CPU_THREADS=N`` (environment) caps the CPU threads Taichi uses
 (the estimation–exploration workers set 1: the processes fill the cores).
 """
@@ -17,8 +25,59 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for 
 
 ARCHES = ("cpu", "cuda", "vulkan", "metal", "gpu")
 PRECISIONS = ("f64", "f32")
+CPU_ARCH_NAMES = ("x64", "arm64")     # what Taichi calls the CPU backends
+PROBE_TIMEOUT_S = 180.0               # a CUDA context and a first compile take seconds
 _current: tuple[str, str] | None = None
+_probed: dict[str, str] = {}          # arch asked for -> Taichi arch it started on
 
+
+def set_verbose(on: bool = True) -> None:
+    """Show (or hide) Taichi's start-up banner, here and in child processes."""
+    os.environ["TI_TENDON_VERBOSE"] = "1" if on else "0"
+
+
+def verbose() -> bool:
+    return os.environ.get("TI_TENDON_VERBOSE", "0") not in ("", "0", "false", "False")
+
+
+_PROBE_CODE = """
+import os, sys
+os.environ["TI_SKIP_VERSION_CHECK"] = "ON"
+os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "False"
+import taichi as ti
+ti.init(arch=getattr(ti, sys.argv[1]), log_level=ti.ERROR, offline_cache=False)
+print("TI_TENDON_PROBE", ti.lang.impl.current_cfg().arch, flush=True)
+"""
+
+
+def probe(arch: str) -> str:
+    """The Taichi backend that ``arch`` really starts on here ('cuda', 'vulkan',
+    'x64', …), found by a ``ti.init`` in a child process (a missing driver may
+    crash it; this process survives).  Cached per process.  Raises
+    `BackendError` when the child crashes or cannot start."""
+    if arch in _probed:
+        return _probed[arch]
+    import subprocess
+    import sys
+
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE_CODE, arch], capture_output=True,
+                              text=True, timeout=PROBE_TIMEOUT_S,
+                              env=dict(os.environ, TI_LOG_LEVEL="error"))
+    except subprocess.TimeoutExpired:
+        raise BackendError(f"arch {arch!r}: Taichi did not start within "
+                           f"{PROBE_TIMEOUT_S:.0f} s; use --arch cpu") from None
+    got = None
+    for line in proc.stdout.splitlines():
+        if line.startswith("TI_TENDON_PROBE "):
+            got = line.split()[-1].rsplit(".", 1)[-1]
+    if proc.returncode != 0 or got is None:
+        how = (f"the process crashed (signal {-proc.returncode})" if proc.returncode < 0
+               else f"the process failed (exit status {proc.returncode})")
+        raise BackendError(f"arch {arch!r} is not available on this machine: starting Taichi "
+                           f"on it, {how}; use --arch cpu")
+    _probed[arch] = got
+    return got
 
 
 
@@ -32,14 +91,19 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
         raise BackendError(f"unknown precision {precision!r}; choose f64 or f32")
     if _current == (arch, precision):
         return
+    if arch != "cpu" and probe(arch) in CPU_ARCH_NAMES:
+        raise BackendError(f"arch {arch!r} is not available on this machine "
+                           "(Taichi would fall back to the CPU); use --arch cpu")
     import taichi as ti
 
     want = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal,
             "gpu": ti.gpu}[arch]
     import contextlib
+    import io
     import sys
 
-    with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch=…"
+    # ti.init prints "[Taichi] Starting on arch=…" on stdout: to stderr when verbose, else nowhere
+    with contextlib.redirect_stdout(sys.stderr if verbose() else io.StringIO()):
         extra = {}
         threads = os.environ.get("TI_TENDON_CPU_THREADS", "")
         if threads.isdigit() and int(threads) > 0:  # e.g. 1 in each worker of a pool
