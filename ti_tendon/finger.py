@@ -486,12 +486,33 @@ def draw_network(path, posture="extended") -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> None:
-    """``python -m ti_tendon.finger [PATH]``: draw the network (docs/winslow_network.png)."""
+def main(argv=None) -> int:
+    """``python -m ti_tendon.finger [--out PATH] [--posture extended|flexed]``:
+    draw the network figure (default ``winslow_network.png`` in the current
+    folder; the repository's ``docs/winslow_network.png`` is only rewritten
+    when asked for with ``--out``).  A bad path: one line, exit 2."""
+    import argparse
     import sys
-    argv = sys.argv[1:] if argv is None else argv
-    draw_network(argv[0] if argv else "docs/winslow_network.png")
+
+    from .artifacts import check_output_file
+    from .errors import InputError
+
+    p = argparse.ArgumentParser(prog="python -m ti_tendon.finger",
+                                description="Draw the finger's Winslow network (PNG).",
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", default="winslow_network.png", help="where to write the PNG")
+    p.add_argument("--posture", default="extended", choices=sorted(POSTURES),
+                   help="finger posture drawn")
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        check_output_file(args.out, "figure")
+    except InputError as exc:
+        print(f"python -m ti_tendon.finger: {exc}", file=sys.stderr)
+        return 2
+    draw_network(args.out, args.posture)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
