@@ -7,7 +7,9 @@ __version__ = "0.1.0"
 
 
 def load(path) -> Model:
-    """Read a model file (TOML, see README) into a `Model`; raises `ModelError`."""
+    """Read a model file (TOML, see README) into a `Model`, or a bundled model
+    by name from any folder (``load("v_pair")``, ``load("wrap")``); raises
+    `ModelError` (one line naming the file and the entry)."""
     from .io import load_model
     return load_model(path)
 

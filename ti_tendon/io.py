@@ -99,13 +99,36 @@ def model_from_dict(doc: dict, source: str | None = None) -> Model:
     return b.finalize()
 
 
+MODELS_DIR = Path(__file__).resolve().parent / "data" / "models"
+
+
+def bundled_models() -> list[str]:
+    """Names of the bundled model files (``v_pair``, ``wrap``)."""
+    return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
+
+
+def model_path(name_or_path) -> Path:
+    """The file of a bundled model's name (``"v_pair"``, ``"wrap.toml"``), from
+    any folder; otherwise the given path.  A file that exists wins over the name."""
+    p = Path(name_or_path)
+    if not p.exists() and p.parent == Path("."):
+        bundled = MODELS_DIR / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+        if bundled.is_file():
+            return bundled
+    return p
+
+
 def load_model(path) -> Model:
-    """Read a TOML model file.  Raises `ModelError` (one line) on any problem."""
+    """Read a TOML model file, or a bundled model by name (`model_path`).
+    Raises `ModelError` (one line) on any problem."""
+    given = str(path)
+    path = model_path(path)
     source = str(path)
     try:
         text = Path(path).read_bytes().decode("utf-8")
     except FileNotFoundError:
-        raise ModelError("no such file", source) from None
+        raise ModelError(f"no such file (bundled models: {', '.join(bundled_models())})",
+                         given) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ModelError(f"cannot read: {exc}", source) from None
     try:
