@@ -1,5 +1,5 @@
 """A generic 3-D index finger and Winslow's rhombus draped over it (paper §II-C,
-Figs. 3 and 4).
+Figs. 3 and 4), with the study's variants (issue 11).
 
 Frame (mm): the MCP joint centre is the origin, **x** points distally along the
 metacarpal, **z** dorsally and **y** radially (towards the thumb); x × y = z.
@@ -18,15 +18,16 @@ dynamic model for finger interphalangeal coordination", J. Biomech.
 22.4 mm, distal 15.8 mm.  These are the values commonly quoted from those
 tables (not re-checked here against the printed tables; change
 `SEGMENT_LENGTH` if yours differ); the results depend on them through the
-geometry of the wraps.
+geometry of the wraps.  Every number of the geometry lives in a `Geometry`
+(defaults: the constants below), so the robustness study can sample fingers.
 
 The network (see ``docs/winslow_network.png``, drawn by `draw_network`), per
 side s ∈ {r (radial, +y), u (ulnar, −y)}; user nodes
 
   EE_in, DI_in, PI_in   input nodes (free, loaded): the extrinsic extensor on
                         the dorsal midline of the metacarpal, the dorsal (radial)
-                        and palmar (ulnar) interosseous on the sides of the
-                        metacarpal head;
+                        and palmar (ulnar) interosseous beside the metacarpal
+                        head (see "Input nodes" below);
   C1, C2                proximal and distal nodes of the central band, on the
                         dorsum of the proximal phalanx, held to the midline
                         plane y = 0 (the paper's "white" nodes);
@@ -47,36 +48,103 @@ and strings (all E = 1000 MPa, radius 0.5 mm, segmented so they wrap)
   EE               EE_in → C1     extrinsic extensor tendon
   DI, PI           DI_in → I_r, PI_in → I_u   interosseous tendons
   central_band     C1 → C2
-  proximal_slip    C2 → PS        (output 1)
+  proximal_slip    C2 → PS        (output 1; the central slip)
   lateral_slip_s   I_s → L_s      interosseous fibres joining the lateral band
   lateral_band_s   L_s → T
   terminal_slip    T → TS         (output 2)
   offshoot_s       C1 → L_s       lateral offshoot of the extensor (cross string)
   diagonal_s       I_s → C2       diagonal band of the interosseous (cross string)
-  transverse_s     C1 → I_s       optional transverse band (Garcia-Elias)
+  transverse_s     optional transverse band (Garcia-Elias), by `Variant.band`:
+                   ``c2_l``: C2 → L_s, "connecting the central band to each
+                   lateral band" as the paper says; ``c1_i``: C1 → I_s, a
+                   second interosseous-to-central path beside the diagonal
+                   band (the study's first version, kept as a variant).
 
 The offshoot and the diagonal band of a side cross each other (they pass
-without touching).  The paper places the transverse band only as "central ↔
-lateral"; we run it from C1 to I_s, at the level of the interosseous hood.  A
-band C2 → L_s drawn just taut goes slack in every case (the lateral bands move
-towards the midline under load), so that topology would change nothing.
+without touching).
 
-C1 and I_s sit at 37 % of the proximal phalanx so that, under load, no string
-is pulled into the concave crease where the metacarpal's r = 10 mm end sphere
-meets the r = 8 mm proximal phalanx: the solver keeps one contact normal per
-node, and a particle held by two capsules at once does not converge (with C1
-and I_s at 25 % the flexed/with-transverse/proximal/full case stalls at a
-6 N residual).  The *insertion* of the cross strings (on the lateral band at
-L_s and on the central band at C2) is ``proximal`` (55 % of the proximal
-phalanx) or ``distal`` (80 %); that moves nodes, not connections, so every
-posture and insertion of one topology shares one structure and is solved in one
-batch.
+C1 and I_s sit at 37 % of the proximal phalanx (schematic layout) so that,
+under load, no string is pulled into the concave crease where the
+metacarpal's r = 10 mm end sphere meets the r = 8 mm proximal phalanx (the
+phalanx's surface leaves the sphere 6 mm from the MCP, 15 % of its length):
+the solver keeps one contact normal per node, and a particle held by two
+capsules at once does not converge (with C1 and I_s at 25 % the
+flexed/with-transverse/proximal/full case stalls at a 6 N residual).  The
+*insertion* of the cross strings (on the lateral band at L_s and on the
+central band at C2) is ``proximal`` (55 % of the proximal phalanx) or
+``distal`` (80 %); that moves nodes, not connections, so every posture and
+insertion of one topology shares one structure and is solved in one batch.
 
-Rest lengths are the strings' draped lengths in the posture being built: the
-network is drawn just taut on the bones of that posture (the straight line
-between its end nodes, each particle pushed radially out of the bones exactly
-as the solver's start does), so the equilibrium comes from the loads alone.
-Start positions lie on the bone surfaces (contact nodes start outside).
+The anatomical layout (`ANATOMICAL`, variant ``anatomical``) places the nodes
+where Zancolli's description of the extensor mechanism puts them (Zancolli,
+"Structural and Dynamic Bases of Hand Surgery", 2nd ed., Lippincott 1979,
+ch. 1; the numbers are our reading of the description, not measurements):
+
+  C1 at 15 % of the proximal phalanx — "the extensor tendon divides at the base
+     of the proximal phalanx into a central slip and two lateral slips"; 15 %
+     (6 mm) is where the phalanx leaves the metacarpal head's capsule, i.e.
+     the crease;
+  I_s at 25 %, 75° — the interosseous tendon joins the hood over the proximal
+     third of the phalanx and continues as the lateral band on the
+     dorsolateral side (Zancolli; the study's original 25 %);
+  L_s at 75 % (proximal) or 88 % (distal), 75° — "the lateral slips join the
+     lateral bands at a shallow angle near the PIP"; the two values bracket
+     "near";
+  C2 at the same 75 % / 88 % — "the diagonal fibres reach the central slip just
+     proximal to the PIP";
+  T at 60 % of the middle phalanx, as in the schematic layout (the lateral
+     bands converge over the distal half of the middle phalanx, held by the
+     triangular ligament).
+
+Its junctions sit in the crease in flexion, so it needs the crease contact of
+issue 10; until the solver has it, the variant may report
+``all_converged: false``.
+
+Rest lengths (`Variant.rest`):
+
+* ``draped`` — each string's draped length in the posture being built: the
+  network is drawn just taut on the bones of that posture (the straight line
+  between its end nodes, each particle pushed radially out of the bones exactly
+  as the solver's start does), so the equilibrium comes from the loads alone.
+* ``tone`` — form-finding (`form_find`): the paper's networks always carry "at
+  least a 10-N tension at each input tendon simulating muscle tone"; we choose
+  rest lengths so that the drawn network *is* the equilibrium under that tone.
+  Unknowns: one tension T ≥ 0 per string (a frictionless wrap carries one
+  tension, so each string pulls its end nodes along its first and last segment
+  with the same T), a contact force ≥ 0 along the outward normal at every free
+  user node that lies on a bone, and a free reaction along the plane normal at
+  C1 and C2.  Equations: force balance of every free user node under the tone
+  (particles are not balanced individually: they slide along the bone, which
+  changes the path length only to second order).  We solve the bounded least
+  squares problem ``min |A x + b|² + μ |T|²`` (SciPy's ``lsq_linear``, BVLS,
+  μ = 1e-9 N⁻²·N²): where balance is possible it is met to ~1e-8 N, and among
+  the tensions that balance the tone (the set is underdetermined once a
+  transverse band is added) it picks the least-norm one (smallest Σ T²).  The
+  largest unbalanced force left is reported (`form_find`'s ``residual``).  Then
+  L0 = L / (1 + T / EA) per string, L its drawn path length, EA = E·π r².
+  The schematic drawing is *not* an equilibrium under the tone for any T ≥ 0:
+  counted per symmetric half, the free junctions give as many balance
+  equations as there are tensions and contact forces, and the exact solution
+  needs negative tensions, so 0.03–4 N stay unbalanced (only the C1 → I band
+  in flexion adds enough unknowns).  So the form-finding ends with one batched
+  relaxation under the tone alone (`_form_found`): the junctions settle by
+  0.6–10 mm (``extras['_form']['settle_move']``), and that settled network,
+  with the rest lengths above, is the variant's drawn network — an exact
+  equilibrium under the tone, and the start of every loaded case.
+* ``reference`` — tendons do not change length with posture: the ``tone``
+  rest lengths of the extended posture (same layout, band and insertion) are
+  kept in every posture; in flexion the network then finds its own
+  equilibrium away from its drawing.
+
+Input nodes.  A muscle pulls along its line of action, so at an equilibrium
+the free input node lies on that line through the point where its tendon
+leaves the network.  With ``draped`` rest lengths (the first version) DI_in and
+PI_in sit on the sides of the metacarpal head (85 %, 100° from dorsal) and
+swing onto their line under load.  For ``tone`` and ``reference`` (form-found)
+networks they are drawn where the tone holds them: on the line of action
+through I_s, `INPUT_TENDON_LENGTH` mm from it, so the drawing can be an
+equilibrium.  EE_in stays on the dorsal metacarpal (its line, −x, is tangent
+to the bone there).
 
 Loads: EE pulls along −x (the metacarpal axis); DI and PI pull proximally and
 somewhat palmarly and outwards, along their muscles' line of action beside the
@@ -85,8 +153,9 @@ posture.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,6 +173,7 @@ POSTURES = {"extended": (10.0, 10.0, 10.0), "flexed": (45.0, 45.0, 10.0)}  # MCP
 LOADINGS = {"extensor": (100.0, 10.0, 10.0),          # EE, DI, PI tensions, N
             "interosseous": (10.0, 100.0, 100.0),
             "full": (100.0, 100.0, 100.0)}
+TONE = (10.0, 10.0, 10.0)   # N at EE, DI, PI: the paper's muscle tone (§II-C)
 TOPOLOGIES = ("without_transverse", "with_transverse")
 INSERTIONS = ("proximal", "distal")
 MIDLINE = ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))   # plane (point, normal): y = 0
@@ -112,6 +182,7 @@ MIDLINE = ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))   # plane (point, normal): y = 0
 # palmar and slightly outward; the ulnar (PI) one is its mirror image (y → −y).
 INTEROSSEOUS_LINE = (-1.0, 0.15, -0.25)
 EXTENSOR_LINE = (-1.0, 0.0, 0.0)
+INPUT_TENDON_LENGTH = 20.0   # mm from I_s to DI_in/PI_in when drawn on the line of action
 
 # Where the user nodes sit: (bone, fraction of the bone's length from its
 # proximal joint, angle from dorsal towards radial in degrees).  Side nodes are
@@ -136,6 +207,104 @@ SEGMENTS = {"EE": 16, "DI": 8, "PI": 8, "central_band": 8, "proximal_slip": 12,
             "diagonal": 10, "transverse": 6}
 
 SIDES = ("r", "u")   # radial (+y), ulnar (−y)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Every number that places the finger and its network (mm, degrees).
+
+    ``layout`` maps a node to (bone, fraction of the bone from its proximal
+    joint or None for the insertion level, angle from dorsal towards radial);
+    ``insertion_fraction`` gives the level of C2 and L_s for each insertion;
+    ``interosseous_line`` is the DI line of action (PI mirrors it)."""
+
+    segment_length: dict = field(default_factory=lambda: dict(SEGMENT_LENGTH))
+    bone_radius: dict = field(default_factory=lambda: dict(BONE_RADIUS))
+    layout: dict = field(default_factory=lambda: dict(LAYOUT))
+    insertion_fraction: dict = field(default_factory=lambda: dict(INSERTION_FRACTION))
+    ps_offset: float = PS_OFFSET
+    ts_offset: float = TS_OFFSET
+    interosseous_line: tuple = INTEROSSEOUS_LINE
+    input_tendon_length: float = INPUT_TENDON_LENGTH
+
+    def to_dict(self) -> dict:
+        """JSON-ready copy."""
+        return {"segment_length": dict(self.segment_length),
+                "bone_radius": dict(self.bone_radius),
+                "layout": {k: list(v) for k, v in self.layout.items()},
+                "insertion_fraction": dict(self.insertion_fraction),
+                "ps_offset": self.ps_offset, "ts_offset": self.ts_offset,
+                "interosseous_line": list(self.interosseous_line),
+                "input_tendon_length": self.input_tendon_length}
+
+
+SCHEMATIC = Geometry()
+# Zancolli (1979), read as described in the module docstring.
+ANATOMICAL = Geometry(
+    layout={"EE_in": ("metacarpal", 0.60, 0.0), "DI_in": ("metacarpal", 0.85, 100.0),
+            "C1": ("proximal", 0.15, 0.0), "I": ("proximal", 0.25, 75.0),
+            "C2": ("proximal", None, 0.0), "L": ("proximal", None, 75.0),
+            "T": ("middle", 0.60, 0.0)},
+    insertion_fraction={"proximal": 0.75, "distal": 0.88})
+LAYOUTS = {"schematic": SCHEMATIC, "anatomical": ANATOMICAL}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One version of the study's modelling choices (see the module docstring):
+    ``band`` 'c2_l' or 'c1_i' (where the transverse band runs), ``rest``
+    'draped', 'tone' or 'reference' (how rest lengths are set), ``layout``
+    'schematic' or 'anatomical' (where the nodes sit)."""
+
+    band: str
+    rest: str
+    layout: str
+    description: str
+
+    @property
+    def inputs_on_line(self) -> bool:
+        """Input nodes drawn on their line of action (form-found networks)."""
+        return self.rest != "draped"
+
+
+BANDS = ("c2_l", "c1_i")
+REST_RULES = ("draped", "tone", "reference")
+REFERENCE_POSTURE = "extended"
+VARIANTS = {
+    "transverse_c2_l": Variant(
+        "c2_l", "tone", "schematic",
+        "the paper's band (central band C2 to each lateral band L), rest lengths "
+        "form-found under the 10 N tone in each posture"),
+    "transverse_c1_i": Variant(
+        "c1_i", "draped", "schematic",
+        "the first version: band C1 to the interosseous junction I, rest lengths "
+        "draped just taut in each posture"),
+    "rest_tone": Variant(
+        "c1_i", "tone", "schematic",
+        "band C1 to I as in transverse_c1_i, rest lengths form-found under the "
+        "10 N tone in each posture"),
+    "rest_reference_posture": Variant(
+        "c2_l", "reference", "schematic",
+        "as transverse_c2_l, but the extended posture's form-found rest lengths "
+        "are kept in flexion"),
+    "anatomical": Variant(
+        "c2_l", "tone", "anatomical",
+        "as transverse_c2_l on Zancolli's layout (split at the base of the "
+        "proximal phalanx, junctions near the PIP)"),
+}
+# The paper states both choices of this variant (the band's ends, and the 10 N
+# tone that every network carries); see docs/sensitivity.md.
+DEFAULT_VARIANT = "transverse_c2_l"
+
+
+def get_variant(v) -> Variant:
+    """A `Variant` from its name in `VARIANTS` (or a `Variant`)."""
+    if isinstance(v, Variant):
+        return v
+    try:
+        return VARIANTS[v]
+    except KeyError:
+        raise ValueError(f"unknown variant {v!r}; choose one of {', '.join(VARIANTS)}") from None
 
 
 def _rot_y(deg: float) -> np.ndarray:
@@ -166,6 +335,7 @@ class Finger:
     joints: dict                            # joint name -> (3,) position
     axis: dict                              # bone name -> unit vector, proximal → distal
     dorsal: dict                            # bone name -> unit dorsal normal
+    radius: dict = field(default_factory=lambda: dict(BONE_RADIUS))   # bone -> mm
 
     def surface(self, bone: str, s: float, phi: float, lift: float = 0.0) -> np.ndarray:
         """Point ``s`` mm from the bone's proximal joint along its axis, on its
@@ -174,21 +344,22 @@ class Finger:
         base = self.joints[JOINTS[BONES.index(bone)]]
         a = math.radians(phi)
         out = math.cos(a) * self.dorsal[bone] + math.sin(a) * np.array([0.0, 1.0, 0.0])
-        return base + s * self.axis[bone] + (BONE_RADIUS[bone] + lift) * out
+        return base + s * self.axis[bone] + (self.radius[bone] + lift) * out
 
 
-def finger(posture="extended") -> Finger:
+def finger(posture="extended", geometry: Geometry | None = None) -> Finger:
     """The finger in a posture (a name from `POSTURES` or (MCP, PIP, DIP) degrees)."""
+    g = SCHEMATIC if geometry is None else geometry
     mcp, pip, dip = posture_angles(posture)
     total = {"metacarpal": 0.0, "proximal": mcp, "middle": mcp + pip, "distal": mcp + pip + dip}
     axis = {b: _rot_y(total[b]) @ np.array([1.0, 0.0, 0.0]) for b in BONES}
     dorsal = {b: _rot_y(total[b]) @ np.array([0.0, 0.0, 1.0]) for b in BONES}
     joints = {"MCP": np.zeros(3)}
-    joints["CMC"] = -SEGMENT_LENGTH["metacarpal"] * axis["metacarpal"]
-    joints["PIP"] = joints["MCP"] + SEGMENT_LENGTH["proximal"] * axis["proximal"]
-    joints["DIP"] = joints["PIP"] + SEGMENT_LENGTH["middle"] * axis["middle"]
-    joints["TIP"] = joints["DIP"] + SEGMENT_LENGTH["distal"] * axis["distal"]
-    return Finger((mcp, pip, dip), joints, axis, dorsal)
+    joints["CMC"] = -g.segment_length["metacarpal"] * axis["metacarpal"]
+    joints["PIP"] = joints["MCP"] + g.segment_length["proximal"] * axis["proximal"]
+    joints["DIP"] = joints["PIP"] + g.segment_length["middle"] * axis["middle"]
+    joints["TIP"] = joints["DIP"] + g.segment_length["distal"] * axis["distal"]
+    return Finger((mcp, pip, dip), joints, axis, dorsal, dict(g.bone_radius))
 
 
 # --- the network -----------------------------------------------------------
@@ -202,8 +373,10 @@ def string_names(transverse: bool) -> list[str]:
     return names
 
 
-def _connections(transverse: bool) -> list[tuple[str, str, str, int]]:
+def _connections(transverse: bool, band: str = "c2_l") -> list[tuple[str, str, str, int]]:
     """(string, from node, to node, segments) of the network."""
+    if band not in BANDS:
+        raise ValueError(f"band must be one of {', '.join(BANDS)}, got {band!r}")
     out = [("EE", "EE_in", "C1", SEGMENTS["EE"]),
            ("DI", "DI_in", "I_r", SEGMENTS["DI"]),
            ("PI", "PI_in", "I_u", SEGMENTS["PI"]),
@@ -216,37 +389,45 @@ def _connections(transverse: bool) -> list[tuple[str, str, str, int]]:
                 (f"offshoot_{s}", "C1", f"L_{s}", SEGMENTS["offshoot"]),
                 (f"diagonal_{s}", f"I_{s}", "C2", SEGMENTS["diagonal"])]
         if transverse:
-            out.append((f"transverse_{s}", "C1", f"I_{s}", SEGMENTS["transverse"]))
+            a, z = ("C2", f"L_{s}") if band == "c2_l" else ("C1", f"I_{s}")
+            out.append((f"transverse_{s}", a, z, SEGMENTS["transverse"]))
     return out
 
 
-def input_directions() -> dict:
+def input_directions(geometry: Geometry | None = None) -> dict:
     """Unit line of action of each input node's load (metacarpal frame)."""
+    g = SCHEMATIC if geometry is None else geometry
     ee = np.asarray(EXTENSOR_LINE, float)
-    di = np.asarray(INTEROSSEOUS_LINE, float)
+    di = np.asarray(g.interosseous_line, float)
     pi = di * np.array([1.0, -1.0, 1.0])
     return {"EE_in": ee / np.linalg.norm(ee), "DI_in": di / np.linalg.norm(di),
             "PI_in": pi / np.linalg.norm(pi)}
 
 
-def loads_for(model: Model, loading) -> np.ndarray:
-    """User-node loads (n_user, 3) for a loading name or (EE, DI, PI) tensions in N."""
+def loads_for(model: Model, loading, geometry: Geometry | None = None) -> np.ndarray:
+    """User-node loads (n_user, 3) for a loading name or (EE, DI, PI) tensions in N.
+
+    The lines of action are the model's own (``extras['geometry']``) unless
+    ``geometry`` is given."""
     ee, di, pi = LOADINGS[loading] if isinstance(loading, str) else map(float, loading)
-    d = input_directions()
+    if geometry is None:
+        geometry = model.extras.get("_geometry") or SCHEMATIC
+    d = input_directions(geometry)
     out = np.zeros((model.n_user_nodes, 3))
     for node, mag in (("EE_in", ee), ("DI_in", di), ("PI_in", pi)):
         out[model.node_index(node)] = mag * d[node]
     return out
 
 
-def _node_positions(f: Finger, insertion: str, lift: float) -> dict:
-    if insertion not in INSERTION_FRACTION:
-        raise ValueError(f"insertion must be one of {', '.join(INSERTION_FRACTION)}, "
+def _node_positions(f: Finger, insertion: str, lift: float, g: Geometry,
+                    inputs_on_line: bool = False) -> dict:
+    if insertion not in g.insertion_fraction:
+        raise ValueError(f"insertion must be one of {', '.join(g.insertion_fraction)}, "
                          f"got {insertion!r}")
     pos = {j: f.joints[j] for j in JOINTS}
-    for name, (bone, frac, phi) in LAYOUT.items():
-        frac = INSERTION_FRACTION[insertion] if frac is None else frac
-        s = frac * SEGMENT_LENGTH[bone]
+    for name, (bone, frac, phi) in g.layout.items():
+        frac = g.insertion_fraction[insertion] if frac is None else frac
+        s = frac * g.segment_length[bone]
         if name == "DI_in":          # mirrored pair of input nodes
             pos["DI_in"] = f.surface(bone, s, phi, lift)
             pos["PI_in"] = f.surface(bone, s, -phi, lift)
@@ -255,8 +436,12 @@ def _node_positions(f: Finger, insertion: str, lift: float) -> dict:
             pos[f"{name}_u"] = f.surface(bone, s, -phi, lift)
         else:
             pos[name] = f.surface(bone, s, phi, lift)
-    pos["PS"] = f.surface("middle", PS_OFFSET, 0.0)
-    pos["TS"] = f.surface("distal", TS_OFFSET, 0.0)
+    if inputs_on_line:               # where the tone holds them (module docstring)
+        d = input_directions(g)
+        pos["DI_in"] = pos["I_r"] + g.input_tendon_length * d["DI_in"]
+        pos["PI_in"] = pos["I_u"] + g.input_tendon_length * d["PI_in"]
+    pos["PS"] = f.surface("middle", g.ps_offset, 0.0)
+    pos["TS"] = f.surface("distal", g.ts_offset, 0.0)
     return pos
 
 
@@ -290,26 +475,105 @@ def path_lengths(model: Model, positions: np.ndarray) -> np.ndarray:
                      for p in model.paths])
 
 
-def winslow(posture="extended", topology: str = "without_transverse",
-            insertion: str = "proximal", loading="extensor", *, lift: float = 0.05,
-            name: str | None = None) -> Model:
-    """Winslow's rhombus on the finger in ``posture`` (name or (MCP, PIP, DIP)
-    degrees), ``topology`` 'without_transverse' or 'with_transverse',
-    ``insertion`` of the cross strings 'proximal' or 'distal', loaded by
-    ``loading`` (a name from `LOADINGS` or (EE, DI, PI) newtons).
+def _bone_gap(model: Model, p: np.ndarray, positions: np.ndarray):
+    """(gap mm, outward unit normal) of point ``p`` to the nearest bone surface."""
+    best, normal = np.inf, np.zeros(3)
+    for c, (ia, ib) in enumerate(model.bone_nodes):
+        a, b = positions[ia], positions[ib]
+        ab = b - a
+        t = min(max(float((p - a) @ ab / (ab @ ab)), 0.0), 1.0)
+        d = p - (a + t * ab)
+        dist = float(np.linalg.norm(d))
+        if dist - model.bone_radius[c] < best:
+            best, normal = dist - model.bone_radius[c], d / max(dist, 1e-300)
+    return best, normal
 
-    Strings start ``lift`` mm above the bone surfaces and are just taut there
-    (rest length = draped length).  ``model.extras['case']`` records the factors.
-    """
-    if topology not in TOPOLOGIES:
-        raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
-    angles = posture_angles(posture)
-    f = finger(angles)
-    pos = _node_positions(f, insertion, lift)
-    transverse = topology == "with_transverse"
-    pname = posture if isinstance(posture, str) else "mcp{:g}-pip{:g}-dip{:g}".format(*angles)
-    lname = loading if isinstance(loading, str) else "EE{:g}-DI{:g}-PI{:g}".format(*loading)
-    b = ModelBuilder(name or f"winslow {topology} {insertion} {pname} {lname}")
+
+FORM_REGULARISATION = 1e-9   # μ of form_find's least-norm choice
+
+
+def form_find(model: Model, tone=TONE, positions: np.ndarray | None = None,
+              contact_gap: float = 0.2) -> dict:
+    """Tensions that make the drawn network an equilibrium under ``tone``
+    (EE, DI, PI newtons), as described in the module docstring.
+
+    ``positions`` (N, 3) default to `drape`; a free user node within
+    ``contact_gap`` mm of a bone may be pushed by it.  Returns
+    ``{"tension": (n_elements,) N (0 for non-strings), "contact": {node: N},
+    "plane": {node: N}, "residual": N, "rest_length": (n_elements,) mm}`` where
+    ``residual`` is the largest unbalanced force left on a free user node and
+    ``rest_length`` = L / (1 + T / EA) for strings (the model's own otherwise)."""
+    from scipy.optimize import lsq_linear
+
+    x = drape(model) if positions is None else np.asarray(positions, float)
+    nu = model.n_user_nodes
+    free = [i for i in range(nu) if not model.fixed[i]]
+    row = {i: 3 * k for k, i in enumerate(free)}
+    strings = [k for k, e in enumerate(model.elements) if e.kind == STRING]
+    cols, lower, upper = [], [], []
+    A = np.zeros((3 * len(free), 0))
+    blocks = []
+    for k in strings:
+        col = np.zeros(3 * len(free))
+        p = model.paths[k]
+        for end, nxt in ((p[0], p[1]), (p[-1], p[-2])):
+            if end in row:
+                u = x[nxt] - x[end]
+                col[row[end]: row[end] + 3] += u / np.linalg.norm(u)
+        blocks.append(col)
+        cols.append(("tension", k))
+        lower.append(0.0)
+        upper.append(np.inf)
+    for i in free:
+        if model.contact[i]:
+            gap, normal = _bone_gap(model, x[i], x)
+            if gap <= contact_gap:
+                col = np.zeros(3 * len(free))
+                col[row[i]: row[i] + 3] = normal
+                blocks.append(col)
+                cols.append(("contact", i))
+                lower.append(0.0)
+                upper.append(np.inf)
+        nrm = model.plane_normal[i]
+        if np.any(nrm != 0):
+            col = np.zeros(3 * len(free))
+            col[row[i]: row[i] + 3] = nrm
+            blocks.append(col)
+            cols.append(("plane", i))
+            lower.append(-np.inf)
+            upper.append(np.inf)
+    A = np.stack(blocks, axis=1)
+    loads = loads_for(model, tuple(float(t) for t in tone))
+    b = np.concatenate([loads[i] for i in free])
+    reg = np.zeros((len(strings), len(cols)))
+    reg[np.arange(len(strings)), np.arange(len(strings))] = math.sqrt(FORM_REGULARISATION)
+    sol = lsq_linear(np.vstack([A, reg]), np.concatenate([-b, np.zeros(len(strings))]),
+                     bounds=(lower, upper), method="bvls", tol=1e-14, max_iter=10_000)
+    v = sol.x
+    unbalanced = (A @ v + b).reshape(-1, 3)
+    tension = np.zeros(model.n_elements)
+    out = {"contact": {}, "plane": {}}
+    for (kind, j), val in zip(cols, v):
+        if kind == "tension":
+            tension[j] = val
+        else:
+            out[kind][model.node_names[j]] = float(val)
+    lengths = path_lengths(model, x)
+    rest = model.named_rest_lengths().copy()
+    for k in strings:
+        e = model.elements[k]
+        rest[k] = lengths[k] / (1.0 + tension[k] / (e.modulus * e.area))
+    out.update(tension=tension, residual=float(np.linalg.norm(unbalanced, axis=1).max()),
+               rest_length=rest)
+    return out
+
+
+def _draft(v: Variant, v_name: str, angles, topology: str, insertion: str, g: Geometry,
+           lift: float, name: str | None, pname: str) -> Model:
+    """The network drawn on the finger, rest lengths = drawn path lengths, no loads."""
+    f = finger(angles, g)
+    pos = _node_positions(f, insertion, lift, g, v.inputs_on_line)
+    b = ModelBuilder(name or f"winslow {topology} {insertion} {pname}")
     for j in JOINTS:
         b.add_node(j, pos[j], fixed=True)
     for n in ("EE_in", "DI_in", "PI_in"):
@@ -320,28 +584,184 @@ def winslow(posture="extended", topology: str = "without_transverse",
         b.add_node(n, pos[n])
     b.add_node("PS", pos["PS"], fixed=True)
     b.add_node("TS", pos["TS"], fixed=True)
-    conns = _connections(transverse)
-    for s, a, z, seg in conns:
+    for s, a, z, seg in _connections(topology == "with_transverse", v.band):
         b.add_string(s, a, z, modulus=TENDON_MODULUS, radius=TENDON_RADIUS, segments=seg)
     for k, bone in enumerate(BONES):
-        b.add_bone(bone, JOINTS[k], JOINTS[k + 1], BONE_RADIUS[bone])
+        b.add_bone(bone, JOINTS[k], JOINTS[k + 1], g.bone_radius[bone])
     b.extras["case"] = {"topology": topology, "insertion": insertion, "posture": pname,
-                        "loading": lname, "mcp": angles[0], "pip": angles[1],
-                        "dip": angles[2]}
+                        "loading": "none", "mcp": angles[0], "pip": angles[1],
+                        "dip": angles[2], "variant": v_name}
     draft = b.finalize()
-    # Rest lengths: the draped lengths in this posture (just taut).
-    lengths = path_lengths(draft, drape(draft))
-    rest = draft.named_rest_lengths().copy()
     kinds = np.array([e.kind for e in draft.elements])
-    rest[kinds == STRING] = lengths[kinds == STRING]
-    model = draft.with_rest_lengths(rest)
-    loads = loads_for(model, loading)
+    x = drape(draft)
+    rest = draft.named_rest_lengths().copy()
+    rest[kinds == STRING] = path_lengths(draft, x)[kinds == STRING]
+    return _remodel(draft, rest=rest, positions=x, extras={"_geometry": g})
+
+
+def _remodel(model: Model, rest=None, positions=None, loads=None, extras=None,
+             name=None) -> Model:
+    """A copy with other rest lengths / all-node positions / loads (N, 3) and its
+    own extras (public ones copied, private ones only as given)."""
+    m = model if rest is None else model.with_rest_lengths(rest)
+    ex = {k: (dict(v) if isinstance(v, dict) else v) for k, v in model.extras.items()
+          if not k.startswith("_")}
+    ex.update({k: v for k, v in model.extras.items() if k in ("_geometry", "_form")})
+    ex.update(extras or {})
+    kw = {"extras": ex}
+    for key, val in (("positions", positions), ("loads", loads)):
+        if val is not None:
+            arr = np.array(val, float)
+            arr.setflags(write=False)
+            kw[key] = arr
+    if name is not None:
+        kw["name"] = name
+    return dataclasses.replace(m, **kw)
+
+
+SETTLE_MAX_ITER = 50_000
+
+
+def _tone_loads(model: Model, g: Geometry) -> np.ndarray:
     full = np.zeros((model.n_nodes, 3))
-    full[: model.n_user_nodes] = loads
-    import dataclasses
-    ro = full.copy()
-    ro.setflags(write=False)
-    return dataclasses.replace(model, loads=ro)
+    full[: model.n_user_nodes] = loads_for(model, TONE, g)
+    return full
+
+
+def _form_found(drafts: list, geoms: list) -> list:
+    """Form-find a list of drafts of one structure: `form_find` at each drawing,
+    then one batched relaxation under the tone (the drawing is in general not
+    exactly balanced; the settled network is the variant's drawn network)."""
+    from .solver import solve
+    forms = [form_find(d) for d in drafts]
+    rest = np.stack([f["rest_length"] for f in forms])
+    tone = np.stack([_tone_loads(d, g) for d, g in zip(drafts, geoms)])
+    r = solve(drafts[0], positions=np.stack([d.positions for d in drafts]),
+              rest_length=rest, loads=tone, max_iter=SETTLE_MAX_ITER)
+    out = []
+    nu = drafts[0].n_user_nodes
+    for b, (d, f) in enumerate(zip(drafts, forms)):
+        moved = np.linalg.norm(r.positions[b, :nu] - d.positions[:nu], axis=1)
+        moved[d.fixed[:nu]] = 0.0
+        form = {"tension": f["tension"], "residual": f["residual"],
+                "settled": bool(r.converged[b]), "settle_sweeps": int(r.iterations[b]),
+                "settle_move": float(moved.max()),
+                "settle_move_node": d.node_names[int(np.argmax(moved))],
+                "tone_tension": r.tension[b].copy()}
+        out.append(_remodel(d, rest=rest[b], positions=r.positions[b],
+                            extras={"_form": form}))
+    return out
+
+
+def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
+             postures=("extended", "flexed"), insertions=INSERTIONS, geometries=(None,),
+             lift: float = 0.05) -> list:
+    """Unloaded models of one structure for every geometry × insertion × posture
+    (that order, postures as names or (name, (MCP, PIP, DIP)) pairs), with rest
+    lengths and start positions by ``variant.rest``; form-found networks are
+    settled in one batched solve.  Each model's ``extras['case']`` names its
+    factors; `with_loading` loads it."""
+    v = get_variant(variant)
+    v_name = variant if isinstance(variant, str) else "custom"
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
+    if v.rest not in REST_RULES:
+        raise ValueError(f"rest must be one of {', '.join(REST_RULES)}, got {v.rest!r}")
+    plist = []
+    for p in postures:
+        if isinstance(p, str):
+            plist.append((p, posture_angles(p)))
+        elif len(p) == 2 and not isinstance(p[1], (int, float)):
+            plist.append((str(p[0]), posture_angles(p[1])))
+        else:
+            a = posture_angles(p)
+            plist.append(("mcp{:g}-pip{:g}-dip{:g}".format(*a), a))
+    geoms = [LAYOUTS[v.layout] if g is None else g for g in geometries]
+    keys = [(gi, ins, pname, angles) for gi in range(len(geoms)) for ins in insertions
+            for pname, angles in plist]
+    drafts = [_draft(v, v_name, angles, topology, ins, geoms[gi], lift, None, pname)
+              for gi, ins, pname, angles in keys]
+    if v.rest == "draped":
+        return drafts
+    if v.rest == "tone":
+        return _form_found(drafts, [geoms[k[0]] for k in keys])
+    # reference: the form-found networks of the reference posture keep their rest
+    # lengths in every posture
+    ref_angles = POSTURES[REFERENCE_POSTURE]
+    ref_keys = [(gi, ins) for gi in range(len(geoms)) for ins in insertions]
+    ref = _form_found([_draft(v, v_name, ref_angles, topology, ins, geoms[gi], lift, None,
+                              REFERENCE_POSTURE) for gi, ins in ref_keys],
+                      [geoms[gi] for gi, _ in ref_keys])
+    ref = dict(zip(ref_keys, ref))
+    out = []
+    for (gi, ins, pname, angles), d in zip(keys, drafts):
+        r = ref[(gi, ins)]
+        if np.allclose(angles, ref_angles):
+            out.append(_remodel(r, extras={"case": dict(d.extras["case"])}))
+        else:
+            out.append(_remodel(d, rest=r.named_rest_lengths(),
+                                extras={"_form": r.extras["_form"]}))
+    return out
+
+
+def with_loading(model: Model, loading, name: str | None = None) -> Model:
+    """A copy of an unloaded network loaded by ``loading`` (a name from
+    `LOADINGS` or (EE, DI, PI) newtons); ``extras['case']['loading']`` names it."""
+    g = model.extras.get("_geometry") or SCHEMATIC
+    lname = loading if isinstance(loading, str) else "EE{:g}-DI{:g}-PI{:g}".format(*loading)
+    full = np.zeros((model.n_nodes, 3))
+    full[: model.n_user_nodes] = loads_for(model, loading, g)
+    case = dict(model.extras.get("case", {}), loading=lname)
+    c = case
+    return _remodel(model, loads=full, extras={"case": case},
+                    name=name or f"winslow {c.get('variant', '')} {c.get('topology')} "
+                                 f"{c.get('insertion')} {c.get('posture')} {lname}".replace("  ", " "))
+
+
+def winslow(posture="extended", topology: str = "without_transverse",
+            insertion: str = "proximal", loading="extensor", *, variant=DEFAULT_VARIANT,
+            geometry: Geometry | None = None, lift: float = 0.05,
+            name: str | None = None) -> Model:
+    """Winslow's rhombus on the finger in ``posture`` (name or (MCP, PIP, DIP)
+    degrees), ``topology`` 'without_transverse' or 'with_transverse',
+    ``insertion`` of the cross strings 'proximal' or 'distal', loaded by
+    ``loading`` (a name from `LOADINGS` or (EE, DI, PI) newtons), for a
+    ``variant`` (name in `VARIANTS` or a `Variant`) of the modelling choices.
+
+    ``geometry`` replaces the variant's layout (`LAYOUTS[variant.layout]`),
+    e.g. a sampled finger.  Strings start ``lift`` mm above the bone surfaces;
+    rest lengths and the start follow ``variant.rest`` (see `networks`).
+    ``model.extras['case']`` records the factors and the variant;
+    ``extras['_form']`` the form-finding of form-found variants (tensions,
+    residual at the drawing, how far settling moved a node)."""
+    p = posture if isinstance(posture, str) else ("mcp{:g}-pip{:g}-dip{:g}".format(
+        *posture_angles(posture)), posture_angles(posture))
+    m = networks(variant, topology, [p], [insertion], [geometry], lift)[0]
+    return with_loading(m, loading, name)
+
+
+def lateral_band_angle_at_pip(model: Model, positions: np.ndarray, side: str = "r") -> float:
+    """Where the lateral band crosses the PIP (Harris & Rutledge 1972): the
+    angle (degrees) of its crossing point round the joint from dorsal (0°)
+    towards its side (90° = level with the joint centre, > 90° palmar of it),
+    in the plane through the PIP centre that bisects the proximal and middle
+    phalanges.  ``positions`` (N, 3) of all nodes."""
+    pip = positions[model.node_index("PIP")]
+    a = pip - positions[model.node_index("MCP")]
+    c = positions[model.node_index("DIP")] - pip
+    normal = a / np.linalg.norm(a) + c / np.linalg.norm(c)
+    normal /= np.linalg.norm(normal)
+    side_axis = np.array([0.0, 1.0 if side == "r" else -1.0, 0.0])
+    dorsal = np.cross(normal, np.array([0.0, 1.0, 0.0]))   # x × y = z at 0° flexion
+    dorsal /= np.linalg.norm(dorsal)
+    p = positions[model.paths[model.element_index(f"lateral_band_{side}")]]
+    h = (p - pip) @ normal
+    k = int(np.nonzero(np.diff(np.sign(h)) != 0)[0][0]) if np.any(np.diff(np.sign(h))) else (
+        int(np.argmin(np.abs(h))) if len(h) > 1 else 0)
+    k = min(k, len(p) - 2)
+    t = h[k] / (h[k] - h[k + 1]) if h[k] != h[k + 1] else 0.0
+    q = p[k] + t * (p[k + 1] - p[k]) - pip
+    return float(math.degrees(math.atan2(q @ side_axis, q @ dorsal)))
 
 
 # --- element groups (for tables and figures) ---------------------------------
@@ -399,7 +819,7 @@ def _capsule_outline(a2: np.ndarray, b2: np.ndarray, r: float) -> np.ndarray:
 _LABELLED = ("EE", "DI", "PI", "central_band", "proximal_slip", "terminal_slip", "lateral_band")
 _LEGEND = [("lateral_slip", "lateral_slip_r/u: I → L"), ("offshoot", "offshoot_r/u: C1 → L (cross string)"),
            ("diagonal", "diagonal_r/u: I → C2 (cross string)"),
-           ("transverse", "transverse_r/u: C1 → I (optional)")]
+           ("transverse", "transverse_r/u: C2 → L (optional; variant transverse_c1_i: C1 → I)")]
 
 
 def draw_network(path, posture="extended") -> None:

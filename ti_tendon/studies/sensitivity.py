@@ -1,5 +1,6 @@
 """Sensitivity of the 3-D extensor mechanism to topology, a parameter and
-posture (paper §II-C and §III, Figs. 6 and 7).
+posture (paper §II-C and §III, Figs. 6 and 7), in every variant of the
+modelling choices (issue 11).
 
 Methods.  Winslow's rhombus (`ti_tendon.finger`) is draped over a generic
 index finger whose joint nodes are fixed in a posture — *extended* (10° at the
@@ -7,19 +8,31 @@ MCP, PIP and DIP) and *flexed* (45°, 45°, 10°), neutral ad-abduction.  Two
 topologies (without and with the transverse bands of Garcia-Elias) × two
 insertions of the cross strings (proximal, distal) × the postures × three
 symmetric loadings (extensor: EE 100 N, DI 10 N, PI 10 N; interosseous: 10,
-100, 100; full: 100 each) give 24 equilibria.  Every string has E = 1 GPa and
-radius 0.5 mm.  Each topology is one structure, so its 12 cases are solved as
-one batch (positions, rest lengths and loads per case).  We report every
-element's tension, the proximal and terminal slip tensions and their ratio, and
-the paper's statistics: the mean ± SD, per posture, of the change in each
-network element's tension (the three input tendons excluded: their tension is
-the applied load) when the transverse band is added (pairs matched on
-insertion and loading), and when the cross strings insert distally instead of
-proximally (matched on topology and loading) — relative (%, of the baseline,
-over elements whose baseline tension is at least 1 N, the paper's residual)
-and absolute (N, over all elements).  SD is the sample SD; medians are
-reported too (summary.json), since a few elements that are nearly slack in one
-variant make the relative mean heavy-tailed.
+100, 100; full: 100 each) give 24 equilibria per *variant* (`finger.VARIANTS`:
+where the transverse band runs, how rest lengths are set, where the nodes
+sit).  Every string has E = 1 GPa and radius 0.5 mm.  All networks of one
+structure (a topology and, with the band, the band's ends) — every variant,
+insertion, posture and loading — are solved in one batch.
+
+We report every element's tension, the proximal (central) and terminal slip
+tensions and their ratio, and the paper's statistics: the mean ± SD, per
+posture, of the change in each network element's tension (the three input
+tendons excluded: their tension is the applied load) when the transverse band
+is added (pairs matched on insertion and loading), and when the cross strings
+insert distally instead of proximally (matched on topology and loading).
+Absolute changes (N) are over all such elements; relative ones (%) by each of
+`DEFINITIONS`: ``floor_1N`` |Δ|/T0 where the baseline T0 ≥ 1 N (the paper's
+residual; the first version's only statistic, kept as ``changes``),
+``max_pair`` |Δ|/max(T0, T1) where that is ≥ 1 N, ``floor_5N`` |Δ|/T0 where
+T0 ≥ 5 N — over all three loadings and per loading.  SD is the sample SD;
+medians are reported too.
+
+Validity checks (not targets): the terminal : central slip tension ratio
+beside Lee et al.'s cadaver value ≈ 1.7 : 1 (Lee, Chen, Towles & Kamper,
+J. Biomech. Eng. 130:051014, 2008), and whether the lateral bands move
+palmarly at the PIP in flexion (Harris & Rutledge, J. Bone Joint Surg. Am.
+54:713–726, 1972): `finger.lateral_band_angle_at_pip` in the flexed against
+the extended posture, matched on network and loading.
 
 Run it with ``ti-tendon study sensitivity [--out DIR] [--postures ...]
 [--no-rerun]`` or `run`.
@@ -28,6 +41,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import sys
 import time
 from pathlib import Path
@@ -36,15 +50,24 @@ import numpy as np
 
 from .. import finger
 from ..io import model_to_toml, write_atomic, write_json
-from ..solver import DEFAULT_TOL, solve
+from ..solver import solve
 
 PAPER = {  # §III: mean ± SD of the change, relative % and absolute N
     "topology": {"extended": (12, 14, 7, 11), "flexed": (31, 44, 8, 6)},
     "insertion": {"extended": (50, 91, 11, 14), "flexed": (52, 43, 19, 10)},
 }
 INPUTS = ("EE", "DI", "PI")
-RELATIVE_FLOOR = 1.0   # N: smallest baseline tension for a relative change
+RELATIVE_FLOOR = 1.0   # N: smallest baseline tension for a relative change (floor_1N)
 STAT_KEYS = ("relative_mean", "relative_sd", "absolute_mean", "absolute_sd")
+DEFINITIONS = {
+    "floor_1N": "|Δ| / T0 over elements whose baseline tension T0 ≥ 1 N (the paper's "
+                "1 N residual as the floor)",
+    "max_pair": "|Δ| / max(T0, T1) over elements with max(T0, T1) ≥ 1 N (bounded by 100 %)",
+    "floor_5N": "|Δ| / T0 over elements whose baseline tension T0 ≥ 5 N",
+}
+LEE_2008_TERMINAL_TO_CENTRAL = 1.7   # Lee et al. 2008, cadaver, ≈ constant across postures
+NETWORKS = (("without_transverse", "proximal"), ("without_transverse", "distal"),
+            ("with_transverse", "proximal"), ("with_transverse", "distal"))
 
 
 def case_name(c: dict) -> str:
@@ -65,57 +88,103 @@ def _postures(postures) -> dict:
     return out
 
 
-def solve_topology(topology: str, postures: dict, progress=None):
-    """All cases of one topology as one batch: (cases, models, Result)."""
-    cases, models = [], []
-    for insertion in finger.INSERTIONS:
-        for pname, angles in postures.items():
-            for loading in finger.LOADINGS:
-                m = finger.winslow(angles, topology, insertion, loading,
-                                   name=f"winslow {topology} {insertion} {pname} {loading}")
-                m.extras["case"]["posture"] = pname
-                cases.append(dict(topology=topology, insertion=insertion, posture=pname,
-                                  loading=loading))
-                models.append(m)
-    base = models[0]
-    n = base.n_user_nodes
-    loads = np.stack([m.loads[:n] for m in models])
-    tol = DEFAULT_TOL["f64"] * np.linalg.norm(loads, axis=2).max(axis=1)
-    seen = [0]
-
-    def tick(sweep, state, residual, tension):
-        done = int(np.sum(residual <= tol))
-        if progress is not None and done > seen[0]:
-            progress.update(done - seen[0])
-            seen[0] = done
-
-    result = solve(base, positions=np.stack([m.positions[:n] for m in models]),
-                   rest_length=np.stack([m.named_rest_lengths() for m in models]),
-                   loads=loads, callback=tick, callback_every=250)
-    if progress is not None:
-        progress.update(len(cases) - seen[0])
-    return cases, models, result
+def _say(progress, msg: str) -> None:
+    if progress:
+        print(f"sensitivity: {msg}", file=sys.stderr, flush=True)
 
 
-def solve_all(postures=("extended", "flexed"), progress=None) -> list:
-    """Every case, one batch per topology: [(cases, models, Result), ...]."""
-    postures = _postures(postures)
-    return [solve_topology(t, postures, progress) for t in finger.TOPOLOGIES]
+def structure_key(variant: str, topology: str) -> tuple:
+    """Networks with equal keys share one structure (solved in one batch)."""
+    v = finger.get_variant(variant)
+    return (topology, v.band if topology == "with_transverse" else None)
 
 
-def changes(table: dict, factor: str, postures) -> dict:
+def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
+    """Loaded models of every case: {(variant, topology): (cases, models)} with
+    cases in geometry × insertion × posture × loading order.  Variants whose
+    cases would be identical (e.g. the without-transverse networks of two
+    variants that differ only in the band) share one list object."""
+    out, made = {}, {}
+    for vname in variants:
+        v = finger.get_variant(vname)
+        for topology in finger.TOPOLOGIES:
+            same = (topology, v.rest, v.layout,
+                    v.band if topology == "with_transverse" else None)
+            if same in made:
+                out[(vname, topology)] = made[same]
+                continue
+            unloaded = finger.networks(vname, topology, list(postures.items()),
+                                       finger.INSERTIONS, geometries)
+            cases, models = [], []
+            for m in unloaded:
+                c0 = m.extras["case"]
+                for loading in finger.LOADINGS:
+                    cases.append(dict(topology=topology, insertion=c0["insertion"],
+                                      posture=c0["posture"], loading=loading))
+                    models.append(finger.with_loading(m, loading))
+            made[same] = out[(vname, topology)] = (cases, models)
+    return out
+
+
+def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
+    """Solve every distinct case list of `build_cases`, one `solve` call per
+    structure: {id(case list): (Result, first index)}."""
+    groups = {}
+    for (vname, topology), cm in built.items():
+        g = groups.setdefault(structure_key(vname, topology), {})
+        g[id(cm)] = cm
+    out = {}
+    done = 0
+    total = sum(len(cm[1]) for g in groups.values() for cm in g.values())
+    for key, g in groups.items():
+        t0 = time.perf_counter()
+        models = [m for cm in g.values() for m in cm[1]]
+        base = models[0]
+        result = solve(base, positions=np.stack([m.positions for m in models]),
+                       rest_length=np.stack([m.named_rest_lengths() for m in models]),
+                       loads=np.stack([m.loads for m in models]), max_iter=max_iter)
+        start = 0
+        for k, cm in g.items():
+            out[k] = (result, start)
+            start += len(cm[1])
+        done += len(models)
+        _say(progress, f"{done}/{total} networks solved ({key[0]}"
+                       f"{', band ' + key[1] if key[1] else ''}: {len(models)} in "
+                       f"{time.perf_counter() - t0:.1f} s, "
+                       f"{int(np.sum(~result.converged))} not converged)")
+    return out
+
+
+class _View:
+    """Slice b0:b0+n of a batched Result (tension, positions, residual ...)."""
+
+    def __init__(self, result, b0: int, n: int):
+        self.r, self.b0, self.n = result, b0, n
+        self.model = result.model
+
+    def __getattr__(self, name):
+        return getattr(self.r, name)[self.b0: self.b0 + self.n]
+
+
+def changes(table: dict, factor: str, postures, definition: str = "floor_1N",
+            loadings=None) -> dict:
     """The paper's statistics for one factor ('topology' or 'insertion').
 
-    ``table`` maps (topology, insertion, posture, loading) to {element: tension}.
-    """
+    ``table`` maps (topology, insertion, posture, loading) to {element: tension};
+    ``definition`` is a key of `DEFINITIONS`; ``loadings`` restricts the pairs."""
+    if definition not in DEFINITIONS:
+        raise ValueError(f"definition must be one of {', '.join(DEFINITIONS)}")
     before, after = (("without_transverse", "with_transverse") if factor == "topology"
                      else ("proximal", "distal"))
+    floor = {"floor_1N": RELATIVE_FLOOR, "max_pair": RELATIVE_FLOOR, "floor_5N": 5.0}[definition]
     out = {}
     for posture in postures:
         rel, ab = [], []
         for key, t0 in table.items():
             topo, ins, pos, load = key
             if pos != posture or (topo if factor == "topology" else ins) != before:
+                continue
+            if loadings is not None and load not in loadings:
                 continue
             other = (after, ins, pos, load) if factor == "topology" else (topo, after, pos, load)
             if other not in table:
@@ -126,7 +195,11 @@ def changes(table: dict, factor: str, postures) -> dict:
                     continue
                 d = abs(t1[element] - a)
                 ab.append(d)
-                if a >= RELATIVE_FLOOR:
+                if definition == "max_pair":
+                    big = max(a, t1[element])
+                    if big >= floor:
+                        rel.append(100.0 * d / big)
+                elif a >= floor:
                     rel.append(100.0 * d / a)
         sd = lambda x: float(np.std(x, ddof=1)) if len(x) > 1 else float("nan")
         out[posture] = {"relative_mean": float(np.mean(rel)) if rel else float("nan"),
@@ -139,6 +212,82 @@ def changes(table: dict, factor: str, postures) -> dict:
     return out
 
 
+def statistics(table: dict, postures) -> dict:
+    """Every definition, over all loadings and per loading:
+    {definition: {"all": {factor: {posture: stats}}, "by_loading": {factor:
+    {posture: {loading: stats}}}}}."""
+    out = {}
+    for d in DEFINITIONS:
+        allf = {f: changes(table, f, postures, d) for f in ("topology", "insertion")}
+        by = {f: {p: {} for p in postures} for f in ("topology", "insertion")}
+        for f in by:
+            for loading in finger.LOADINGS:
+                s = changes(table, f, postures, d, loadings=(loading,))
+                for p in postures:
+                    by[f][p][loading] = s[p]
+        out[d] = {"all": allf, "by_loading": by}
+    return out
+
+
+def per_network(values: dict, postures) -> dict:
+    """{posture: {loading: [value per network in `NETWORKS` order]}} from
+    {(topology, insertion, posture, loading): value}."""
+    return {p: {ld: [values.get((t, i, p, ld)) for t, i in NETWORKS]
+                for ld in finger.LOADINGS} for p in postures}
+
+
+def variant_summary(vname: str, cases, models, view, postures) -> dict:
+    """Cases, table, statistics, slip ratios and validity checks of one variant."""
+    names = view.model.element_names
+    strings = [k for k, e in enumerate(view.model.elements) if e.kind == finger.STRING]
+    table, summary_cases, ratio, tc, angle = {}, [], {}, {}, {}
+    for b, (c, m) in enumerate(zip(cases, models)):
+        key = (c["topology"], c["insertion"], c["posture"], c["loading"])
+        table[key] = {names[k]: float(view.tension[b, k]) for k in strings}
+        ps, ts = table[key]["proximal_slip"], table[key]["terminal_slip"]
+        ratio[key] = ps / ts if ts > 0 else None
+        tc[key] = ts / ps if ps > 0 else None
+        angle[key] = finger.lateral_band_angle_at_pip(m, view.positions[b])
+        summary_cases.append(dict(c, variant=vname, converged=bool(view.converged[b]),
+                                  residual=float(view.residual[b]),
+                                  iterations=int(view.iterations[b]),
+                                  proximal_slip=ps, terminal_slip=ts, ratio=ratio[key],
+                                  lateral_band_angle_pip=angle[key]))
+    return {"cases": summary_cases, "table": table, "ratio": ratio, "tc": tc, "angle": angle}
+
+
+def _checks(vs: dict, postures) -> dict:
+    """Lee et al.'s ratio and Harris & Rutledge's palmar shift, for one variant."""
+    tc = [v for v in vs["tc"].values() if v is not None]
+    out = {"terminal_to_central": per_network(vs["tc"], postures),
+           "terminal_to_central_mean": float(np.mean(tc)) if tc else None,
+           "terminal_to_central_range": [float(min(tc)), float(max(tc))] if tc else None,
+           "lee_2008": LEE_2008_TERMINAL_TO_CENTRAL,
+           "lateral_band_angle_pip_deg": per_network(vs["angle"], postures)}
+    if "extended" in postures and "flexed" in postures:
+        shifts = [vs["angle"][(t, i, "flexed", ld)] - vs["angle"][(t, i, "extended", ld)]
+                  for t, i in NETWORKS for ld in finger.LOADINGS
+                  if (t, i, "flexed", ld) in vs["angle"]]
+        out["palmar_shift_deg"] = {"mean": float(np.mean(shifts)),
+                                   "min": float(np.min(shifts)), "max": float(np.max(shifts))}
+        out["lateral_bands_move_palmarly"] = bool(np.all(np.asarray(shifts) > 0))
+    return out
+
+
+def _public(vs: dict, vname: str, postures) -> dict:
+    st = statistics(vs["table"], postures)
+    return {"description": finger.VARIANTS[vname].description,
+            "choices": {"band": finger.VARIANTS[vname].band,
+                        "rest": finger.VARIANTS[vname].rest,
+                        "layout": finger.VARIANTS[vname].layout},
+            "all_converged": all(c["converged"] for c in vs["cases"]),
+            "changes": st["floor_1N"]["all"],
+            "statistics": st,
+            "slip_ratio": per_network(vs["ratio"], postures),
+            "checks": _checks(vs, postures),
+            "cases": vs["cases"]}
+
+
 # --- figures -----------------------------------------------------------------
 NETWORK_STYLE = {("without_transverse", "proximal"): ("#4c72b0", "without transverse, proximal"),
                  ("without_transverse", "distal"): ("#9ab6e0", "without transverse, distal"),
@@ -146,17 +295,35 @@ NETWORK_STYLE = {("without_transverse", "proximal"): ("#4c72b0", "without transv
                  ("with_transverse", "distal"): ("#eba0a2", "with transverse, distal")}
 
 
-def fig6(table: dict, postures, path) -> None:
-    """Tension per element across the four networks, per posture and loading."""
+def _png(fig, path) -> None:
+    import matplotlib.pyplot as plt
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def _plt():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
 
+
+SLACK_TENSION = 1e-6   # N: at or below this a present string counts as slack
+
+
+def fig6(table: dict, postures, path, title: str = "") -> None:
+    """Tension per element across the four networks, per posture and loading;
+    one y-scale for every panel; slack (present, no tension) and absent
+    (the transverse band without it) drawn differently."""
+    plt = _plt()
+    from matplotlib.lines import Line2D
     elements = [e for e in finger.string_names(True) if not e.endswith("_u") and e != "PI"]
     label = lambda e: e.replace("_r", " (r/u)") if e.endswith("_r") else (
         "DI / PI" if e == "DI" else e)
-    fig, axes = plt.subplots(len(postures), 3, figsize=(16, 3.6 * len(postures) + 0.6),
-                             squeeze=False, sharey="row")
+    fig, axes = plt.subplots(len(postures), 3, figsize=(16, 3.6 * len(postures) + 0.9),
+                             squeeze=False, sharey=True)
     w = 0.2
     for i, posture in enumerate(postures):
         for j, loading in enumerate(finger.LOADINGS):
@@ -165,8 +332,14 @@ def fig6(table: dict, postures, path) -> None:
                 t = table.get((topo, ins, posture, loading))
                 if t is None:
                     continue
-                y = [t.get(e, np.nan) for e in elements]
-                ax.bar(np.arange(len(elements)) + (k - 1.5) * w, y, w, color=color, label=lab)
+                xs = np.arange(len(elements)) + (k - 1.5) * w
+                y = np.array([t.get(e, np.nan) for e in elements])
+                ax.bar(xs, np.nan_to_num(y), w, color=color, label=lab)
+                absent = np.isnan(y)
+                slack = ~absent & (y <= SLACK_TENSION)
+                ax.plot(xs[absent], np.zeros(absent.sum()), "x", color="#777", ms=5, mew=1.2)
+                ax.plot(xs[slack], np.zeros(slack.sum()), "o", mfc="white", mec=color,
+                        ms=5, mew=1.5)
             ax.set_xticks(np.arange(len(elements)))
             ax.set_xticklabels([label(e) for e in elements], rotation=55, ha="right",
                                fontsize=8)
@@ -174,27 +347,37 @@ def fig6(table: dict, postures, path) -> None:
             ax.grid(axis="y", alpha=0.3)
             if j == 0:
                 ax.set_ylabel("tension (N)")
-    axes[0, 0].legend(fontsize=8, loc="upper right")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    handles += [Line2D([], [], ls="none", marker="o", mfc="white", mec="#444", ms=5, mew=1.5),
+                Line2D([], [], ls="none", marker="x", color="#777", ms=5, mew=1.2)]
+    labels += ["slack (present, 0 N)", "absent (no transverse band)"]
+    fig.legend(handles, labels, fontsize=8, loc="upper center", ncol=6,
+               bbox_to_anchor=(0.5, 0.955))
     fig.suptitle("Fig. 6 — tension per element across the four networks "
-                 "(ulnar elements mirror the radial ones)", fontsize=11)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
+                 f"(ulnar elements mirror the radial ones){title}", fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    _png(fig, path)
 
 
-def fig7(summary_cases: list, postures, path) -> None:
+RATIO_TICKS = (0.2, 0.5, 1, 2, 5, 10, 20)
+
+
+def _ratio_axis(ax, lo: float, hi: float) -> None:
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+    ax.set_yscale("log")
+    ax.set_ylim(min(0.4, lo / 1.3), max(2.5, hi * 1.3))
+    ax.yaxis.set_major_locator(FixedLocator(RATIO_TICKS))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_locator(NullLocator())
+
+
+def fig7(summary_cases: list, postures, path, title: str = "") -> None:
     """Proximal/terminal slip tension ratio per loading and posture, four networks."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _plt()
     loadings = list(finger.LOADINGS)
-    ratios = [c["proximal_slip"] / c["terminal_slip"] for c in summary_cases
-              if c["terminal_slip"] > 0 and c["proximal_slip"] > 0]
+    ratios = [c["ratio"] for c in summary_cases if c.get("ratio")]
     lo, hi = min(ratios + [1.0]), max(ratios + [1.0])
-    fig, axes = plt.subplots(1, len(postures), figsize=(5.5 * len(postures), 4.2),
+    fig, axes = plt.subplots(1, len(postures), figsize=(5.5 * len(postures), 4.4),
                              squeeze=False, sharey=True)
     for i, posture in enumerate(postures):
         ax = axes[0, i]
@@ -203,27 +386,98 @@ def fig7(summary_cases: list, postures, path) -> None:
             for j, loading in enumerate(loadings):
                 for c in summary_cases:
                     if (c["topology"], c["insertion"], c["posture"], c["loading"]) == (
-                            topo, ins, posture, loading) and c["terminal_slip"] > 0 \
-                            and c["proximal_slip"] > 0:
+                            topo, ins, posture, loading) and c.get("ratio"):
                         xs.append(j + (k - 1.5) * 0.12)
-                        ys.append(c["proximal_slip"] / c["terminal_slip"])
+                        ys.append(c["ratio"])
             ax.plot(xs, ys, "o", color=color, ms=8, mec="k", label=lab)
         ax.axhline(1.0, color="k", lw=1, ls="--")
-        ax.set_yscale("log")
-        ax.set_ylim(min(0.5, lo / 1.3), max(2.0, hi * 1.3))
+        _ratio_axis(ax, lo, hi)
         ax.set_xticks(range(len(loadings)))
         ax.set_xticklabels(loadings)
+        ax.set_xlabel("loading")
         ax.set_title(posture)
-        ax.grid(alpha=0.3, which="both")
+        ax.grid(alpha=0.3)
         if i == 0:
-            ax.set_ylabel("proximal slip / terminal slip tension")
+            ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
     axes[0, -1].legend(fontsize=8)
-    fig.suptitle("Fig. 7 — slip tension ratio (1 = equal; log scale)", fontsize=11)
+    fig.suptitle(f"Fig. 7 — slip tension ratio (1 = equal){title}", fontsize=11)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
+    _png(fig, path)
+
+
+def fig_changes(variants: dict, postures, path) -> None:
+    """The change-in-tension statistics (floor_1N relative and absolute, mean ±
+    SD) of every variant beside the paper's values."""
+    plt = _plt()
+    names = list(variants)
+    colors = plt.get_cmap("tab10")(np.arange(len(names)))
+    groups = [(f, p) for f in ("topology", "insertion") for p in postures]
+    fig, axes = plt.subplots(1, 2, figsize=(14, 4.8))
+    what = {"topology": "adding the band", "insertion": "distal insertion"}
+    for ax, (mean_key, sd_key, unit) in zip(axes, (("relative_mean", "relative_sd", "%"),
+                                                   ("absolute_mean", "absolute_sd", "N"))):
+        w = 0.8 / (len(names) + 1)
+        for gi, (f, p) in enumerate(groups):
+            for k, v in enumerate(names):
+                s = variants[v]["changes"][f][p]
+                ax.bar(gi + (k - len(names) / 2) * w, s[mean_key], w, yerr=s[sd_key],
+                       color=colors[k], capsize=2, ecolor="#555",
+                       label=v if gi == 0 else None)
+            pp = PAPER[f].get(p)
+            if pp:
+                m, sd = (pp[0], pp[1]) if unit == "%" else (pp[2], pp[3])
+                ax.bar(gi + (len(names) / 2) * w, m, w, yerr=sd, color="white", ec="k",
+                       hatch="//", capsize=2, label="paper" if gi == 0 else None)
+        ax.set_xticks(range(len(groups)))
+        ax.set_xticklabels([f"{what[f]}\n{p}" for f, p in groups], fontsize=9)
+        ax.set_ylabel(f"change in element tension ({unit}), mean ± SD")
+        ax.set_ylim(bottom=0)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_title("relative (|Δ| / T0, T0 ≥ 1 N)", fontsize=10)
+    axes[1].set_title("absolute (|Δ|, N)", fontsize=10)
+    axes[1].legend(fontsize=8, loc="upper left")
+    fig.suptitle("Change in element tension: every variant beside the paper (§III)",
+                 fontsize=11)
+    fig.tight_layout()
+    _png(fig, path)
+
+
+def fig_variant_ratios(variants: dict, postures, path) -> None:
+    """Slip ratio ranges (four networks) per variant, posture and loading."""
+    plt = _plt()
+    names = list(variants)
+    colors = plt.get_cmap("tab10")(np.arange(len(names)))
+    loadings = list(finger.LOADINGS)
+    fig, axes = plt.subplots(1, len(postures), figsize=(6.5 * len(postures), 4.6),
+                             squeeze=False, sharey=True)
+    allr = [r for v in variants.values() for p in postures for ld in loadings
+            for r in v["slip_ratio"][p][ld] if r]
+    for i, p in enumerate(postures):
+        ax = axes[0, i]
+        for k, v in enumerate(names):
+            for j, ld in enumerate(loadings):
+                rs = [r for r in variants[v]["slip_ratio"][p][ld] if r]
+                x = j + (k - (len(names) - 1) / 2) * 0.14
+                if rs:
+                    ax.plot([x, x], [min(rs), max(rs)], "-", color=colors[k], lw=3,
+                            label=v if j == 0 else None)
+                    ax.plot([x] * len(rs), rs, "o", color=colors[k], ms=4, mec="k", mew=0.5)
+        ax.axhline(1.0, color="k", lw=1, ls="--")
+        ax.axhline(1 / LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", lw=1, ls=":",
+                   label="Lee et al. 2008 (terminal : central ≈ 1.7)" if i == 0 else None)
+        _ratio_axis(ax, min(allr + [1.0]), max(allr + [1.0]))
+        ax.set_xticks(range(len(loadings)))
+        ax.set_xticklabels(loadings)
+        ax.set_xlabel("loading")
+        ax.set_title(p)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks)",
+                 fontsize=11)
+    fig.tight_layout()
+    _png(fig, path)
 
 
 # --- the Rerun recording ---------------------------------------------------------
@@ -244,100 +498,133 @@ def _recording(path):
     return rec
 
 
-def _log_cases(rec, start: int, cases, result, tension_max: float) -> None:
+def _log_cases(rec, start: int, cases, view, tension_max: float) -> None:
     import rerun as rr
     from ..recording import log_network
 
-    names = result.model.element_names
+    names = view.model.element_names
     for b, c in enumerate(cases):
         k = start + b
         rec.set_time("case", sequence=k)
-        log_network(rec, result, b, tension_max=tension_max)
-        ps = result.tension[b, names.index("proximal_slip")]
-        ts = result.tension[b, names.index("terminal_slip")]
+        log_network(rec, view.r, view.b0 + b, tension_max=tension_max)
+        ps = view.tension[b, names.index("proximal_slip")]
+        ts = view.tension[b, names.index("terminal_slip")]
         rec.log("case", rr.TextDocument(
-            f"**case {k}**: {c['topology'].replace('_', ' ')}, {c['insertion']} insertion, "
-            f"{c['posture']}, {c['loading']} loading\n\nproximal slip {ps:.1f} N, terminal "
-            f"slip {ts:.1f} N, residual {result.residual[b]:.1e} N; colour scale 0–"
-            f"{tension_max:.0f} N", media_type=rr.MediaType.MARKDOWN))
+            f"**case {k}** ({c.get('variant', '')}): {c['topology'].replace('_', ' ')}, "
+            f"{c['insertion']} insertion, {c['posture']}, {c['loading']} loading\n\n"
+            f"proximal slip {ps:.1f} N, terminal slip {ts:.1f} N, residual "
+            f"{view.residual[b]:.1e} N; colour scale 0–{tension_max:.0f} N",
+            media_type=rr.MediaType.MARKDOWN))
         rec.log("slips/proximal", rr.Scalars(float(ps)))
         rec.log("slips/terminal", rr.Scalars(float(ts)))
 
 
 # --- the study -------------------------------------------------------------------
+def _csv(rows) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["variant", "topology", "insertion", "posture", "loading", "element",
+                "tension", "strain"])
+    w.writerows(rows)
+    return buf.getvalue()
+
+
 def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool = True,
-        progress: bool = True) -> dict:
+        progress: bool = True, variants=None) -> dict:
     """Run the study and write its outputs into ``out`` (see the README).
 
     ``postures``: names from `finger.POSTURES`, or (name, (MCP, PIP, DIP))
-    pairs, or a mapping.  Returns the summary dict (also in summary.json)."""
+    pairs, or a mapping; ``variants``: names from `finger.VARIANTS` (default
+    all; the default variant is always included).  Returns the summary dict
+    (also in summary.json); its top-level ``cases`` and ``changes`` and the
+    figures fig6/fig7 are the default variant's."""
     out = Path(out)
     (out / "models").mkdir(parents=True, exist_ok=True)
     postures = _postures(postures)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(finger.TOPOLOGIES) * len(finger.INSERTIONS) * len(postures)
-                   * len(finger.LOADINGS), desc="sensitivity cases", unit="case",
-                   file=sys.stderr)
+    variants = list(finger.VARIANTS) if variants is None else list(variants)
+    for v in variants:
+        finger.get_variant(v)
+    if finger.DEFAULT_VARIANT not in variants:
+        variants.insert(0, finger.DEFAULT_VARIANT)
     t0 = time.perf_counter()
-    rows, summary_cases, table, solved = [], [], {}, []
-    for topology in finger.TOPOLOGIES:
-        cases, models, result = solve_topology(topology, postures, bar)
-        solved.append((cases, result))
-        names = result.model.element_names
-        strings = [k for k, e in enumerate(result.model.elements) if e.kind == finger.STRING]
-        for b, (c, m) in enumerate(zip(cases, models)):
-            key = (c["topology"], c["insertion"], c["posture"], c["loading"])
-            table[key] = {names[k]: float(result.tension[b, k]) for k in strings}
-            for k in strings:
-                rows.append([*key, names[k], f"{result.tension[b, k]:.6f}",
-                             f"{result.strain[b, k]:.6e}"])
-            ps, ts = table[key]["proximal_slip"], table[key]["terminal_slip"]
-            summary_cases.append(dict(c, converged=bool(result.converged[b]),
-                                      residual=float(result.residual[b]),
-                                      iterations=int(result.iterations[b]),
-                                      proximal_slip=ps, terminal_slip=ts,
-                                      ratio=ps / ts if ts > 0 else None))
-            write_atomic(out / "models" / f"{case_name(c)}.toml", model_to_toml(
-                m, header=f"ti-tendon sensitivity study case: {case_name(c)}\n"
-                          f"solve with: ti-tendon solve {case_name(c)}.toml --json out.json"))
-        # written after every batch, so an interruption loses little
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["topology", "insertion", "posture", "loading", "element", "tension",
-                    "strain"])
-        w.writerows(rows)
-        write_atomic(out / "tensions.csv", buf.getvalue())
-        write_json(out / "summary.json", {"cases": summary_cases, "changes": None,
-                                          "complete": False})
-    solve_s = time.perf_counter() - t0
-    if bar is not None:
-        bar.close()
-    summary = {"cases": summary_cases,
-               "changes": {f: changes(table, f, postures) for f in ("topology", "insertion")},
-               "paper": {f: {p: dict(zip(STAT_KEYS, v)) for p, v in d.items()}
-                         for f, d in PAPER.items()},
+    built = build_cases(variants, postures)
+    build_s = time.perf_counter() - t0
+    _say(progress, f"{len(variants)} variants built in {build_s:.1f} s")
+    t1 = time.perf_counter()
+    solved = solve_cases(built, progress)
+    solve_s = time.perf_counter() - t1
+    rows, per_variant, views = [], {}, {}
+    for vname in variants:
+        cases, models, vparts = [], [], []
+        for topology in finger.TOPOLOGIES:
+            cm = built[(vname, topology)]
+            result, b0 = solved[id(cm)]
+            view = _View(result, b0, len(cm[1]))
+            vparts.append((cm[0], view))
+            vs = variant_summary(vname, cm[0], cm[1], view, postures)
+            cases.append(vs)
+            models.append(cm)
+            names = view.model.element_names
+            strings = [k for k, e in enumerate(view.model.elements) if e.kind == finger.STRING]
+            for b, c in enumerate(cm[0]):
+                for k in strings:
+                    rows.append([vname, c["topology"], c["insertion"], c["posture"],
+                                 c["loading"], names[k], f"{view.tension[b, k]:.6f}",
+                                 f"{view.strain[b, k]:.6e}"])
+            folder = out / "models" if vname == finger.DEFAULT_VARIANT else \
+                out / "models" / vname
+            folder.mkdir(parents=True, exist_ok=True)
+            for c, m in zip(*cm):
+                write_atomic(folder / f"{case_name(c)}.toml", model_to_toml(
+                    m, header=f"ti-tendon sensitivity study, variant {vname}: "
+                              f"{case_name(c)}\nsolve with: ti-tendon solve "
+                              f"{case_name(c)}.toml --json out.json"))
+        merged = {k: {**cases[0][k], **cases[1][k]} if isinstance(cases[0][k], dict)
+                  else cases[0][k] + cases[1][k] for k in cases[0]}
+        per_variant[vname] = merged
+        views[vname] = vparts
+    write_atomic(out / "tensions.csv", _csv(rows))
+    pv = {v: _public(per_variant[v], v, list(postures)) for v in variants}
+    d = pv[finger.DEFAULT_VARIANT]
+    summary = {"default_variant": finger.DEFAULT_VARIANT,
+               "cases": d["cases"], "changes": d["changes"],
+               "variants": pv,
+               "networks": [list(n) for n in NETWORKS],
+               "definitions": DEFINITIONS,
+               "paper": {f: {p: dict(zip(STAT_KEYS, v)) for p, v in dd.items()}
+                         for f, dd in PAPER.items()},
                "postures": {k: list(v) for k, v in postures.items()},
-               "solve_seconds": solve_s, "complete": True}
+               "build_seconds": build_s, "solve_seconds": solve_s, "complete": True}
     write_json(out / "summary.json", summary)
-    fig6(table, list(postures), out / "fig6_tensions.png")
-    fig7(summary_cases, list(postures), out / "fig7_slip_ratio.png")
+    plist = list(postures)
+    tdef = per_variant[finger.DEFAULT_VARIANT]["table"]
+    note = f" — variant {finger.DEFAULT_VARIANT}"
+    fig6(tdef, plist, out / "fig6_tensions.png", note)
+    fig7(d["cases"], plist, out / "fig7_slip_ratio.png", note)
+    fig_changes(pv, plist, out / "fig_changes.png")
+    fig_variant_ratios(pv, plist, out / "fig_variant_ratios.png")
     if rerun:
-        tmax = max(max(t.values()) for t in table.values())
+        tmax = max(max(t.values()) for v in per_variant.values() for t in v["table"].values())
         rec = _recording(out / "sensitivity.rrd")
         k = 0
-        for cases, result in solved:
-            _log_cases(rec, k, cases, result, tmax)
-            k += len(cases)
+        for vname in variants:
+            for cases_, view in views[vname]:
+                _log_cases(rec, k, [dict(c, variant=vname) for c in cases_], view, tmax)
+                k += len(cases_)
         rec.flush()
         rec.disconnect()
     return summary
 
 
+def _fmt_stats(s: dict) -> str:
+    return (f"{s['relative_mean']:5.1f} ± {s['relative_sd']:5.1f} % "
+            f"({s['absolute_mean']:4.1f} ± {s['absolute_sd']:4.1f} N)")
+
+
 def report(summary: dict) -> str:
-    """The table of slip tensions and the statistics beside the paper's."""
-    lines = [f"{'topology':20s} {'insertion':9s} {'posture':9s} {'loading':12s} "
+    """The default variant's cases, and every variant's statistics beside the paper's."""
+    lines = [f"variant {summary.get('default_variant', '')} (default):",
+             f"{'topology':20s} {'insertion':9s} {'posture':9s} {'loading':12s} "
              f"{'proximal':>9s} {'terminal':>9s} {'ratio':>6s} {'sweeps':>7s} {'residual':>9s}"]
     for c in summary["cases"]:
         ratio = f"{c['ratio']:6.2f}" if c["ratio"] is not None else "   inf"
@@ -345,15 +632,19 @@ def report(summary: dict) -> str:
                      f"{c['loading']:12s} {c['proximal_slip']:9.2f} {c['terminal_slip']:9.2f} "
                      f"{ratio} {c['iterations']:7d} {c['residual']:9.1e}"
                      + ("" if c["converged"] else "  NOT CONVERGED"))
-    lines += ["", "change in element tension, mean ± SD: ours  |  paper"]
     what = {"topology": "adding the transverse band", "insertion": "distal insertion"}
-    for f, by_posture in summary["changes"].items():
-        for p, s in by_posture.items():
-            ours = (f"{s['relative_mean']:5.1f} ± {s['relative_sd']:5.1f} % "
-                    f"({s['absolute_mean']:4.1f} ± {s['absolute_sd']:4.1f} N)")
-            pp = PAPER.get(f, {}).get(p)
-            paper = f"{pp[0]} ± {pp[1]} % ({pp[2]} ± {pp[3]} N)" if pp else "—"
-            lines.append(f"  {what[f]:27s} {p:9s} {ours}  |  {paper}")
+    for vname, v in summary.get("variants", {}).items():
+        lines += ["", f"{vname}: change in element tension, mean ± SD (|Δ|/T0, T0 ≥ 1 N)"
+                  f"{'' if v['all_converged'] else '  — NOT ALL CONVERGED'}  |  paper"]
+        for f, by_posture in v["changes"].items():
+            for p, s in by_posture.items():
+                pp = PAPER.get(f, {}).get(p)
+                paper = f"{pp[0]} ± {pp[1]} % ({pp[2]} ± {pp[3]} N)" if pp else "—"
+                lines.append(f"  {what[f]:27s} {p:9s} {_fmt_stats(s)}  |  {paper}")
+        for p, by in v["slip_ratio"].items():
+            rs = [r for r in by["extensor"] if r]
+            if rs:
+                lines.append(f"  slip ratio, {p}, extensor loading: {min(rs):.2f} – {max(rs):.2f}")
     return "\n".join(lines)
 
 
@@ -362,10 +653,18 @@ def main(args) -> int:
     t0 = time.perf_counter()
     summary = run(args.out, postures=args.postures, rerun=not args.no_rerun, progress=True)
     print(report(summary))
-    n_bad = sum(not c["converged"] for c in summary["cases"])
-    print(f"\n{len(summary['cases'])} cases in {time.perf_counter() - t0:.1f} s "
-          f"({summary['solve_seconds']:.1f} s solving); outputs in {args.out}", file=sys.stderr)
-    if n_bad:
-        print(f"ti-tendon: {n_bad} case(s) did not converge", file=sys.stderr)
+    n_all = sum(len(v["cases"]) for v in summary["variants"].values())
+    bad = {v: sum(not c["converged"] for c in s["cases"])
+           for v, s in summary["variants"].items()}
+    print(f"\n{n_all} cases ({len(summary['variants'])} variants) in "
+          f"{time.perf_counter() - t0:.1f} s ({summary['solve_seconds']:.1f} s solving); "
+          f"outputs in {args.out}", file=sys.stderr)
+    if bad[summary["default_variant"]]:
+        print(f"ti-tendon: {bad[summary['default_variant']]} case(s) of the default variant "
+              "did not converge", file=sys.stderr)
         return 3
+    for v, n in bad.items():
+        if n:
+            print(f"ti-tendon: note: variant {v}: {n} case(s) did not converge "
+                  "(reported as all_converged: false)", file=sys.stderr)
     return 0
