@@ -67,13 +67,15 @@ def test_convergence_is_decided_per_network(v_model):
     loads[0, 2] = [0, -10, 0]
     loads[1, 2] = [3, -100, 0]
     loads[2, 2] = [0, -10, 0]
-    r = tt.solve(v_model, rest_length=rest, loads=loads, max_iter=5000)
+    # the relaxation's capped steps never reach the (real) equilibrium of strings
+    # 1e9 mm long, hanging 1e7 mm below; Newton does (tests/test_newton.py)
+    r = tt.solve(v_model, rest_length=rest, loads=loads, max_iter=5000, method="relax")
     assert r.converged.tolist() == [True, True, False, True]
     assert r.iterations[2] == 5000
     assert r.iterations[3] == 0 and r.residual[3] == 0.0       # unloaded, unstressed
     assert r.tolerance[3] == pytest.approx(1e-9)
     for b in (0, 1):
-        assert_same(r, b, tt.solve(v_model, rest_length=rest[b], loads=loads[b]))
+        assert_same(r, b, tt.solve(v_model, rest_length=rest[b], loads=loads[b], method="relax"))
     assert "mechanism" in r.diagnostics(2)
     assert "diagnostics" not in r.to_dict(0)
 
@@ -82,7 +84,7 @@ def test_convergence_is_decided_per_network(v_model):
 def test_warm_start_from_equilibrium_needs_no_sweeps(make_random_network):
     model = make_random_network(3, dim=3)
     cold = tt.solve(model)
-    assert cold.converged[0] and cold.iterations[0] > 10
+    assert cold.converged[0] and cold.iterations[0] > 3
     warm = tt.solve(model, state=cold)
     assert warm.converged[0]
     assert warm.iterations[0] <= 1
@@ -182,7 +184,7 @@ def test_force_balance_batched(make_random_network):
     dict(loads=np.zeros((1, 4, 3))),                   # wrong node count
     dict(positions=np.zeros((2, 3, 2))),               # not 3-D points
     dict(rest_length=np.full((2, 2), 50.0), loads=np.zeros((3, 3, 3))),   # batch sizes
-    dict(method="newton"),
+    dict(method="gauss-seidel"),
     dict(precision="f16"),
     dict(arch="tpu"),
     dict(max_iter=-1),

@@ -115,7 +115,7 @@ KNOWN_CYCLES: set = set()
 def cases():
     for dim in (2, 3):
         for seed in range(6):
-            for method in ("accelerated", "jacobi"):
+            for method in ("accelerated", "jacobi", "newton"):
                 marks = ([pytest.mark.xfail(strict=True, reason=CYCLE)]
                          if (dim, seed, method) in KNOWN_CYCLES else [])
                 yield pytest.param(dim, seed, method, marks=marks,
@@ -130,10 +130,12 @@ def test_random_network_matches_energy_minimum(make_random_network, dim, seed, m
         assert np.all(r.positions[0][:, 2] == 0.0)
         assert np.all(r.reaction[0][:, 2] == 0.0)
 
-def test_larger_3d_network_matches_energy_minimum(make_random_network):
-    check_against_oracle(make_random_network(11, dim=3, n_free=12, n_anchor=10, n_links=16))
+@pytest.mark.parametrize("method", ["accelerated", "newton"])
+def test_larger_3d_network_matches_energy_minimum(make_random_network, method):
+    check_against_oracle(make_random_network(11, dim=3, n_free=12, n_anchor=10, n_links=16),
+                         method=method)
 
-@pytest.mark.parametrize("method", ["accelerated", "jacobi"])
+@pytest.mark.parametrize("method", ["accelerated", "jacobi", "newton"])
 def test_two_node_network_with_stiff_link(make_random_network, method):
     """The smallest cycling network found: two free nodes joined by a short, stiff
     string (k ≈ 157 N/mm vs ≈ 20 N/mm to the anchors)."""

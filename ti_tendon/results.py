@@ -34,6 +34,14 @@ class Result:
     converged: np.ndarray           # (B,) bool
     method: str = "relax"           # the solver that produced it: relax, jacobi, newton
     precision: str = "f64"
+    fallback: np.ndarray | None = None   # (B,) bool: Newton handed the network to the relaxation
+
+    def take(self, index) -> "Result":
+        """The networks ``index`` (index array or mask) as their own Result."""
+        import dataclasses
+        batched = {f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)
+                   if isinstance(getattr(self, f.name), np.ndarray)}
+        return dataclasses.replace(self, state=self.state.take(index), **batched)
 
     # ---- arrays -----------------------------------------------------------
     @property
@@ -137,21 +145,26 @@ class Result:
         m = self.model
         res = self.node_residual[b]
         order = np.argsort(res)[::-1][:worst]
-        taut = self.tension_internal[b] > 0
-        kinds = m.kind
-        held = np.zeros(m.n_nodes, bool)
-        for e, (i0, i1) in enumerate(m.ends):
-            if taut[e] or kinds[e] != STRING:
-                held[[i0, i1]] = True
+        # A loaded node is a mechanism when no chain of taut strings (or rods,
+        # bones) ties it to a support: nothing can balance its load.
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        carrying = (self.tension_internal[b] > 0) | (m.kind != STRING)
+        e = m.ends[carrying]
+        graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m.n_nodes,) * 2)
+        _, label = connected_components(graph, directed=False)
+        grounded = np.zeros(label.max() + 1, bool)
+        grounded[label[m.fixed | np.any(m.plane_normal != 0, axis=1)]] = True
         loaded = np.linalg.norm(self.loads[b], axis=1) > 0
-        mech = [self.node_label(i) for i in np.nonzero(loaded & ~held & ~m.fixed)[0]]
+        mech = [self.node_label(i) for i in np.nonzero(loaded & ~grounded[label] & ~m.fixed)[0]]
         out = {"worst_nodes": [{"node": self.node_label(int(i)), "residual": float(res[i])}
                                for i in order if res[i] > self.tolerance[b]],
                "tolerance": float(self.tolerance[b])}
         if mech:
             out["mechanism"] = mech
             out["why"] = ("mechanism: loaded node(s) " + ", ".join(mech)
-                          + " held by no taut element")
+                          + " tied to no support by taut elements")
         elif not self.converged[b]:
             out["why"] = ("iteration limit reached before the unbalanced force fell "
                           "below the tolerance")
