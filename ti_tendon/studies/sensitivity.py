@@ -483,7 +483,7 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
 # --- the Rerun recording ---------------------------------------------------------
 def _recording(path):
     import rerun.blueprint as rrb
-    from ..recording import new_recording
+    from ..recording import new_recording, tension_views
 
     rec = new_recording("ti-tendon sensitivity", path, blueprint=False)
     rec.send_blueprint(rrb.Blueprint(
@@ -491,7 +491,8 @@ def _recording(path):
             rrb.Spatial3DView(origin="/", contents="/network/**", name="finger"),
             rrb.Vertical(rrb.TextDocumentView(origin="/case", name="case"),
                          rrb.TimeSeriesView(origin="/slips", name="slip tensions (N)"),
-                         row_shares=[1, 2]),
+                         *tension_views(),     # every element's tension, the colour legend
+                         row_shares=[1, 2, 2, 1]),
             column_shares=[3, 1]),
         rrb.TimePanel(timeline="case"),
         collapse_panels=True))
