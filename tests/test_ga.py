@@ -344,8 +344,9 @@ def test_infer_command_writes_everything(tmp_path, monkeypatch, capsys):
     chunks = {}
     for ch in RrdReader(str(out / "evolution.rrd")).stream():
         chunks.setdefault(ch.entity_path, []).append(ch.to_record_batch())
-    for entity in ("/fitness", "/network/strings", "/target/strings"):
-        assert entity in chunks, sorted(chunks)
+    assert "/fitness" in chunks, sorted(chunks)
+    for prefix in ("/network/strings/", "/target/strings/"):      # one entity per element
+        assert any(e.startswith(prefix) for e in chunks), sorted(chunks)
     gens = [g for rb in chunks["/fitness"] for g in rb.column("generation").to_pylist()]
     assert min(gens) == 0 and max(gens) == s["generations"][-1]
 
