@@ -5,8 +5,13 @@ Kernels: the general 3-D kernel (`ti_tendon.kernels.relax`, bones, planes,
 particles, topology read at run time) and, for planar models without bones
 or particles, the specialised 2-D kernel with the topology baked in at
 compile time (`ti_tendon.kernels.planar`): same algorithm, same sweeps,
-answers equal to rounding.  ``kernel="auto"`` picks the specialised one where
-it applies.
+answers equal to rounding.  The specialised kernel is opt-in
+(``kernel="planar"``): on the 5×5 GA lattice (72 links) it is 2.2× cheaper per
+sweep than the general kernel, but unrolling the structure costs ~5 s of
+tracing in every process and ~60–90 s of compiling the first time on this
+2-core CPU (Taichi's offline cache keeps the compiled code), and Newton
+(`ti_tendon.solvers.newton`), which ``method="auto"`` picks for such
+networks, is 5–12× faster than the general kernel anyway.
 """
 from __future__ import annotations
 
@@ -26,7 +31,7 @@ ALPHA = {True: 0.5, False: 0.7}
 BETA_MAX = 0.9995
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
-KERNELS = ("auto", "general", "planar")
+KERNELS = ("general", "planar")
 
 
 def planar_applies(model: Model, params: Params, state: State) -> bool:
@@ -41,13 +46,14 @@ class Relaxation:
     """The relaxation solver.
 
     ``momentum``: Nesterov acceleration with restart (True) or plain damped
-    block Jacobi (False); ``kernel``: 'auto', 'general' or 'planar';
+    block Jacobi (False); ``kernel``: 'general' (default) or 'planar' (the
+    specialised 2-D kernel with the topology baked in; see the module);
     ``callback(sweep, state, residual, internal_tension)`` is called every
     ``callback_every`` sweeps (the kernel is then launched in chunks).
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
-                 kernel: str = "auto", callback=None, callback_every: int = 0):
+                 kernel: str = "general", callback=None, callback_every: int = 0):
         if kernel not in KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}; choose {', '.join(KERNELS)}")
         self.options = options
@@ -62,13 +68,12 @@ class Relaxation:
 
     def solve(self, model: Model, params: Params, state: State) -> Result:
         """Relax the B networks of ``params`` from ``state`` to equilibrium."""
-        use_planar = self.kernel == "planar" or (
-            self.kernel == "auto" and self.callback is None
-            and planar_applies(model, params, state))
-        if self.kernel == "planar" and not planar_applies(model, params, state):
-            raise ValueError("the planar kernel needs a planar model without bones, planes "
-                             "or particles, with loads and positions in z = 0")
-        if use_planar:
+        if self.kernel == "planar":
+            if not planar_applies(model, params, state):
+                raise ValueError("the planar kernel needs a planar model without bones, "
+                                 "planes or particles, with loads and positions in z = 0")
+            if self.callback is not None:
+                raise ValueError("callbacks are called by the general kernel only")
             from .planar import relax_planar
             return relax_planar(self, model, params, state)
         return self._solve_general(model, params, state)
@@ -81,7 +86,7 @@ class Relaxation:
         prec = precision()
         tol_b = opts.tolerances(params)
         c = contiguous
-        x, vel = c(state.positions), c(state.velocity)
+        x, vel = c(state.positions).copy(), c(state.velocity).copy()   # never the caller's
         kcount = np.ascontiguousarray(state.momentum_count, np.int32).copy()
         load, rest, stiff = c(params.loads), c(params.rest_length), c(params.stiffness)
         plane_n, plane_p = c(model.plane_normal), c(model.plane_point)

@@ -1,0 +1,60 @@
+"""The solver API (Params / State / solver objects) and the specialised planar
+kernel against the general one on the same batch."""
+import numpy as np
+import pytest
+
+import ti_tendon as tt
+from ti_tendon import runtime
+from ti_tendon.solver import make_params, make_state
+from ti_tendon.solvers import Newton, Relaxation, SolverOptions
+
+
+def _batch(make_random_network, b=12):
+    model = make_random_network(5, dim=2, n_free=5, n_links=5)
+    rng = np.random.default_rng(0)
+    named = model.named_rest_lengths()
+    rest = named[None] * rng.uniform(0.97, 1.03, (b, named.size))
+    loads = np.repeat(model.loads[None], b, axis=0) * rng.uniform(0.2, 2.0, (b, 1, 1))
+    return model, rest, loads
+
+
+def test_planar_kernel_equals_general_kernel(make_random_network):
+    runtime.ensure()
+    model, rest, loads = _batch(make_random_network)
+    params, start = make_params(model, rest_length=rest, loads=loads)
+    state = make_state(model, params, start)
+    general = Relaxation(SolverOptions(tol=1e-8), kernel="general").solve(model, params, state)
+    planar = Relaxation(SolverOptions(tol=1e-8), kernel="planar").solve(model, params, state)
+    assert general.converged.all() and planar.converged.all()
+    # same algorithm: the same sweeps, answers equal to rounding
+    assert np.array_equal(general.iterations, planar.iterations)
+    assert np.abs(general.positions - planar.positions).max() <= 1e-9
+    assert np.abs(general.tension - planar.tension).max() <= 1e-9
+    assert np.abs(general.reaction - planar.reaction).max() <= 1e-9
+    # the start state is the caller's: no solver writes into it
+    assert np.array_equal(state.positions, params.supports)
+
+
+def test_planar_kernel_refuses_what_it_cannot_solve():
+    runtime.ensure()
+    m = tt.load("wrap")
+    params, start = make_params(m)
+    with pytest.raises(ValueError, match="planar"):
+        Relaxation(kernel="planar").solve(m, params, make_state(m, params, start))
+
+
+def test_solver_objects_match_solve(make_random_network):
+    """`ti_tendon.solve` is a thin layer over Params, State and one solver object."""
+    runtime.ensure()
+    model, rest, loads = _batch(make_random_network, b=4)
+    params, start = make_params(model, rest_length=rest, loads=loads)
+    state = make_state(model, params, start)
+    assert Newton.applies(model, params, state)
+    direct = Newton(SolverOptions()).solve(model, params, state)
+    via = tt.solve(model, rest_length=rest, loads=loads)
+    assert via.method == "newton"
+    assert np.array_equal(direct.positions, via.positions)
+    assert np.array_equal(direct.iterations, via.iterations)
+    # warm start with the solver objects: the Result's state
+    again = Newton(SolverOptions()).solve(model, params, direct.state)
+    assert np.all(again.iterations == 0) and again.converged.all()
