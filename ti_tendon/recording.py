@@ -31,7 +31,10 @@ import numpy as np
 from .model import BONE, ROD
 
 SLACK_RGB = (150, 150, 150)
-_STOPS = np.array([[40, 90, 220], [250, 210, 40], [220, 30, 30]], float)  # 0, ½, 1 × max
+# blue → teal → yellow → red at 0, ⅓, ⅔, 1 × the scale's maximum: every step between
+# stops stays saturated (a straight blue → yellow blend passes through grey, which
+# read as "slack" at a quarter of the maximum)
+_STOPS = np.array([[40, 90, 220], [0, 175, 190], [250, 210, 40], [220, 30, 30]], float)
 
 
 def tension_root(prefix: str = "network") -> str:
@@ -71,9 +74,10 @@ def new_recording(app_id: str, path, blueprint: bool = True, residual: bool = Fa
 
 def tension_colors(tension: np.ndarray, tension_max: float) -> np.ndarray:
     """RGBA uint8 per tension: grey when slack, then blue → yellow → red at ``tension_max``."""
-    t = np.clip(np.asarray(tension, float) / max(tension_max, 1e-12), 0.0, 1.0)
-    lo = np.where(t < 0.5, 0, 1)
-    w = np.where(t < 0.5, t * 2, (t - 0.5) * 2)[:, None]
+    t = np.clip(np.asarray(tension, float).reshape(-1) / max(tension_max, 1e-12), 0.0, 1.0)
+    u = t * (len(_STOPS) - 1)
+    lo = np.minimum(u.astype(int), len(_STOPS) - 2)
+    w = (u - lo)[:, None]
     rgb = _STOPS[lo] * (1 - w) + _STOPS[lo + 1] * w
     rgb[np.asarray(tension) <= 0] = SLACK_RGB
     return np.concatenate([rgb, np.full((len(t), 1), 255)], axis=1).astype(np.uint8)
@@ -93,13 +97,14 @@ def tension_legend_png(tension_max: float) -> bytes:
 
     tmax = max(float(tension_max), 1e-12)
     cmap = ListedColormap(tension_colors(np.linspace(tmax / 512, tmax, 256), tmax)[:, :3] / 255)
-    fig, ax = plt.subplots(figsize=(1.9, 2.8), dpi=100)
-    fig.subplots_adjust(left=0.12, right=0.38, top=0.9, bottom=0.22)
+    fig, ax = plt.subplots(figsize=(1.5, 2.6), dpi=100)
+    fig.subplots_adjust(left=0.15, right=0.45, top=0.9, bottom=0.14)
     fig.colorbar(matplotlib.cm.ScalarMappable(Normalize(0, tmax), cmap), cax=ax)
     ax.set_title("tension (N)", fontsize=9)
     ax.tick_params(labelsize=8)
-    fig.legend(handles=[Patch(color=np.array(SLACK_RGB) / 255, label="slack")],
-               loc="lower left", fontsize=8, frameon=False, handlelength=1.2)
+    fig.legend(handles=[Patch(color=np.array(SLACK_RGB) / 255, label="slack (0 N)")],
+               loc="lower left", bbox_to_anchor=(0.05, 0.0), fontsize=8, frameon=False,
+               handlelength=1.2, borderaxespad=0.2)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)

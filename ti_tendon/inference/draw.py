@@ -8,6 +8,8 @@
   presence likelihood over the population (fraction of individuals in which it
   carries tension in at least one test).
 * `fig_networks` / `fig_fitness` — the two figures of a run.
+* `tension_colorbar` / `scale_bar` — the legend of a network panel: what a
+  colour means in newtons, and a length in millimetres (panels have no axes).
 """
 from __future__ import annotations
 
@@ -21,9 +23,60 @@ def _mpl():
     return plt
 
 
+TENSION_CMAP = "Reds"
+_LOW = 0.25          # the faintest taut colour (0.25 of the colormap): slack is drawn apart
+
+
+def _nice_length(span: float) -> float:
+    """1, 2 or 5 × 10^k, about a fifth of ``span`` (mm)."""
+    target = max(span, 1e-9) / 5
+    k = np.floor(np.log10(target))
+    return float(min((1, 2, 5, 10), key=lambda m: abs(m * 10 ** k - target)) * 10 ** k)
+
+
+def scale_bar(ax, positions, length: float | None = None, color="k") -> float:
+    """A horizontal bar of ``length`` mm (default: a round fifth of the drawing's
+    width) labelled on its right, in the top margin's left corner (clear of the
+    load arrows of both bundled targets).  Returns the length."""
+    pos = np.asarray(positions, float)[:, :2]
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    span = hi - lo
+    length = length or _nice_length(span[0] if span[0] > 0 else span.max())
+    pad = 0.12 * max(span.max(), 1e-9)         # the margin `_frame` leaves
+    x0, y = lo[0] - 0.6 * pad, hi[1] + 0.55 * pad
+    ax.plot([x0, x0 + length], [y, y], "-", color=color, lw=2.0, solid_capstyle="butt",
+            zorder=6)
+    ax.text(x0 + length + 0.15 * pad, y, f"{length:g} mm", ha="left", va="center",
+            fontsize=7, color=color, zorder=6)
+    return length
+
+
+def tension_colorbar(fig, axes, tension_max: float, cmap: str = TENSION_CMAP,
+                     label: str = "tension (N)", **kw):
+    """A colour bar for `draw_network`'s tension colours (0 … ``tension_max`` N)
+    beside ``axes`` (one axis or a list), with the slack style named."""
+    import matplotlib
+    from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap, Normalize
+
+    base = colormaps[cmap]
+    shown = ListedColormap(base(_LOW + (1 - _LOW) * np.linspace(0, 1, 256)))
+    sm = matplotlib.cm.ScalarMappable(Normalize(0, max(float(tension_max), 1e-12)), shown)
+    cb = fig.colorbar(sm, ax=axes, **dict(dict(fraction=0.035, pad=0.02), **kw))
+    cb.set_label(label + "\n(dotted grey: slack)", fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    return cb
+
+
 def draw_network(ax, positions, ends, tension, *, fixed=(), inputs=(), forces=None,
-                 tension_max=None, title=None, cmap="Reds", arrow_scale=None):
-    """Draw a planar string network (positions (N, 2|3), ends (E, 2), tension (E,))."""
+                 tension_max=None, title=None, cmap=TENSION_CMAP, arrow_scale=None,
+                 show_scale: bool = True):
+    """Draw a planar string network (positions (N, 2|3) mm, ends (E, 2), tension (E,) N).
+
+    Colour intensity and width grow with tension / ``tension_max`` (default the
+    largest here; pass one value for panels that are compared and add
+    `tension_colorbar`); slack strings are grey and dotted.  ``show_scale``
+    draws a `scale_bar` in mm."""
     from matplotlib.collections import LineCollection
     from matplotlib import colormaps
 
@@ -38,7 +91,7 @@ def draw_network(ax, positions, ends, tension, *, fixed=(), inputs=(), forces=No
                                          linewidths=0.6, linestyles=":"))
     if taut.any():
         rel = np.clip(ten[taut] / max(tmax, 1e-12), 0, 1)
-        colors = colormaps[cmap](0.25 + 0.75 * rel)
+        colors = colormaps[cmap](_LOW + (1 - _LOW) * rel)
         ax.add_collection(LineCollection(segs[taut], colors=colors, linewidths=1.0 + 2.5 * rel))
     fixed = np.asarray(fixed, int)
     inputs = np.asarray(inputs, int)
@@ -54,10 +107,12 @@ def draw_network(ax, positions, ends, tension, *, fixed=(), inputs=(), forces=No
                 ax.annotate("", xy=pos[i] + fi * scale, xytext=pos[i],
                             arrowprops=dict(arrowstyle="->", color="tab:blue", lw=1.2))
     _frame(ax, pos, title)
+    if show_scale:
+        scale_bar(ax, pos)
 
 
 def draw_presence(ax, positions, ends, presence, *, fixed=(), inputs=(), title=None,
-                  cmap="Greens"):
+                  cmap="Greens", show_scale: bool = True):
     """Draw the lattice at rest, each link's intensity = presence likelihood in [0, 1]."""
     from matplotlib.collections import LineCollection
     from matplotlib import colormaps
@@ -75,6 +130,8 @@ def draw_presence(ax, positions, ends, presence, *, fixed=(), inputs=(), title=N
     if inputs.size:
         ax.plot(pos[inputs, 0], pos[inputs, 1], "o", color="tab:blue", ms=5, zorder=5)
     _frame(ax, pos, title)
+    if show_scale:
+        scale_bar(ax, pos)
 
 
 def _frame(ax, pos, title):
@@ -100,7 +157,8 @@ def fig_networks(path, *, target_result, target, lattice, panels, display_test, 
     n = len(panels) + 1
     w, h = np.ptp(target.box, axis=0) + 0.24 * np.ptp(target.box, axis=0).max()
     row = 3.0 * h / w + 0.75                   # panel height for 3-inch-wide panels + title
-    fig, axes = plt.subplots(2, n, figsize=(3.0 * n, 2 * row + 0.4), squeeze=False)
+    fig, axes = plt.subplots(2, n, figsize=(3.0 * n + 0.9, 2 * row + 0.4), squeeze=False,
+                             layout="constrained")       # makes room for the colour bars
     m = target.model
     tmax = max([float(target_result.tension[0].max(initial=0))]
                + [float(p["result"].tension[0].max(initial=0)) for p in panels])
@@ -121,9 +179,10 @@ def fig_networks(path, *, target_result, target, lattice, panels, display_test, 
     draw_network(axes[1, -1], m.positions, m.ends, np.ones(m.n_internal),
                  fixed=target.grounded_index, inputs=target.input_index, cmap="Greys",
                  title="target at rest")
+    tension_colorbar(fig, list(axes[0]), tmax)
+    _presence_colorbar(fig, list(axes[1]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
-    fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
 
@@ -164,11 +223,18 @@ def fig_fitness(path, history, test_marks, heldout=None, title=""):
     plt.close(fig)
 
 
+def _presence_colorbar(fig, axes, cmap="Greens"):
+    import matplotlib
+    from matplotlib.colors import Normalize
+
+    sm = matplotlib.cm.ScalarMappable(Normalize(0, 1), cmap)
+    cb = fig.colorbar(sm, ax=axes, fraction=0.035, pad=0.02)
+    cb.set_label("link presence\n(fraction of the population)", fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    return cb
+
+
 def _save(fig, path):
-    import io
+    from ..artifacts import save_figure
 
-    from ..io import write_atomic
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130)
-    write_atomic(path, buf.getvalue())
+    save_figure(fig, path, dpi=130)
