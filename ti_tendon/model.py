@@ -139,6 +139,11 @@ class Model:
     has_bones: bool = field(init=False, repr=False, compare=False)
     has_segmented: bool = field(init=False, repr=False, compare=False)
     """Whether any string has segments > 1 (particles)."""
+    free_rank: np.ndarray = field(init=False, repr=False, compare=False)
+    """(N,) int32 position of each free node in reverse Cuthill–McKee order over the
+    elements (-1 for fixed nodes): the numbering that keeps Newton's stiffness banded."""
+    free_band: int = field(init=False, repr=False, compare=False)
+    """Largest rank difference between two free nodes joined by an element."""
 
     def __post_init__(self):
         n, ends = self.positions.shape[0], self.ends
@@ -159,6 +164,9 @@ class Model:
             step_cap=0.25 * cap)
         for k, v in derived.items():
             object.__setattr__(self, k, _readonly(v))
+        rank, band = _banded_order(self.fixed, ends)
+        object.__setattr__(self, "free_rank", _readonly(rank))
+        object.__setattr__(self, "free_band", band)
         object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
         object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
         object.__setattr__(self, "has_segmented",
@@ -210,13 +218,18 @@ class Model:
     def internal_rest_lengths(self, named: np.ndarray) -> np.ndarray:
         """Map named rest lengths (..., n_elements) to internal ones (..., n_internal)."""
         named = np.asarray(named, dtype=float)
+        if not self.has_segmented and self.n_internal == self.n_elements:
+            return named.copy()          # one internal element per named one, same order
         seg = np.array([e.segments for e in self.elements], dtype=float)
         return (named / seg)[..., self.owner]
 
     def internal_stiffness(self, modulus: np.ndarray) -> np.ndarray:
         """Map named moduli (..., n_elements), MPa, to internal E·A (..., n_internal), N."""
         area = np.array([e.area for e in self.elements])
-        return (np.asarray(modulus, dtype=float) * area)[..., self.owner]
+        ea = np.asarray(modulus, dtype=float) * area
+        if not self.has_segmented and self.n_internal == self.n_elements:
+            return ea
+        return ea[..., self.owner]
 
     def with_rest_lengths(self, named) -> "Model":
         """A copy whose named elements have the given rest lengths (mm)."""
@@ -224,6 +237,28 @@ class Model:
         elements = tuple(_replace(e, rest_length=float(l)) for e, l in zip(self.elements, named))
         rest = self.internal_rest_lengths(named)
         return _replace(self, elements=elements, rest_length=_readonly(rest))
+
+
+def _banded_order(fixed: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, int]:
+    """Free nodes numbered by reverse Cuthill–McKee (SciPy), and the bandwidth."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    free = np.nonzero(~fixed)[0]
+    rank = np.full(fixed.shape[0], -1, np.int32)
+    rank[free] = np.arange(free.size)
+    a, b = rank[ends[:, 0]], rank[ends[:, 1]]
+    both = (a >= 0) & (b >= 0)
+    if both.any():
+        graph = coo_matrix((np.ones(2 * both.sum()), (np.r_[a[both], b[both]],
+                                                      np.r_[b[both], a[both]])),
+                           shape=(free.size, free.size)).tocsr()
+        order = reverse_cuthill_mckee(graph, symmetric_mode=True)
+        new = np.empty(free.size, np.int32)
+        new[order] = np.arange(free.size)
+        rank[free] = new
+        a, b = rank[ends[:, 0]], rank[ends[:, 1]]
+    return rank, int(np.abs(a[both] - b[both]).max()) if both.any() else 0
 
 
 def _replace(obj, **kw):

@@ -38,7 +38,7 @@ class Params:
 
     def peak_load(self) -> np.ndarray:
         """(B,) the largest load magnitude of each network, N."""
-        return np.linalg.norm(self.loads, axis=2).max(axis=1)
+        return np.sqrt(np.einsum("bnc,bnc->bn", self.loads, self.loads).max(axis=1))
 
     def take(self, index) -> "Params":
         """The networks ``index`` (an index array or mask) as their own Params."""

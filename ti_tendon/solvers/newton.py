@@ -4,7 +4,7 @@ planes or particles (the GA and estimation–exploration lattices).
 The kernel (`ti_tendon.kernels.newton`) factors each network's banded reduced
 stiffness in a scratch array and line-searches on the potential energy, with a
 continuation on the stiffness of slack strings.  Free nodes are numbered by
-reverse Cuthill–McKee (SciPy) to keep the band narrow: on the 5×5 lattices the
+reverse Cuthill–McKee (`Model.free_rank`) to keep the band narrow: on the 5×5 lattices the
 half-bandwidth is 13 DOFs of 46.  A network Newton cannot finish (a rod in
 compression makes the energy non-convex, a mechanism makes the stiffness
 singular, the line search fails, or `MAX_ITER` is reached) is handed to the
@@ -32,28 +32,11 @@ MAX_BAND_WORK = 2_000_000
 
 def dof_numbering(model: Model, dim: int) -> tuple[np.ndarray, int, int]:
     """(dof, n_dof, bw): the first DOF of each node (-1 for fixed nodes), the
-    number of DOFs and the half-bandwidth, free nodes in reverse Cuthill–McKee order."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
-    free = np.nonzero(~model.fixed)[0]
-    rank = np.full(model.n_nodes, -1)
-    rank[free] = np.arange(free.size)
-    a, b = rank[model.ends[:, 0]], rank[model.ends[:, 1]]
-    both = (a >= 0) & (b >= 0)
-    if free.size:
-        graph = coo_matrix((np.ones(both.sum() * 2),
-                            (np.r_[a[both], b[both]], np.r_[b[both], a[both]])),
-                           shape=(free.size, free.size)).tocsr()
-        order = reverse_cuthill_mckee(graph, symmetric_mode=True)
-        new_rank = np.empty(free.size, int)
-        new_rank[order] = np.arange(free.size)
-        rank[free] = new_rank
+    number of DOFs and the half-bandwidth, free nodes in the model's reverse
+    Cuthill–McKee order (`Model.free_rank`)."""
+    rank = model.free_rank
     dof = np.where(rank >= 0, rank * dim, -1).astype(np.int32)
-    a, b = dof[model.ends[:, 0]], dof[model.ends[:, 1]]
-    both = (a >= 0) & (b >= 0)
-    span = int(np.abs(a[both] - b[both]).max()) if both.any() else 0
-    return dof, int(free.size * dim), span + dim - 1
+    return dof, int((rank >= 0).sum() * dim), model.free_band * dim + dim - 1
 
 
 def _planar(model: Model, params: Params, state: State) -> bool:
@@ -94,15 +77,15 @@ class Newton:
         c = contiguous
         fdt = runtime.float_dtype()
         x = c(state.positions).copy()
-        x0 = np.zeros_like(x)
+        x0 = np.empty_like(x)
         iters = np.zeros(batch, np.int32)
         residual = np.zeros(batch, fdt)
         status = np.zeros(batch, np.int32)
         tension = np.zeros((batch, E), fdt)
         force = np.zeros((batch, n, 3), fdt)
-        H = np.zeros((batch, max(n_dof, 1), bw + 1), fdt)
-        g = np.zeros((batch, max(n_dof, 1)), fdt)
-        step = np.zeros_like(g)
+        H = np.empty((batch, max(n_dof, 1), bw + 1), fdt)   # scratch: assembled in the kernel
+        g = np.empty((batch, max(n_dof, 1)), fdt)
+        step = np.empty_like(g)
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
         newton(x, x0, c(params.loads), c(params.rest_length), c(params.k_axial),
                tension_only(model.kind).astype(np.int32), np.ascontiguousarray(model.ends),
