@@ -6,6 +6,7 @@
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
   ti-tendon bench [--quick] [--arch] [--json OUT.json]
+  ti-tendon canonical MODEL --target TARGET --out CANON.toml [--json] [--fig]  (or --group FILES...)
   ti-tendon --version;  --verbose (anywhere) shows Taichi's start-up messages
 
 Exit status: 0 success (converged); 2 invalid input (one line on stderr, no
@@ -87,8 +88,11 @@ def _solver_options(p):
                    help="Taichi backend; a GPU arch this machine lacks is refused (exit 2)")
     p.add_argument("--precision", default="f64", choices=["f64", "f32"],
                    help="floating-point precision of the solve")
-    p.add_argument("--method", default="accelerated", choices=["accelerated", "jacobi"],
-                   help="relaxation scheme (accelerated: Nesterov momentum; jacobi: plain)")
+    p.add_argument("--method", default="auto",
+                   choices=["auto", "relax", "newton", "jacobi", "accelerated"],
+                   help="solver: auto (Newton for strings and rods without bones, planes "
+                        "or particles, else relax), relax (Nesterov-accelerated relaxation; "
+                        "'accelerated' is its old name), newton, jacobi (plain relaxation)")
 
 
 # --- solve ---------------------------------------------------------------------------
@@ -216,6 +220,8 @@ def _add_canonical(command) -> None:
                    help="CANON.toml to write; with --group a folder "
                         "(default results/equivalent-TARGET)")
     c.add_argument("--json", default=None, help="write the reduction report here (MODEL mode)")
+    c.add_argument("--fig", default=None,
+                   help="MODEL mode: draw the model, its canonical form and the target's (PNG)")
     c.add_argument("--held-out", type=_positive_int, default=100,
                    help="--group: held-out random tests for the function classes")
     c.add_argument("--agree", type=_positive_float, default=0.05,

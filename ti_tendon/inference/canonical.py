@@ -611,11 +611,57 @@ def equivalence_classes(models, target, tests, heldout, *, agree: float = AGREE,
             "_canonical": canons, "_target_canonical": tcanon, "_reports": reports}
 
 
+def _draw_canonical(ax, m, result, tmax, display_test, title):
+    """One network at equilibrium (``result``, network 0) with its junctions dotted."""
+    from .draw import draw_network
+
+    inputs, grounded = roles(m)
+    ii = [m.node_index(n) for n in inputs]
+    gi = [m.node_index(n) for n in grounded]
+    draw_network(ax, result.positions[0], m.ends, result.tension[0], fixed=gi, inputs=ii,
+                 forces=display_test, tension_max=tmax)
+    junc = [i for i in range(m.n_user_nodes) if i not in set(ii) | set(gi)]
+    held = set(m.ends[result.tension[0] > 0].ravel().tolist())   # on a taut string now
+    shown = [i for i in junc if i in held]
+    if shown:
+        p = result.positions[0][shown]
+        ax.plot(p[:, 0], p[:, 1], ".", color="0.25", ms=5, zorder=6)
+    ax.set_title(title, fontsize=8)
+    return junc
+
+
+def fig_canonical(path, model, canon, tcanon, target, display_test, sim) -> None:
+    """Three panels under ``display_test``: the model (a lattice: every taut link),
+    its canonical form, and the target's canonical form, with the similarity."""
+    from .draw import _mpl, _save
+
+    plt = _mpl()
+    nets = [model, canon, tcanon]
+    solved = [_solve(m, roles(m)[0], np.asarray(display_test)[None], tol=1e-8) for m in nets]
+    tmax = max(float(r.tension[0].max(initial=0)) for r in solved)
+    box = np.ptp(target.box, axis=0)
+    h = 3.2 * (box[1] + 0.24 * box.max()) / (box[0] + 0.24 * box.max()) + 0.8
+    fig, axes = plt.subplots(1, 3, figsize=(9.6, h))
+    taut = int((solved[0].tension[0] > 0).sum())
+    _draw_canonical(axes[0], model, solved[0], tmax, display_test,
+                    f"model: {model.n_elements} strings, {taut} taut\nunder this test")
+    j = _draw_canonical(axes[1], canon, solved[1], tmax, display_test, "")
+    axes[1].set_title(f"canonical form: {canon.n_elements} strings,\n{len(j)} junctions; "
+                      f"similarity {sim['score']:.2f}", fontsize=8)
+    jt = _draw_canonical(axes[2], tcanon, solved[2], tmax, display_test, "")
+    axes[2].set_title(f"target {target.name!r} (canonical): {tcanon.n_elements} strings,\n"
+                      f"{len(jt)} junctions; {sim['matched']} matched, {sim['missing']} "
+                      f"missing, {sim['extra']} extra", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
 def fig_equivalent(path, groups: dict, target, display_test) -> None:
     """The canonical forms side by side, ordered by function class then network
     class, each at equilibrium under ``display_test`` (n_inputs, 3) with tension
     as colour intensity; the target's canonical form first."""
-    from .draw import _mpl, _save, draw_network
+    from .draw import _mpl, _save
 
     plt = _mpl()
     canons = groups["_canonical"]
@@ -639,15 +685,7 @@ def fig_equivalent(path, groups: dict, target, display_test) -> None:
     for k, ((label, m, info), r) in enumerate(zip(panels, solved)):
         ax = axes.flat[k]
         ax.axis("on")
-        inputs, grounded = roles(m)
-        ii = [m.node_index(n) for n in inputs]
-        gi = [m.node_index(n) for n in grounded]
-        draw_network(ax, r.positions[0], m.ends, r.tension[0], fixed=gi, inputs=ii,
-                     forces=display_test, tension_max=tmax)
-        junc = [i for i in range(m.n_user_nodes) if i not in set(ii) | set(gi)]
-        if junc:
-            p = r.positions[0][junc]
-            ax.plot(p[:, 0], p[:, 1], ".", color="0.25", ms=5, zorder=6)
+        junc = _draw_canonical(ax, m, r, tmax, display_test, "")
         short = label if len(label) <= 34 else "…" + label[-33:]
         if info is None:
             title = f"{short}\n{m.n_elements} strings, {len(junc)} junctions"
@@ -708,14 +746,20 @@ def main(args) -> int:
         raise StudyError("--out CANON.toml is required (where to write the canonical form)")
     out = _out_file(args.out, "--out")
     js = _out_file(args.json, "--json") if args.json else None
+    fig = _out_file(args.fig, "--fig") if getattr(args, "fig", None) else None
     model = _load(args.model)
     inputs, grounded = roles(model)
     check_network(model, inputs, grounded)
     check_matches_target(model, inputs, grounded, target)
     tests = choose_tests(target, args.tests, args.n_tests, args.seed)
-    canon, report = canonical_form(model, target, tests, seed=args.seed,
-                                   test_kind=args.tests or target.default_tests)
+    kind = args.tests or target.default_tests
+    canon, report = canonical_form(model, target, tests, seed=args.seed, test_kind=kind)
+    tcanon, _ = canonical_form(target.model, target, tests, check=False, test_kind=kind)
+    sim = similarity(canon, tcanon)
+    report["similarity_to_target"] = sim
     write_atomic(out, canonical_text(canon, report))
+    if fig:
+        fig_canonical(fig, model, canon, tcanon, target, tests[0], sim)
     if js:
         write_json(js, report)
     c, chk = report["counts"], report["check"]
@@ -723,7 +767,9 @@ def main(args) -> int:
           f"{report['n_tests']} tests, {c['merges']} merged -> {c['strings_out']} strings, "
           f"{c['junctions']} junction(s); check: reactions within "
           f"{chk['max_reaction_difference_N']:.3g} N, input positions within "
-          f"{chk['max_input_position_difference_mm']:.3g} mm; wrote {out}")
+          f"{chk['max_input_position_difference_mm']:.3g} mm; similarity to the target's "
+          f"canonical form {sim['score']:.3f} ({sim['matched']} matched, {sim['missing']} "
+          f"missing, {sim['extra']} extra strings); wrote {out}")
     if not chk["passed"]:
         print(f"ti-tendon: the canonical form does NOT reproduce the model "
               f"({chk['criterion']})", file=sys.stderr)
