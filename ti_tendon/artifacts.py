@@ -59,7 +59,7 @@ def check_output_dir(path, what: str = "output folder") -> Path:
     if str(path) == "":
         raise UsageError(f"{what}: give a folder name")
     if p.exists() and not p.is_dir():
-        raise UsageError(f"{path}: is a file, but the {what} must be a folder")
+        raise UsageError(f"{path}: is a file, not a folder (the {what})")
     # the nearest existing ancestor must be a writable folder
     q = p.resolve()
     while not q.exists():

@@ -199,6 +199,13 @@ def _cmd_bench(args) -> int:
 
 # --- canonical forms (issue 13; the work is in ti_tendon.inference.canonical) --------
 def _cmd_canonical(args) -> int:
+    from .artifacts import check_output_dir, check_output_file
+
+    for path, what in ((args.json, "reduction report"), (args.fig, "figure")):
+        if path is not None:
+            check_output_file(path, what)
+    if args.out is not None:
+        (check_output_dir if args.group else check_output_file)(args.out)
     from .inference import canonical
     return canonical.main(args)
 

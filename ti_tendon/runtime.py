@@ -108,8 +108,10 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
         threads = os.environ.get("TI_TENDON_CPU_THREADS", "")
         if threads.isdigit() and int(threads) > 0:  # e.g. 1 in each worker of a pool
             extra["cpu_max_num_threads"] = int(threads)
+        if "TI_LOG_LEVEL" not in os.environ:   # a user's own level wins (Taichi warns otherwise)
+            extra["log_level"] = ti.WARN
         ti.init(arch=want, default_fp=ti.f64 if precision == "f64" else ti.f32,
-                log_level=ti.WARN, offline_cache=True, **extra)
+                offline_cache=True, **extra)
     got = ti.lang.impl.current_cfg().arch
     if arch != "cpu" and got in (ti.x64, ti.arm64):
         _current = None
