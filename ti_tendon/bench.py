@@ -2,14 +2,18 @@
 
 What it measures (SPEC.md, Performance):
 * 5×5 GA lattices (the ``a`` target's lattice, random rest lengths drawn as the
-  GA draws its first population, random tests): equilibria per second for the
-  accelerated solver from a cold start and warm-started (a child one link away
-  from its converged parent), for plain damped block Jacobi, and for the
-  per-network SciPy reference (`ti_tendon.reference`); sweeps to tolerance;
-  f64 and f32;
+  GA draws its first population, random tests), side by side on the same
+  networks at tol 1e-3 (what the GA uses) and 1e-6: the general relaxation
+  kernel (the engine before this work: its algorithm and layout), the
+  specialised planar relaxation kernel, Newton and ``auto``, each from a cold
+  start and warm-started (a child one link away from its converged parent),
+  with ratios to the general kernel; plain damped block Jacobi and the
+  per-network SciPy reference (`ti_tendon.reference`); f64 and f32;
 * sweeps to tolerance on a 20-segment hanging chain, both methods;
 * the 24-case finger sensitivity study: wall time cold (a fresh process with an
-  empty Taichi kernel cache: JIT included) and warm (a second run in one process).
+  empty Taichi kernel cache: JIT included) and warm (a second run in one process);
+* GA and estimation–exploration throughput: a fixed short run of each, with the
+  relaxation alone (``TI_TENDON_METHOD=relax``) and with ``auto``, same seed.
 Numbers are what this machine did in this run; ratios within the run are the
 meaningful comparison on a shared machine.
 """
@@ -54,44 +58,97 @@ def _stats(r):
             "sweeps_median": float(np.median(it)), "sweeps_max": int(it.max())}
 
 
+ENGINES = (  # (key, label, what it runs)
+    ("general", "general relaxation kernel (3-D, run-time topology)"),
+    ("planar", "specialised relaxation (2-D, topology compiled in)"),
+    ("newton", "Newton (banded Cholesky, energy line search)"),
+    ("auto", "auto (ti_tendon.solve default)"),
+)
+
+
+def _engine(key: str, tol: float):
+    from .solvers import Newton, Relaxation, SolverOptions
+    opts = SolverOptions(tol=tol)
+    if key == "general":
+        return Relaxation(opts, kernel="general")
+    if key == "planar":
+        return Relaxation(opts, kernel="planar")
+    if key == "newton":
+        return Newton(opts)
+    return None   # auto: ti_tendon.solve
+
+
 def bench_lattices(n: int, n_jacobi: int, n_reference: int, arch: str = "cpu",
-                   precision: str = "f64") -> dict:
-    from .solver import State, solve
+                   precision: str = "f64", engines=("general", "planar", "newton", "auto"),
+                   tols=(1e-3, 1e-6)) -> dict:
+    """Every engine on the same ``n`` GA lattices, cold and warm (a child one link
+    away from its converged parent), at each tolerance; ratios to the general kernel."""
+    from .solver import make_params, make_state, solve
 
     lattice, rest, child, loads = _lattice_problem(n)
     m = lattice.model
     kw = dict(arch=arch, precision=precision)
     _, jit = _timed(lambda: solve(m, rest_length=rest[:2], loads=loads[:2], max_iter=5, **kw))
-    cold, t_cold = _timed(lambda: solve(m, rest_length=rest, loads=loads, **kw))
-    warm, t_warm = _timed(lambda: solve(m, rest_length=child, loads=loads,
-                                        state=State.at(cold.positions), **kw))
-    out = {"precision": precision, "arch": arch, "networks": n, "jit_s": jit,
-           "slack_fraction": float(cold.slack.mean()),
-           "accelerated_cold": {"eq_per_s": n / t_cold, "seconds": t_cold, **_stats(cold)},
-           "accelerated_warm": {"eq_per_s": n / t_warm, "seconds": t_warm, **_stats(warm)}}
+    p_cold, start = make_params(m, rest_length=rest, loads=loads)
+    s_cold = make_state(m, p_cold, start)
+    p_child, _ = make_params(m, rest_length=child, loads=loads)
+    out = {"precision": precision, "arch": arch, "networks": n, "jit_s": jit, "tols": {}}
+    for tol in tols:
+        rows = {}
+        for key in engines:
+            eng = _engine(key, tol)
+
+            def run(params, state):
+                if eng is None:
+                    return solve(m, rest_length=params.rest_length, loads=params.loads,
+                                 state=state, tol=tol, **kw)
+                return eng.solve(m, params, state)
+            _, compile_s = _timed(lambda: run(p_cold.take(slice(0, 2)),
+                                              s_cold.take(slice(0, 2))))
+            cold, t_cold = _timed(lambda: run(p_cold, s_cold))
+            warm_start = make_state(m, p_child, None, cold.state)
+            warm, t_warm = _timed(lambda: run(p_child, warm_start))
+            rows[key] = {"first_call_s": compile_s, "method": cold.method,
+                         "cold": {"eq_per_s": n / t_cold, "seconds": t_cold, **_stats(cold)},
+                         "warm": {"eq_per_s": n / t_warm, "seconds": t_warm, **_stats(warm),
+                                  "already_in_equilibrium": float(np.mean(warm.iterations
+                                                                          == 0))}}
+            if cold.fallback is not None:
+                rows[key]["fallback"] = float(cold.fallback.mean())
+        base = rows.get("general")
+        if base:
+            for key, r in rows.items():
+                for phase in ("cold", "warm"):
+                    r[phase]["speedup_over_general"] = (r[phase]["eq_per_s"]
+                                                        / base[phase]["eq_per_s"])
+        out["tols"][f"{tol:g}"] = rows
+    ref_tol = f"{tols[-1]:g}"
     if n_jacobi:
-        jac, t_jac = _timed(lambda: solve(m, rest_length=rest[:n_jacobi],
-                                          loads=loads[:n_jacobi], method="jacobi", **kw))
-        out["jacobi_cold"] = {"eq_per_s": n_jacobi / t_jac, "seconds": t_jac,
+        from .solvers import Relaxation, SolverOptions
+        jac_eng = Relaxation(SolverOptions(tol=tols[-1]), momentum=False)
+        idx = slice(0, n_jacobi)
+        jac, t_jac = _timed(lambda: jac_eng.solve(m, p_cold.take(idx), s_cold.take(idx)))
+        out["jacobi_cold"] = {"eq_per_s": n_jacobi / t_jac, "seconds": t_jac, "tol": tols[-1],
                               "networks": n_jacobi, **_stats(jac)}
-        both = jac.converged & cold.converged[:n_jacobi]
+        acc = _engine("general", tols[-1]).solve(m, p_cold.take(idx), s_cold.take(idx))
+        both = jac.converged & acc.converged
         if both.any():
             out["sweep_ratio_jacobi_over_accelerated"] = float(
-                jac.iterations[both].mean() / cold.iterations[:n_jacobi][both].mean())
+                jac.iterations[both].mean() / acc.iterations[both].mean())
     if n_reference:
         from .reference import solve_reference
 
         def ref():
             ok = 0
             for b in range(n_reference):
-                _, conv, _ = solve_reference(m, rest[b], loads[b])
+                _, conv, _ = solve_reference(m, rest[b], loads[b], tol=tols[-1])
                 ok += conv
             return ok
         ok, t_ref = _timed(ref)
         out["scipy_reference"] = {"eq_per_s": n_reference / t_ref, "networks": n_reference,
-                                  "converged": ok / n_reference}
-        out["speedup_over_reference_cold"] = out["accelerated_cold"]["eq_per_s"] / (
-            n_reference / t_ref)
+                                  "converged": ok / n_reference, "tol": tols[-1]}
+        for key, r in out["tols"][ref_tol].items():
+            r["cold"]["speedup_over_reference"] = r["cold"]["eq_per_s"] / (n_reference / t_ref)
     return out
 
 
@@ -117,11 +174,11 @@ def bench_chain(arch: str = "cpu") -> dict:
 
     m = chain_model(20)
     out = {}
-    for method in ("accelerated", "jacobi"):
+    for method in ("relax", "jacobi"):
         r, t = _timed(lambda: solve(m, method=method, max_iter=2_000_000, arch=arch))
         out[method] = {"sweeps": int(r.iterations[0]), "converged": bool(r.converged[0]),
                        "seconds": t}
-    out["sweep_ratio"] = out["jacobi"]["sweeps"] / max(out["accelerated"]["sweeps"], 1)
+    out["sweep_ratio"] = out["jacobi"]["sweeps"] / max(out["relax"]["sweeps"], 1)
     return out
 
 
@@ -189,26 +246,76 @@ def bench_test_choice(n_candidates: int = 2000, n_tests: int = 10) -> dict:
 
 
 def _fmt_lattice(r: dict) -> list[str]:
-    lines = [f"  lattices ({r['precision']}, {r['arch']}): {r['networks']} networks, "
-             f"{r['slack_fraction']:.0%} of links slack at equilibrium, JIT {r['jit_s']:.1f} s"]
-    for key, label in (("accelerated_cold", "accelerated, cold"),
-                       ("accelerated_warm", "accelerated, warm (child one link away)"),
-                       ("jacobi_cold", "plain damped Jacobi, cold")):
-        if key in r:
-            s = r[key]
-            lines.append(f"    {label:42s} {s['eq_per_s']:10.0f} eq/s   sweeps mean "
-                         f"{s['sweeps_mean']:7.0f}  median {s['sweeps_median']:7.0f}  "
-                         f"max {s['sweeps_max']:7d}  converged {s['converged']:.1%}")
+    lines = [f"  GA lattices ({r['precision']}, {r['arch']}): {r['networks']} networks, "
+             f"JIT of the first solve {r['jit_s']:.1f} s"]
+    for tol, rows in r["tols"].items():
+        lines.append(f"    tol {tol}:")
+        for key, label in ENGINES:
+            if key not in rows:
+                continue
+            row = rows[key]
+            for phase in ("cold", "warm"):
+                s = row[phase]
+                ratio = s.get("speedup_over_general")
+                lines.append(f"      {label if phase == 'cold' else '':52s} {phase:4s} "
+                             f"{s['eq_per_s']:9.0f} eq/s"
+                             + (f" {ratio:5.1f}×" if ratio is not None else "")
+                             + f"  iterations mean {s['sweeps_mean']:6.1f} max "
+                               f"{s['sweeps_max']:6d}  converged {s['converged']:.1%}")
+            if row["first_call_s"] > 1.0:
+                lines.append(f"      {'':52s} (first call {row['first_call_s']:.1f} s: "
+                             "tracing/compiling)")
     if "scipy_reference" in r:
         s = r["scipy_reference"]
-        lines.append(f"    {'SciPy trust-exact, per network':42s} {s['eq_per_s']:10.1f} eq/s"
-                     f"   ({s['networks']} networks, converged {s['converged']:.0%})")
-        lines.append(f"    speed-up over the reference (cold): "
-                     f"{r['speedup_over_reference_cold']:.0f}×")
+        lines.append(f"    SciPy trust-exact, per network (tol {s['tol']:g}): "
+                     f"{s['eq_per_s']:.1f} eq/s ({s['networks']} networks, converged "
+                     f"{s['converged']:.0%}); cold speed-up over it: " + ", ".join(
+                         f"{k} {v['cold']['speedup_over_reference']:.0f}×"
+                         for k, v in r["tols"][f"{s['tol']:g}"].items()))
     if "sweep_ratio_jacobi_over_accelerated" in r:
-        lines.append(f"    Jacobi needs {r['sweep_ratio_jacobi_over_accelerated']:.1f}× the "
-                     "sweeps of the accelerated solver (same networks, both converged)")
+        lines.append(f"    plain Jacobi needs {r['sweep_ratio_jacobi_over_accelerated']:.1f}× "
+                     "the sweeps of the accelerated relaxation (same networks)")
     return lines
+
+
+def bench_study_throughput(kind: str) -> dict:
+    """A fixed short GA (``infer a``, 2 systematic tests) or estimation–exploration
+    run (``explore winslow``, 1 + 1 runs × 2 tests, 1 worker) with the relaxation
+    alone (``TI_TENDON_METHOD=relax``, the engine before Newton) and with 'auto',
+    same seed, in fresh processes: wall time and evaluations per second."""
+    out = {}
+    for method in ("relax", "auto"):
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = os.path.join(tmp, "run")
+            if kind == "ga":
+                cmd = ["infer", "a", "--tests", "systematic", "--n-tests", "2", "--out", folder]
+            else:
+                cmd = ["explore", "winslow", "--runs", "1", "--tests", "2", "--workers", "1",
+                       "--out", folder]
+            env = dict(os.environ, TI_TENDON_METHOD=method, TI_SKIP_VERSION_CHECK="ON")
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "ti_tendon.cli", *cmd], env=env,
+                                  capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            row = {"wall_s": wall, "exit": proc.returncode}
+            summary = os.path.join(folder, "summary.json")
+            if os.path.exists(summary):
+                import json
+                with open(summary) as fh:
+                    data = json.load(fh)
+                evals = data.get("evaluations")
+                if evals:
+                    row["evaluations"] = evals
+                    row["evaluations_per_s"] = evals / wall
+                for key in ("best_fitness", "heldout_error", "fitness"):
+                    if key in data:
+                        row[key] = data[key]
+            elif proc.returncode != 0:
+                row["error"] = proc.stderr.strip().splitlines()[-1:] if proc.stderr else []
+            out[method] = row
+    if out["relax"].get("wall_s") and out["auto"].get("wall_s"):
+        out["speedup"] = out["relax"]["wall_s"] / out["auto"]["wall_s"]
+    return out
 
 
 def main(args) -> int:
@@ -225,12 +332,15 @@ def main(args) -> int:
     report = {"machine": {"cpus": os.cpu_count(), "arch": arch}}
     print(f"ti-tendon bench on {os.cpu_count()} CPU(s), arch {arch}"
           f"{' (quick)' if quick else ''}", flush=True)
+    # the planar kernel's first compile takes a minute: not in a smoke run
+    engines = ("general", "newton", "auto") if quick else ("general", "planar", "newton", "auto")
     report["lattice_f64"] = bench_lattices(n, n_jacobi=20 if quick else 100,
-                                           n_reference=5 if quick else 20, arch=arch)
+                                           n_reference=5 if quick else 20, arch=arch,
+                                           engines=engines)
     print("\n".join(_fmt_lattice(report["lattice_f64"])), flush=True)
     report["chain"] = bench_chain(arch)
     c = report["chain"]
-    print(f"  20-segment hanging chain: accelerated {c['accelerated']['sweeps']} sweeps, "
+    print(f"  20-segment hanging chain: accelerated {c['relax']['sweeps']} sweeps, "
           f"Jacobi {c['jacobi']['sweeps']} sweeps ({c['sweep_ratio']:.0f}× fewer)", flush=True)
     if arch == "cpu":  # the study's solves run on the CPU
         report["test_choice"] = t = bench_test_choice()
@@ -243,7 +353,8 @@ def main(args) -> int:
               flush=True)
     if arch == "cpu" or not quick:
         report["lattice_f32"] = bench_lattices(n, n_jacobi=0, n_reference=0, arch=arch,
-                                               precision="f32")
+                                               precision="f32",
+                                               engines=("general", "newton"), tols=(1e-3,))
         print("\n".join(_fmt_lattice(report["lattice_f32"])), flush=True)
     if not quick:
         report["finger_study"] = bench_finger_study()
@@ -254,6 +365,18 @@ def main(args) -> int:
             print(f"  finger sensitivity study (24 cases): cold {f['cold_s']:.1f} s "
                   f"(JIT included; {f['cold_s_incl_python_start']:.1f} s with Python start), "
                   f"warm {f['warm_s']:.1f} s", flush=True)
+    if not quick and arch == "cpu":
+        for kind, label in (("ga", "planar GA `a`, 2 systematic tests"),
+                            ("eea", "estimation–exploration `winslow`, 1+1 runs × 2 tests")):
+            report[f"{kind}_throughput"] = t = bench_study_throughput(kind)
+            parts = []
+            for method in ("relax", "auto"):
+                row = t[method]
+                rate = (f", {row['evaluations_per_s']:.0f} evaluations/s"
+                        if "evaluations_per_s" in row else "")
+                parts.append(f"{method} {row['wall_s']:.1f} s{rate}")
+            speed = f" ({t['speedup']:.1f}× faster)" if "speedup" in t else ""
+            print(f"  {label}: " + "; ".join(parts) + speed, flush=True)
     if getattr(args, "json", None):
         from .io import write_json
         write_json(args.json, report)

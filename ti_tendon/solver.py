@@ -30,6 +30,18 @@ METHODS = ("auto", "relax", "newton", "jacobi", "accelerated")
 # 'accelerated' is the earlier name of 'relax' (kept so existing scripts run)
 
 
+def default_method() -> str:
+    """What 'auto' (and no method) means: ``TI_TENDON_METHOD`` from the
+    environment when set (e.g. ``relax``, to time a study on the relaxation
+    alone — worker processes inherit it), else 'auto'."""
+    import os
+
+    method = os.environ.get("TI_TENDON_METHOD", "") or "auto"
+    if method not in METHODS:
+        raise ValueError(f"TI_TENDON_METHOD={method!r}: choose one of {', '.join(METHODS)}")
+    return method
+
+
 def expand_positions(model: Model, user_positions: np.ndarray) -> np.ndarray:
     """Positions of all nodes from user-node positions (..., n_user, 3): string
     particles go evenly on the straight line between their string's ends."""
@@ -153,7 +165,7 @@ def choose_solver(model: Model, params: Params, state: State, method: str,
 
 def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions=None,
           state=None, tol: float | None = None, abs_tol: float | None = None,
-          max_iter: int = 200_000, method: str = "auto", arch: str = "cpu",
+          max_iter: int = 200_000, method: str | None = None, arch: str = "cpu",
           precision: str = "f64", callback=None, callback_every: int = 0) -> Result:
     """Solve one network or a batch for equilibrium.
 
@@ -172,7 +184,8 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
       max_iter: sweeps (relaxation) per network — Newton takes at most
         `Newton.MAX_ITER` iterations and hands a network it cannot finish to the
         relaxation with this budget;
-      method: 'auto' (default: Newton where it applies, else the relaxation),
+      method: 'auto' (default: Newton where it applies, else the relaxation;
+        ``TI_TENDON_METHOD`` in the environment can pin it, see `default_method`),
         'relax' (accelerated relaxation; 'accelerated' is its earlier name),
         'jacobi' (plain damped block Jacobi) or 'newton';
       arch: 'cpu', 'cuda', 'vulkan', 'metal', 'gpu'; precision: 'f64' or 'f32';
@@ -180,6 +193,7 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
         ``callback_every`` sweeps of the relaxation (e.g. to record it).
     Returns a `Result` (numpy arrays with a leading batch axis; `.to_dict(b)`).
     """
+    method = default_method() if method in (None, "auto") else method
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
