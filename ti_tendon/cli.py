@@ -3,6 +3,7 @@
   ti-tendon solve MODEL [--json OUT.json] [--rerun OUT.rrd] [--tol] [--max-iter]
                   [--arch] [--precision] [--method]
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
+  ti-tendon study robustness [--samples N] [--seed S] [--out DIR] [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
   ti-tendon bench [--quick] [--arch] [--json OUT.json]
@@ -170,7 +171,12 @@ def _check_out_dir(args) -> None:
 
 
 def _cmd_study(args) -> int:
+    if args.out is None:
+        args.out = f"results/{args.name}"
     _check_out_dir(args)
+    if args.name == "robustness":
+        from .studies import robustness
+        return robustness.main(args)
     from .studies import sensitivity
     return sensitivity.main(args)
 
@@ -258,11 +264,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_solve)
 
     st = command("study", "run a study of the paper")
-    st.add_argument("name", choices=["sensitivity"], help="which study")
-    st.add_argument("--out", default="results/sensitivity", help="output folder")
+    st.add_argument("name", choices=["sensitivity", "robustness"], help="which study")
+    st.add_argument("--out", default=None, help="output folder (default results/NAME)")
     st.add_argument("--postures", nargs="+", default=["extended", "flexed"],
                     choices=["extended", "flexed"], help="finger postures to solve")
     st.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
+    st.add_argument("--samples", type=_positive_int, default=10,
+                    help="robustness: sampled fingers (default 10)")
+    st.add_argument("--seed", type=int, default=0,
+                    help="robustness: seed; sample i is drawn from (seed, i) (default 0)")
     st.set_defaults(func=_cmd_study)
 
     inf = command("infer", "infer a hidden planar network with the GA")

@@ -619,7 +619,7 @@ def _remodel(model: Model, rest=None, positions=None, loads=None, extras=None,
     return dataclasses.replace(m, **kw)
 
 
-SETTLE_MAX_ITER = 50_000
+SETTLE_MAX_ITER = 10_000   # sweeps; settling needs < 5,000 where it converges
 
 
 def _tone_loads(model: Model, g: Geometry) -> np.ndarray:

@@ -101,12 +101,15 @@ def structure_key(variant: str, topology: str) -> tuple:
 
 def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
     """Loaded models of every case: {(variant, topology): (cases, models)} with
-    cases in geometry × insertion × posture × loading order.  Variants whose
-    cases would be identical (e.g. the without-transverse networks of two
-    variants that differ only in the band) share one list object."""
+    cases in geometry × insertion × posture × loading order.  ``geometries`` is
+    a list used for every variant (None: the variant's own layout) or a mapping
+    {layout name: list}.  Variants whose cases would be identical (e.g. the
+    without-transverse networks of two variants that differ only in the band)
+    share one list object."""
     out, made = {}, {}
     for vname in variants:
         v = finger.get_variant(vname)
+        geoms = geometries[v.layout] if isinstance(geometries, dict) else geometries
         for topology in finger.TOPOLOGIES:
             same = (topology, v.rest, v.layout,
                     v.band if topology == "with_transverse" else None)
@@ -114,7 +117,7 @@ def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
                 out[(vname, topology)] = made[same]
                 continue
             unloaded = finger.networks(vname, topology, list(postures.items()),
-                                       finger.INSERTIONS, geometries)
+                                       finger.INSERTIONS, geoms)
             cases, models = [], []
             for m in unloaded:
                 c0 = m.extras["case"]

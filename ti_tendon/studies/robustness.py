@@ -1,0 +1,458 @@
+"""Robustness of the paper's conclusions over plausible fingers (issue 11;
+beyond the paper, whose conclusions rest on one hand-drawn geometry).
+
+``ti-tendon study robustness --samples N --seed S --out DIR`` samples N fingers
+(`RANGES`: segment lengths, bone radii, junction and insertion positions, the
+interossei's line of action — each uniform within a stated range, with its
+source or reason), builds every variant of the sensitivity study
+(`finger.VARIANTS`) on each, and solves each variant's 24 cases.  Samples are
+processed in chunks; within a chunk every structure (a topology, and with the
+transverse band the band's ends) is one `ti_tendon.solve` call whose batch
+holds every sample, variant, insertion, posture and loading of that structure.
+
+Sample ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so
+any sample can be rebuilt from (seed, i) (`sample_geometry`) whatever N is.
+
+Outputs in DIR (written atomically after every chunk, so an interruption loses
+at most one chunk): ``summary.json`` — ``samples`` (each sample's parameters
+and, per variant, its statistics: the sensitivity study's ``changes``, slip
+ratios and validity checks, and whether all 24 cases converged), ``ranges``,
+``converged_fraction`` (per variant), ``conclusions`` (the default variant's;
+``conclusions_by_variant`` for all), each ``{"fraction", "definition", "n"}``
+over the samples whose variant converged; ``fig_robustness.png``; and
+``robustness.rrd`` (one sample per step of the ``sample`` timeline: the
+default variant's flexed, extensor-loaded networks, via
+`ti_tendon.recording.log_network`).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import finger
+from ..errors import UsageError
+from ..io import write_atomic, write_json
+from . import sensitivity
+
+# name: (low, high, what it scales, source or reason).  Uniform draws.
+RANGES = {
+    "length_scale": (0.88, 1.12, "all four segment lengths × this (finger size)",
+                     "adult index-finger length varies with a coefficient of variation of "
+                     "about 5–6 % (anthropometric surveys); ±12 % ≈ ±2 SD"),
+    "length_metacarpal": (0.95, 1.05, "metacarpal length × this (proportions)",
+                          "segment proportions vary less than size; ±5 % ≈ ±1.5 SD of "
+                          "phalangeal proportions (our reading of hand anthropometry)"),
+    "length_proximal": (0.95, 1.05, "proximal phalanx length × this", "as length_metacarpal"),
+    "length_middle": (0.95, 1.05, "middle phalanx length × this", "as length_metacarpal"),
+    "length_distal": (0.95, 1.05, "distal phalanx length × this", "as length_metacarpal"),
+    "radius_scale": (0.85, 1.15, "all four bone radii × this",
+                     "the paper's radii (10, 8, 6, 4 mm) are round schematic numbers; "
+                     "±15 % brackets them"),
+    "junction_shift": (-0.07, 0.08, "added to the C1 and I_s level (fraction of the "
+                                        "proximal phalanx)",
+                       "schematic 0.37 → 0.30–0.45 (below 0.30 strings reach the MCP crease, "
+                       "which the solver cannot hold yet); anatomical 0.15/0.25 shifted alike"),
+    "junction_angle": (-10.0, 10.0, "added to the I_s angle from dorsal, degrees",
+                       "dorsolateral, the layouts' 75° ± 10°"),
+    "lateral_angle": (-10.0, 10.0, "added to the L_s angle from dorsal, degrees",
+                      "lateral bands dorsal of the PIP axis in extension (Harris & "
+                      "Rutledge 1972); 75° ± 10°"),
+    "insertion_shift": (-0.05, 0.05, "added to both insertion levels of C2 and L_s",
+                        "schematic 0.55/0.80, anatomical 0.75/0.88 (the paper gives none; "
+                        "Zancolli: near the PIP); kept below 0.93 of the phalanx"),
+    "convergence_shift": (-0.10, 0.10, "added to the T level on the middle phalanx",
+                          "lateral bands converge over the distal half of the middle "
+                          "phalanx (triangular ligament); 0.60 ± 0.10"),
+    "ps_margin": (0.5, 1.5, "PS this many mm beyond the proximal phalanx's end sphere",
+                  "the central slip inserts on the dorsal base of the middle phalanx; "
+                  "the schematic 6 mm is 0.7 mm beyond the sphere"),
+    "ts_margin": (0.3, 1.0, "TS this many mm beyond the middle phalanx's end sphere",
+                  "terminal slip on the dorsal base of the distal phalanx; schematic "
+                  "0.5 mm beyond"),
+    "interosseous_palmar": (0.15, 0.35, "palmar component of the DI/PI line (per unit "
+                                        "proximal)",
+                            "the interossei pass palmar of the MCP axis; schematic 0.25"),
+    "interosseous_outward": (0.05, 0.25, "outward component of the DI/PI line",
+                             "the interossei lie beside the metacarpal; schematic 0.15"),
+    "interosseous_input": (0.80, 0.90, "DI_in level on the metacarpal (draped variant)",
+                           "beside the metacarpal head; schematic 0.85"),
+}
+# Sweeps per network: every converging case needs < 5,000 (the anatomical
+# flexed ones the most); a network stuck at a crease would otherwise hold its
+# batch for 200,000.
+MAX_ITER = 10_000
+PAPER_RATIO_CLAIM = "flexed, extensor loading: ratios both below and above 1"
+
+
+def sample_parameters(seed: int, i: int) -> dict:
+    """The parameters of sample ``i`` (drawn from default_rng([seed, i]) only)."""
+    rng = np.random.default_rng([int(seed), int(i)])
+    return {k: float(rng.uniform(lo, hi)) for k, (lo, hi, _, _) in RANGES.items()}
+
+
+def geometry_from(p: dict, base: finger.Geometry = finger.SCHEMATIC) -> finger.Geometry:
+    """The `finger.Geometry` of one parameter set (see `RANGES`) on a ``base``
+    layout (`finger.SCHEMATIC` or `finger.ANATOMICAL`)."""
+    seg = {b: base.segment_length[b] * p["length_scale"] * p[f"length_{b}"]
+           for b in finger.BONES}
+    rad = {b: base.bone_radius[b] * p["radius_scale"] for b in finger.BONES}
+    lay = base.layout
+    layout = dict(lay)
+    layout["C1"] = ("proximal", lay["C1"][1] + p["junction_shift"], 0.0)
+    layout["I"] = ("proximal", lay["I"][1] + p["junction_shift"],
+                   lay["I"][2] + p["junction_angle"])
+    layout["L"] = ("proximal", None, lay["L"][2] + p["lateral_angle"])
+    layout["T"] = ("middle", lay["T"][1] + p["convergence_shift"], 0.0)
+    layout["DI_in"] = ("metacarpal", p["interosseous_input"], lay["DI_in"][2])
+    ps = math.sqrt(rad["proximal"] ** 2 - rad["middle"] ** 2) + p["ps_margin"]
+    ts = math.sqrt(rad["middle"] ** 2 - rad["distal"] ** 2) + p["ts_margin"]
+    ins = {k: min(0.93, f + p["insertion_shift"]) for k, f in base.insertion_fraction.items()}
+    return finger.Geometry(segment_length=seg, bone_radius=rad, layout=layout,
+                           insertion_fraction=ins, ps_offset=ps, ts_offset=ts,
+                           interosseous_line=(-1.0, p["interosseous_outward"],
+                                              -p["interosseous_palmar"]),
+                           input_tendon_length=base.input_tendon_length)
+
+
+def sample_geometries(seed: int, i: int) -> dict:
+    """Sample ``i`` of ``seed`` on every layout: {layout name: Geometry}."""
+    p = sample_parameters(seed, i)
+    return {name: geometry_from(p, base) for name, base in finger.LAYOUTS.items()}
+
+
+def sample_geometry(seed: int, i: int, layout: str = "schematic") -> finger.Geometry:
+    """Sample ``i`` of ``seed`` as a geometry on ``layout`` (what the study solved)."""
+    return sample_geometries(seed, i)[layout]
+
+
+# --- the claims ------------------------------------------------------------------
+def _ratio_extremes(ratios) -> tuple[float, float]:
+    """(min, max) over the networks, a slack terminal slip counting as +inf."""
+    vals = [math.inf if r is None else r for r in ratios]
+    return min(vals), max(vals)
+
+
+CLAIMS = {
+    "topology_changes_tensions": (
+        "adding the transverse band changes element tensions by more than the paper's "
+        "1 N residual on average (absolute mean of |Δ|) in both postures",
+        lambda s: all(s["changes"]["topology"][p]["absolute_mean"] > 1.0
+                      for p in ("extended", "flexed"))),
+    "changes_larger_in_flexion": (
+        "the relative mean change (|Δ|/T0, T0 ≥ 1 N) is larger in flexion than in "
+        "extension, for the topology and for the insertion",
+        lambda s: all(s["changes"][f]["flexed"]["relative_mean"]
+                      > s["changes"][f]["extended"]["relative_mean"]
+                      for f in ("topology", "insertion"))),
+    "insertion_matters_as_much_as_topology": (
+        "the relative mean change from the distal insertion is at least that from adding "
+        "the band, in both postures",
+        lambda s: all(s["changes"]["insertion"][p]["relative_mean"]
+                      >= s["changes"]["topology"][p]["relative_mean"]
+                      or math.isnan(s["changes"]["topology"][p]["relative_mean"])
+                      for p in ("extended", "flexed"))),
+    "flexed_extensor_ratios_both_sides_of_1": (
+        "in flexion under extensor loading the proximal/terminal slip ratios of the four "
+        "networks fall on both sides of 1 (a slack terminal slip counts as > 1)",
+        lambda s: _ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[0] < 1.0
+        < _ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[1]),
+}
+CHECKS = {
+    "lateral_bands_move_palmarly": (
+        "the lateral band crosses the PIP further palmar in flexion than in extension in "
+        "every matched network and loading (Harris & Rutledge 1972)",
+        lambda s: bool(s["checks"]["lateral_bands_move_palmarly"])),
+    "terminal_to_central_near_lee": (
+        "the mean terminal : central slip ratio over the 24 cases lies within a factor "
+        "1.5 of Lee et al.'s 1.7 (1.13–2.55)",
+        lambda s: s["checks"]["terminal_to_central_mean"] is not None
+        and 1.7 / 1.5 <= s["checks"]["terminal_to_central_mean"] <= 1.7 * 1.5),
+}
+
+
+def fractions(samples: list, variant: str, table: dict = CLAIMS) -> dict:
+    """{claim: {"fraction", "definition", "n"}} over the samples whose ``variant``
+    converged in all 24 cases (fraction None when there are none)."""
+    stats = [s["variants"][variant] for s in samples
+             if s["variants"].get(variant, {}).get("all_converged")]
+    out = {}
+    for name, (definition, holds) in table.items():
+        n_true = sum(bool(holds(s)) for s in stats)
+        out[name] = {"fraction": n_true / len(stats) if stats else None,
+                     "definition": definition, "n": len(stats)}
+    return out
+
+
+# --- one chunk of samples -----------------------------------------------------------
+def _sample_stats(public: dict) -> dict:
+    keep = {k: public[k] for k in ("all_converged", "changes", "slip_ratio")}
+    st = public["statistics"]
+    keep["relative_means"] = {d: {f: {p: st[d]["all"][f][p]["relative_mean"]
+                                      for p in st[d]["all"][f]} for f in st[d]["all"]}
+                              for d in st}
+    c = public["checks"]
+    keep["checks"] = {k: c.get(k) for k in ("terminal_to_central_mean",
+                                             "terminal_to_central_range",
+                                             "palmar_shift_deg",
+                                             "lateral_bands_move_palmarly")}
+    return keep
+
+
+def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, progress):
+    """Build and solve every variant for the samples ``indices``: (list of
+    per-sample dicts, {variant: [(cases, view) per topology]} for recording)."""
+    params = [sample_parameters(seed, i) for i in indices]
+    geoms = {name: [geometry_from(p, base) for p in params]
+             for name, base in finger.LAYOUTS.items()}
+    built = sensitivity.build_cases(variants, postures, geoms)
+    solved = sensitivity.solve_cases(built, progress, max_iter=max_iter)
+    per = len(finger.INSERTIONS) * len(postures) * len(finger.LOADINGS)
+    out = [{"index": int(i), "parameters": p, "variants": {}} for i, p in zip(indices, params)]
+    views = {}
+    for vname in variants:
+        v = finger.get_variant(vname)
+        for k in range(len(indices)):
+            parts = []
+            for topology in finger.TOPOLOGIES:
+                cases, models = built[(vname, topology)]
+                result, b0 = solved[id(built[(vname, topology)])]
+                view = sensitivity._View(result, b0 + k * per, per)
+                sl = slice(k * per, (k + 1) * per)
+                parts.append(sensitivity.variant_summary(vname, cases[sl], models[sl], view,
+                                                         postures))
+                views.setdefault((vname, k), []).append((cases[sl], models[sl], view))
+            merged = {key: {**parts[0][key], **parts[1][key]}
+                      if isinstance(parts[0][key], dict) else parts[0][key] + parts[1][key]
+                      for key in parts[0]}
+            public = sensitivity._public(merged, vname, list(postures))
+            stats = _sample_stats(public)
+            if v.rest != "draped":
+                forms = [m.extras.get("_form", {}) for _, ms in
+                         (built[(vname, t)] for t in finger.TOPOLOGIES) for m in ms[k * per:(k + 1) * per]]
+                stats["form_residual_max"] = float(max(f.get("residual", 0.0) for f in forms))
+                stats["settle_move_max"] = float(max(f.get("settle_move", 0.0) for f in forms))
+                stats["settled"] = bool(all(f.get("settled", True) for f in forms))
+            out[k]["variants"][vname] = stats
+    return out, views
+
+
+# --- figure and recording ------------------------------------------------------------
+def fig_robustness(samples: list, variants, path) -> None:
+    """Distributions over samples of the statistics, per variant, with the
+    paper's values marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = plt.get_cmap("tab10")(np.arange(len(variants)))
+    panels = [(f, p, key) for key in ("relative_mean", "absolute_mean")
+              for f in ("topology", "insertion") for p in ("extended", "flexed")]
+    fig, axes = plt.subplots(3, 4, figsize=(17, 10.5))
+    what = {"topology": "adding the band", "insertion": "distal insertion"}
+    for ax, (f, p, key) in zip(axes[:2].ravel(), panels):
+        for k, v in enumerate(variants):
+            vals = [s["variants"][v]["changes"][f][p][key] for s in samples
+                    if s["variants"][v]["all_converged"]]
+            vals = [x for x in vals if x is not None and math.isfinite(x)]
+            jitter = (np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)))
+            ax.plot(vals, k + jitter, "o", color=colors[k], ms=4, alpha=0.7)
+            if vals:
+                ax.plot([np.median(vals)] * 2, [k - 0.3, k + 0.3], "-", color="k", lw=1.5)
+        pp = sensitivity.PAPER[f][p]
+        ax.axvline(pp[0] if key == "relative_mean" else pp[2], color="#d62728", ls="--",
+                   lw=1.5, label="paper")
+        ax.set_yticks(range(len(variants)))
+        ax.set_yticklabels(variants if ax in axes[:, 0] else [""] * len(variants), fontsize=8)
+        ax.set_xlabel(f"mean change ({'%' if key == 'relative_mean' else 'N'})", fontsize=8)
+        ax.set_title(f"{what[f]}, {p}", fontsize=9)
+        ax.set_xlim(left=0)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    # slip ratios, flexed extensor: min and max over the networks
+    for j, (ax, which) in enumerate(zip(axes[2, :2], ("smallest", "largest"))):
+        for k, v in enumerate(variants):
+            vals = []
+            for s in samples:
+                if s["variants"][v]["all_converged"]:
+                    lo, hi = _ratio_extremes(s["variants"][v]["slip_ratio"]["flexed"]["extensor"])
+                    vals.append(min(lo if j == 0 else hi, 100.0))
+            jitter = np.random.default_rng(k).uniform(-0.15, 0.15, len(vals))
+            ax.plot(vals, k + jitter, "o", color=colors[k], ms=4, alpha=0.7)
+        ax.axvline(1.0, color="#d62728", ls="--", lw=1.5,
+                   label="1 (paper: ratios on both sides)")
+        ax.set_xscale("log")
+        from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+        ax.xaxis.set_major_locator(FixedLocator([0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.set_yticks(range(len(variants)))
+        ax.set_yticklabels(variants if j == 0 else [""] * len(variants), fontsize=8)
+        ax.set_title(f"flexed, extensor: {which} slip ratio of the 4 networks", fontsize=9)
+        ax.set_xlabel("proximal / terminal slip tension (100 = slack terminal slip)",
+                      fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[2, 0].legend(fontsize=8)
+    ax = axes[2, 2]
+    for k, v in enumerate(variants):
+        vals = [s["variants"][v]["checks"]["terminal_to_central_mean"] for s in samples
+                if s["variants"][v]["all_converged"]
+                and s["variants"][v]["checks"]["terminal_to_central_mean"] is not None]
+        ax.plot(vals, k + np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)), "o",
+                color=colors[k], ms=4, alpha=0.7)
+    ax.axvline(sensitivity.LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", ls=":", lw=1.5,
+               label="Lee et al. 2008 ≈ 1.7")
+    ax.set_yticks(range(len(variants)))
+    ax.set_yticklabels([""] * len(variants))
+    ax.set_title("validity: mean terminal : central slip ratio", fontsize=9)
+    ax.set_xlabel("terminal / proximal slip tension", fontsize=8)
+    ax.set_xlim(left=0)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[2, 3]
+    for k, v in enumerate(variants):
+        vals = [s["variants"][v]["checks"]["palmar_shift_deg"]["mean"] for s in samples
+                if s["variants"][v]["all_converged"]]
+        ax.plot(vals, k + np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)), "o",
+                color=colors[k], ms=4, alpha=0.7)
+    ax.axvline(0.0, color="k", lw=1)
+    ax.set_yticks(range(len(variants)))
+    ax.set_yticklabels([""] * len(variants))
+    ax.set_title("validity: palmar shift of the lateral band at the PIP", fontsize=9)
+    ax.set_xlabel("flexed − extended angle from dorsal (°; > 0 palmar)", fontsize=8)
+    ax.grid(alpha=0.3)
+    n = len(samples)
+    fig.suptitle(f"Robustness over {n} sampled fingers: each dot one finger (black bar: "
+                 "median), red dashed: the paper's value", fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def _log_samples(rec, samples_chunk, views, variant: str, tension_max: float) -> None:
+    import rerun as rr
+    from ..recording import log_network
+
+    for k, s in enumerate(samples_chunk):
+        rec.set_time("sample", sequence=s["index"])
+        for cases, models, view in views[(variant, k)]:
+            for b, c in enumerate(cases):
+                if c["posture"] == "flexed" and c["loading"] == "extensor":
+                    log_network(rec, view.r, view.b0 + b, tension_max=tension_max,
+                                prefix=f"network/{c['topology']}/{c['insertion']}")
+        st = s["variants"][variant]
+        text = (f"**sample {s['index']}**, variant {variant} (flexed, extensor loading)\n\n"
+                + "\n".join(f"- {k}: {v:.3g}" for k, v in s["parameters"].items()))
+        rec.log("sample", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))
+        for f in ("topology", "insertion"):
+            for p in ("extended", "flexed"):
+                val = st["changes"][f][p]["relative_mean"]
+                if val is not None and math.isfinite(val):
+                    rec.log(f"stats/{f}_{p}_relative_mean", rr.Scalars(float(val)))
+
+
+# --- the study -----------------------------------------------------------------------
+def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=None,
+        chunk: int = 4, max_iter: int = MAX_ITER, rerun: bool = True,
+        progress: bool = True) -> dict:
+    """Sample ``samples`` fingers from ``seed`` and solve every variant's 24 cases on
+    each (``chunk`` samples per batch); write DIR/summary.json, fig_robustness.png
+    and robustness.rrd.  Returns the summary dict."""
+    if not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise UsageError(f"--samples must be a whole number ≥ 1, got {samples!r}")
+    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise UsageError(f"chunk must be a whole number ≥ 1, got {chunk!r}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    variants = list(finger.VARIANTS) if variants is None else list(variants)
+    for v in variants:
+        finger.get_variant(v)
+    if finger.DEFAULT_VARIANT not in variants:
+        variants.insert(0, finger.DEFAULT_VARIANT)
+    out.mkdir(parents=True, exist_ok=True)
+    postures = sensitivity._postures(("extended", "flexed"))
+    ranges = {k: {"low": lo, "high": hi, "what": w, "source": src}
+              for k, (lo, hi, w, src) in RANGES.items()}
+    rec = None
+    if rerun:
+        from ..recording import new_recording
+        rec = new_recording("ti-tendon robustness", out / "robustness.rrd", blueprint=False)
+        import rerun.blueprint as rrb
+        rec.send_blueprint(rrb.Blueprint(
+            rrb.Horizontal(rrb.Spatial3DView(origin="/", contents="/network/**",
+                                             name="finger"),
+                           rrb.Vertical(rrb.TextDocumentView(origin="/sample", name="sample"),
+                                        rrb.TimeSeriesView(origin="/stats",
+                                                           name="relative mean change (%)")),
+                           column_shares=[3, 1]),
+            rrb.TimePanel(timeline="sample"), collapse_panels=True))
+    done: list = []
+    t0 = time.perf_counter()
+    summary = {}
+    for start in range(0, samples, chunk):
+        idx = list(range(start, min(samples, start + chunk)))
+        chunk_samples, views = solve_chunk(idx, seed, variants, postures, max_iter,
+                                           progress=False)
+        done += chunk_samples
+        if rec is not None:
+            _log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
+        elapsed = time.perf_counter() - t0
+        summary = _summary(done, samples, seed, variants, ranges, elapsed,
+                           complete=len(done) == samples)
+        write_json(out / "summary.json", summary)
+        if progress:
+            left = elapsed / len(done) * (samples - len(done))
+            conv = ", ".join(f"{v} {summary['converged_fraction'][v]:.0%}" for v in variants)
+            print(f"robustness: {len(done)}/{samples} samples in {elapsed:.0f} s "
+                  f"(~{left:.0f} s left); converged: {conv}", file=sys.stderr, flush=True)
+    fig_robustness(done, variants, out / "fig_robustness.png")
+    if rec is not None:
+        rec.flush()
+        rec.disconnect()
+    return summary
+
+
+def _summary(done, samples, seed, variants, ranges, elapsed, complete) -> dict:
+    conv = {v: float(np.mean([s["variants"][v]["all_converged"] for s in done]))
+            for v in variants}
+    by_variant = {v: fractions(done, v) for v in variants}
+    checks = {v: fractions(done, v, CHECKS) for v in variants}
+    return {"seed": int(seed), "n_samples": int(samples), "n_done": len(done),
+            "default_variant": finger.DEFAULT_VARIANT, "variants": list(variants),
+            "ranges": ranges, "converged_fraction": conv,
+            "conclusions": by_variant[finger.DEFAULT_VARIANT],
+            "conclusions_by_variant": by_variant, "checks_by_variant": checks,
+            "paper": {f: {p: dict(zip(sensitivity.STAT_KEYS, v)) for p, v in d.items()}
+                      for f, d in sensitivity.PAPER.items()},
+            "samples": done, "seconds": elapsed, "complete": bool(complete)}
+
+
+def report(summary: dict) -> str:
+    lines = [f"{summary['n_done']} sampled fingers (seed {summary['seed']}); "
+             "fraction of converged samples where each claim holds:"]
+    names = list(CLAIMS) + list(CHECKS)
+    lines.append(f"{'variant':24s} {'conv':>5s} " + " ".join(f"{n[:14]:>14s}" for n in names))
+    for v in summary["variants"]:
+        c = {**summary["conclusions_by_variant"][v], **summary["checks_by_variant"][v]}
+        cells = ["     —" if c[n]["fraction"] is None else f"{c[n]['fraction']:14.0%}"
+                 for n in names]
+        lines.append(f"{v:24s} {summary['converged_fraction'][v]:5.0%} " + " ".join(cells))
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    """``ti-tendon study robustness``: exit 0, or 3 if a sample of the default
+    variant did not converge."""
+    summary = run(args.out, samples=args.samples, seed=args.seed,
+                  rerun=not getattr(args, "no_rerun", False), progress=True)
+    print(report(summary))
+    print(f"\n{summary['n_done']} samples in {summary['seconds']:.1f} s; outputs in {args.out}",
+          file=sys.stderr)
+    return 0 if summary["converged_fraction"][finger.DEFAULT_VARIANT] == 1.0 else 3
