@@ -271,3 +271,85 @@ def test_cli_group(tmp_path, lattice_a):
 def test_model_without_roles_raises():
     with pytest.raises(StudyError, match=r"\[lattice\]"):
         roles(v_model())
+
+
+Y_TARGET = """
+name = "Y"
+[[nodes]]
+name = "foot_l"
+position = [0.0, 0.0]
+fixed = true
+[[nodes]]
+name = "foot_r"
+position = [100.0, 0.0]
+fixed = true
+[[nodes]]
+name = "apex"
+position = [50.0, 30.0]
+[[nodes]]
+name = "j"
+position = [50.0, 15.0]
+[[strings]]
+name = "stem"
+nodes = ["j", "apex"]
+modulus = 1000.0
+area = 0.1
+[[strings]]
+name = "left"
+nodes = ["foot_l", "j"]
+modulus = 1000.0
+area = 0.1
+[[strings]]
+name = "right"
+nodes = ["foot_r", "j"]
+modulus = 1000.0
+area = 0.1
+[inference]
+inputs = ["apex"]
+grounded = ["foot_l", "foot_r"]
+systematic = { magnitudes = [0.5, 1.0], angles = [45.0, 90.0, 135.0] }
+random = { magnitude = [0.5, 1.5], angle = [45.0, 135.0] }
+"""
+
+
+def test_lattice_embedding_the_target_exactly_is_similar_1(tmp_path):
+    """The Y target's strings run straight between grid points, so lattice
+    chains at their spans embed it exactly: similarity 1, same reactions, and
+    the canonical form of a canonical form is itself."""
+    from ti_tendon.inference.canonical import lattice_similarity
+    path = tmp_path / "y_target.toml"
+    path.write_text(Y_TARGET)
+    target = load_target(path)
+    lattice = build_lattice(target)
+    names = lattice.model.element_names
+    rest = lattice.span * 3.0
+    for chain in Y1:
+        rest[[names.index(n) for n in chain]] = lattice.span[[names.index(n) for n in chain]]
+    held = target.random_tests(np.random.default_rng(1), 20)
+    s = lattice_similarity(lattice, rest, target, held)
+    assert s["score"] == 1.0 and (s["matched"], s["missing"], s["extra"]) == (3, 0, 0)
+    model = embed(lattice, Y1)
+    canon, rep = canonical_form(model, target, "systematic")
+    tcanon, _ = canonical_form(target.model, target, "systematic")
+    sim = similarity(canon, tcanon)
+    assert sim["junctions"]["matched"][0][:2] == ["r2c2", "j"]
+    assert sim["junctions"]["matched"][0][2] < 1e-6          # the same equilibrium
+    again, rep2 = canonical_form(canon, target, "systematic")
+    assert again.element_names == canon.element_names and rep2["merged"] == []
+    assert np.allclose(again.named_rest_lengths(), canon.named_rest_lengths(), rtol=1e-12)
+    r0, _ = reactions(canon, ["r4c2"], ["r0c0", "r0c4"], held)
+    r1, _ = reactions(target.model, ["apex"], ["foot_l", "foot_r"], held)
+    assert np.abs(r0 - r1).max() < 1e-7
+
+
+def test_series_guard_refuses_a_kinked_chain():
+    """Equilibrium makes a two-string node collinear; the guard still refuses
+    a kink it is shown (positions made up for the test)."""
+    from ti_tendon.inference.canonical import _series_refusal
+    pos = np.array([[[0.0, 0, 0], [10.0, 1.0, 0], [20.0, 0, 0]]])   # node 1 off the line
+    s = dict(taut=np.array([True]), tension=np.array([1.0]))
+    assert "not collinear" in _series_refusal(s, dict(s), 0, 2, 1, pos, np.array([1.0]))
+    pos[0, 1, 1] = 0.0
+    assert _series_refusal(s, dict(s), 0, 2, 1, pos, np.array([1.0])) == ""
+    other = dict(taut=np.array([False]), tension=np.array([0.0]))
+    assert "different tests" in _series_refusal(s, other, 0, 2, 1, pos, np.array([1.0]))

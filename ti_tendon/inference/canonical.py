@@ -505,17 +505,26 @@ def similarity(a: Model, b: Model, *, junction_distance: float = JUNCTION_DISTAN
             "junction_distance_mm": thr}
 
 
-def lattice_similarity(lattice, rest, target, tests) -> dict:
+def target_reference(target, tests) -> Model:
+    """The target's canonical form under ``tests`` (the reference of
+    `lattice_similarity`; compute it once per test set)."""
+    canon, _ = reduce_network(target.model, list(target.inputs), list(target.grounded), tests,
+                              check=False)
+    return canon
+
+
+def lattice_similarity(lattice, rest, target, tests, reference: Model | None = None) -> dict:
     """Similarity of a lattice with rest lengths ``rest`` (72,) mm to ``target``,
     both reduced to canonical forms under ``tests`` (T, n_inputs, 3) — for the
-    per-test summaries of ``infer`` and ``explore``.  Returns `similarity`'s
-    counts and score, plus the canonical form's string and junction counts."""
+    per-test summaries of ``infer`` and ``explore`` (about 0.03 s for 100
+    tests).  ``reference``: `target_reference(target, tests)`, if already
+    computed.  Returns `similarity`'s score and counts, plus the canonical
+    form's string and junction counts."""
     model = lattice.with_rest_lengths(np.asarray(rest, float))
     names = model.node_names
     canon, rep = reduce_network(model, [names[i] for i in lattice.input_index],
                                 [names[i] for i in lattice.grounded_index], tests, check=False)
-    tcanon, _ = reduce_network(target.model, list(target.inputs), list(target.grounded), tests,
-                               check=False)
+    tcanon = reference if reference is not None else target_reference(target, tests)
     s = similarity(canon, tcanon)
     return {"score": s["score"], "matched": s["matched"], "missing": s["missing"],
             "extra": s["extra"], "strings": canon.n_elements,
