@@ -261,6 +261,7 @@ def test_cli_group(tmp_path, lattice_a):
              "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert (out / "fig_equivalent.png").stat().st_size > 10_000
+    assert (out / "fig_similarity.png").stat().st_size > 10_000
     import json
     g = json.loads((out / "classes.json").read_text())
     net = {m["model"]: m["network_class"] for m in g["models"]}

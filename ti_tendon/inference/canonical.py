@@ -666,6 +666,42 @@ def fig_canonical(path, model, canon, tcanon, target, display_test, sim) -> None
     plt.close(fig)
 
 
+def fig_similarity(path, groups: dict) -> None:
+    """Per model, in the order given (e.g. the best model after 1..N tests):
+    similarity to the target's canonical form and held-out reaction error,
+    the points numbered by network class."""
+    from .draw import _mpl, _save
+
+    plt = _mpl()
+    per = groups["models"]
+    x = np.arange(1, len(per) + 1)
+    sim = [m["similarity_to_target"] for m in per]
+    err = [m["heldout_reaction_error"] for m in per]
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(per) + 2.5), 3.6))
+    ax.plot(x, sim, "o-", color="tab:green", label="similarity to the target (left)")
+    for xi, si, m in zip(x, sim, per):
+        ax.annotate(str(m["network_class"]), (xi, si), textcoords="offset points",
+                    xytext=(0, 6), ha="center", fontsize=7, color="tab:green")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("topological similarity")
+    ax2 = ax.twinx()
+    ax2.plot(x, err, "s--", color="tab:red", ms=4,
+             label="held-out max |ΔR|/|R_target| (right)")
+    ax2.set_ylim(0, max(max(err) * 1.15, 1e-3))
+    ax2.set_ylabel("held-out reaction error")
+    ax.set_xticks(x)
+    ax.set_xticklabels([m["model"] for m in per], rotation=35, ha="right", fontsize=7)
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="upper right")
+    ax.set_title(f"{groups['target']}: canonical forms vs the target's (numbers: network "
+                 "class)", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
 def fig_equivalent(path, groups: dict, target, display_test) -> None:
     """The canonical forms side by side, ordered by function class then network
     class, each at equilibrium under ``display_test`` (n_inputs, 3) with tension
@@ -809,6 +845,7 @@ def _main_group(args, target) -> int:
     for k, (c, r) in enumerate(zip(groups["_canonical"], groups["_reports"])):
         write_atomic(out / f"canonical_{k + 1:02d}.toml", canonical_text(c, r))
     fig_equivalent(out / "fig_equivalent.png", groups, target, tests[0])
+    fig_similarity(out / "fig_similarity.png", groups)
     write_json(out / "classes.json", {k: v for k, v in groups.items() if not k.startswith("_")})
     print(f"{target.name}: {len(models)} models, canonical forms on {len(tests)} tests, "
           f"function classes: agree within {args.agree:g} on {len(held)} held-out tests")
@@ -821,5 +858,6 @@ def _main_group(args, target) -> int:
                       f"{info['junctions']:>2} junctions  similarity to target "
                       f"{info['similarity_to_target']:.3f}  held-out max |dR|/|R| "
                       f"{info['heldout_reaction_error']:.4f}  {info['model']}")
-    print(f"wrote {out / 'fig_equivalent.png'}, {out / 'classes.json'} and the canonical forms")
+    print(f"wrote {out / 'fig_equivalent.png'}, {out / 'fig_similarity.png'}, "
+          f"{out / 'classes.json'} and the canonical forms")
     return 0
