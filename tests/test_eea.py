@@ -87,7 +87,7 @@ def test_gaussian_crossover(lat):
     w = (ca - a) / (b - a)                     # the weights, per link
     assert abs(w.mean()) < 0.01 and w.std() == pytest.approx(0.5, rel=0.03)
     assert np.all(ca >= 0.9 * lat.span - 1e-12) and np.all(cb <= 1.5 * lat.span + 1e-12)
-    same, _ = gaussian_crossover(rng, a[:3], a[:3], lat)      # identical parents: a copy
+    same, _ = gaussian_crossover(rng, a[:3], a[:3], lat, EEAConfig())   # identical parents: a copy
     np.testing.assert_array_equal(same, a[:3])
     assert stage_bounds(1) == [(0, 1)]
     assert stage_bounds(10) == [(0, 1), (1, 3), (3, 7), (7, 10)]
@@ -99,10 +99,15 @@ def test_disagreement_formula_and_ranking():
     ua = np.array([[[0.5, 0, 0]], [[0.5, 0, 0]]])
     rb = np.array([[[2.0, 0, 0]], [[0.0, 2.0, 0]]])
     ub = np.array([[[0.5, 0, 0]], [[0.5, 0, 0]]])
-    d = disagreement((ra, ua), (rb, ub), (2.0, 0.5))
+    d = disagreement((ra, ua), (rb, ub), (2.0, 0.5), measure="relative")
     # candidate 0: identical → 0; candidate 1: d_A = (1,0,0 | 1,0,0), d_B = (0,1,0 | 1,0,0)
     # ‖d_A − d_B‖ = √2, ½(‖d_A‖ + ‖d_B‖) = √2 → 1
     np.testing.assert_allclose(d, [0.0, 1.0], atol=1e-12)
+    # the default, "scaled": ‖d_A − d_B‖ alone = √2
+    np.testing.assert_allclose(disagreement((ra, ua), (rb, ub), (2.0, 0.5)), [0.0, np.sqrt(2)],
+                               atol=1e-12)
+    with pytest.raises(ValueError):
+        disagreement((ra, ua), (rb, ub), (2.0, 0.5), measure="loudest")
 
 
 def test_choice_picks_the_most_disagreeing_candidate(lat):
@@ -119,7 +124,7 @@ def test_choice_picks_the_most_disagreeing_candidate(lat):
     cand[0, 1] = cand[1, 2] = cand[2, 0] = 0.8 * down     # one input each
     cand[3] = 0.3 * down                                   # all three, lightly
     scales = (1.0, 0.1)
-    ch = choose_test(lat, [a, b], cand, scales, max_iter=20000, tol=1e-7)
+    ch = choose_test(lat, [a, b], cand, scales, max_iter=20000, tol=1e-7, measure="relative")
     assert ch.converged.all()
     x0 = lat.model.positions[lat.input_index][None]
     dis = []
@@ -127,7 +132,7 @@ def test_choice_picks_the_most_disagreeing_candidate(lat):
         pa = solve_pairs(lat, a[None], c[None], max_iter=20000, tol=1e-9)
         pb = solve_pairs(lat, b[None], c[None], max_iter=20000, tol=1e-9)
         dis.append(disagreement((pa.reaction, pa.location - x0), (pb.reaction, pb.location - x0),
-                                scales)[0])
+                                scales, measure="relative")[0])
     dis = np.array(dis)
     assert ch.index == int(np.argmax(dis))
     np.testing.assert_array_equal(ch.test, cand[ch.index])

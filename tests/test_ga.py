@@ -95,7 +95,7 @@ def test_crossover_patch(lattice_a):
     assert lat.patch(lat.node(0, 0), lat.node(4, 4)).all()
     assert lat.patch(lat.node(2, 0), lat.node(2, 4)).sum() == 4           # one row
     rng = np.random.default_rng(0)
-    a, b = init_population(rng, lat, 2)
+    a, b = init_population(rng, lat, 2, GAConfig())
     ca, cb, m = crossover(np.random.default_rng(5), a, b, lat)
     assert m.any()
     np.testing.assert_array_equal(ca[m], b[m])

@@ -56,6 +56,7 @@ from ..model import BONE, STRING, Model, ModelError
 
 TARGETS_DIR = Path(__file__).resolve().parent.parent / "data" / "targets"
 GRID = 5                      # lattice nodes per side (paper: 5 x 5)
+TEST_SPACES = ("declared", "vertical")   # see Target.random_test
 _KEYS = {"inputs", "grounded", "tests", "lattice", "systematic", "random", "ga"}
 _SYS_KEYS = {"magnitudes", "angles"}
 _RND_KEYS = {"magnitude", "angle", "direction", "downward"}
@@ -119,11 +120,19 @@ class Target:
                 out.append(np.tile(f, (self.n_inputs, 1)))
         return np.array(out).reshape(-1, self.n_inputs, 3)
 
-    def random_test(self, rng: np.random.Generator) -> np.ndarray:
+    def random_test(self, rng: np.random.Generator, space: str = "declared") -> np.ndarray:
         """One random test (n_inputs, 3) drawn from ``rng`` (always the same
-        number of draws: n_inputs magnitudes, then one angle when angular)."""
+        number of draws: n_inputs magnitudes, then one angle when angular).
+
+        ``space``: ``"declared"`` — the ``[inference] random`` directions;
+        ``"vertical"`` — the paper's §II-E candidates, "vertical tension at the
+        input nodes": the same magnitudes, every force along ±y (the sign of
+        the declared directions' mean vertical component; downward on
+        ``winslow``).  The draws are the same in both spaces."""
         if self.random is None:
             raise ModelError("[inference] has no 'random' tests", self.source)
+        if space not in TEST_SPACES:
+            raise ValueError(f"space must be one of {TEST_SPACES}")
         lo, hi = self.random["magnitude"]
         mags = rng.uniform(lo, hi, size=self.n_inputs)
         if self.random["direction"] == "tendon":
@@ -132,11 +141,24 @@ class Target:
             alo, ahi = self.random["angle"]
             a = math.radians(float(rng.uniform(alo, ahi)))
             dirs = np.tile([math.cos(a), math.sin(a), 0.0], (self.n_inputs, 1))
+        if space == "vertical":
+            dirs = np.tile([0.0, self.vertical_sign(), 0.0], (self.n_inputs, 1))
         return mags[:, None] * dirs
 
-    def random_tests(self, rng: np.random.Generator, n: int) -> np.ndarray:
+    def vertical_sign(self) -> float:
+        """+1 or −1: the sign of the declared random directions' vertical
+        component (the direction of the ``"vertical"`` test space)."""
+        if self.random["direction"] == "tendon":
+            y = float(np.mean(self.tendon_dir[:, 1]))
+        else:
+            y = math.sin(math.radians(0.5 * sum(self.random["angle"])))
+        return -1.0 if y < 0 else 1.0
+
+    def random_tests(self, rng: np.random.Generator, n: int,
+                     space: str = "declared") -> np.ndarray:
         """``n`` random tests (n, n_inputs, 3), drawn one after another."""
-        return np.array([self.random_test(rng) for _ in range(n)]).reshape(-1, self.n_inputs, 3)
+        return np.array([self.random_test(rng, space) for _ in range(n)]).reshape(
+            -1, self.n_inputs, 3)
 
     def test_kinds(self) -> list[str]:
         return [k for k in ("systematic", "random") if getattr(self, k) is not None]
@@ -333,7 +355,7 @@ def target_from_model(model: Model, name: str | None = None) -> Target:
     if "ga" in spec:
         import dataclasses
 
-        from .ga import GAConfig
+        from .config import GAConfig
         names = {f.name for f in dataclasses.fields(GAConfig)}
         ga = dict(_table(spec["ga"], "ga", names, source))
         try:

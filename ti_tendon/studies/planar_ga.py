@@ -38,30 +38,28 @@ docs/inference.md.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
+from ..errors import StudyError
+from ..inference.config import GAConfig
 from ..inference.fitness import evaluate, total_error
-from ..inference.ga import GAConfig, PlanarGA, load_checkpoint, save_checkpoint
+from ..inference.ga import PlanarGA
 from ..inference.lattice import build_lattice
 from ..inference.targets import Target, load_target
 from ..io import model_to_toml, write_atomic, write_json
-from ..model import ModelError
 
 CHECKPOINT = "checkpoint.npz"
 N_HELDOUT = 100
 DEFAULT_RANDOM_TESTS = 30
 HELDOUT_SOLVE = dict(max_iter=5000, tol=1e-5)   # held-out check of the best model
-CHECKPOINT_VERSION = 1
 
-
-class StudyError(Exception):
-    """A problem with the run's inputs (reported as one line, exit status 2)."""
+__all__ = ["CHECKPOINT", "StudyError", "best_model_text", "heldout_tests", "main", "run",
+           "test_sequence", "write_recording"]
 
 
 def test_sequence(target: Target, kind: str, n_tests: int, seed: int) -> np.ndarray:
@@ -89,11 +87,6 @@ def heldout_tests(target: Target, seed: int, n: int = N_HELDOUT) -> np.ndarray |
     return target.random_tests(rng, n)
 
 
-def _fingerprint(target: Target) -> str:
-    text = model_to_toml(target.model)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 def best_model_text(lattice, target: Target, rest, *, n_tests: int, fitness: float,
                     heldout: float | None, seed: int) -> str:
     """A model file for a best lattice (loadable with `ti_tendon.load`)."""
@@ -118,30 +111,28 @@ def best_model_text(lattice, target: Target, rest, *, n_tests: int, fitness: flo
 def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
         resume: bool = False, config: GAConfig | None = None, progress: bool = True,
         n_heldout: int | None = None, figures: bool = True, recording: bool = True,
-        panel_counts=None, on_generation=None) -> dict:
+        panel_counts=None, on_generation=None, force: bool = False) -> dict:
     """Run (or resume) the study; returns the summary dict (also in summary.json).
 
-    ``on_generation(ga)`` is called after every generation (progress, tests)."""
+    ``on_generation(ga)`` is called after every generation (progress, tests).
+    Before any work the data are checked for identifiability
+    (`ti_tendon.inference.identify.check_identifiable`); ``force`` skips it."""
     out = Path(out) if out is not None else Path("results") / f"infer-{target.name}"
     config = config or GAConfig(**target.ga)
     n_heldout = N_HELDOUT if n_heldout is None else n_heldout
     tests = test_sequence(target, kind, n_tests, seed)
+    if not force:
+        from ..inference.identify import check_identifiable
+        check_identifiable(target, tests)
     held = heldout_tests(target, seed, n_heldout) if n_heldout else None
     lattice = build_lattice(target)
-    fp = _fingerprint(target)
-    ident = {"target": target.name, "fingerprint": fp, "tests_kind": kind, "seed": int(seed),
-             "config": json.loads(json.dumps(_config_dict(config)))}
+    ident = {"target": target.name, "fingerprint": fingerprint(target.model),
+             "tests_kind": kind, "seed": int(seed), "config": config.to_dict()}
 
     ckpt = out / CHECKPOINT
     st = None
     if resume and ckpt.exists():
-        try:
-            meta, arrays = load_checkpoint(ckpt)
-        except Exception as exc:    # noqa: BLE001 — a damaged file is a user-facing problem
-            raise StudyError(f"{ckpt}: cannot read the checkpoint ({exc})") from None
-        if meta.get("version") != CHECKPOINT_VERSION or meta.get("ident") != ident:
-            raise StudyError(f"{ckpt}: the checkpoint is for another run (target, test kind, "
-                             "seed or GA settings differ); use another --out or drop --resume")
+        meta, arrays = load_study_checkpoint(ckpt, ident, what="run")
         st = meta["study"]
         done = st["done"]
         if done > n_tests or not np.array_equal(arrays["study.tests"], tests[:done]):
@@ -164,10 +155,10 @@ def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
     held_obs = target.observe(held) if held is not None else None
     out.mkdir(parents=True, exist_ok=True)
 
-    from tqdm import tqdm
+    from ..progress import progress as progress_bar   # a bar on a terminal, else a line per test
 
-    bar = tqdm(total=n_tests, initial=st["done"], desc=f"infer {target.name}", unit="test",
-               file=sys.stderr, disable=not progress, dynamic_ncols=True)
+    bar = progress_bar(total=n_tests, initial=st["done"], desc=f"infer {target.name}",
+                       unit="test", enabled=progress)
     t_start = time.perf_counter()
     wall0 = st["wall_seconds"]
 
@@ -199,6 +190,7 @@ def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
             st["generations"].append(ga.generation)
             st["wall_seconds"] = wall0 + time.perf_counter() - t_start
             st["solver_seconds"] = ga.solve_seconds
+            st["refinements"] = ga.refinements
             best_rest.append(rest)
             presence.append(ga.presence())
             write_atomic(out / f"best_after_test_{k + 1:02d}.toml",
@@ -210,27 +202,22 @@ def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
             arrays["study.tests"] = tests[: k + 1]
             arrays["study.best_rest"] = np.array(best_rest)
             arrays["study.presence"] = np.array(presence)
-            save_checkpoint(ckpt, {"version": CHECKPOINT_VERSION, "ident": ident,
-                                   "study": st, "ga": gmeta}, arrays)
-            bar.update(1)
+            save_study_checkpoint(ckpt, ident, {"study": st, "ga": gmeta}, arrays)
             bar.set_postfix_str(f"best {fit:.4f} held-out err "
                                 f"{herr if herr is None else round(herr, 4)} "
                                 f"evals {ga.evaluations}")
+            bar.update(1)
     finally:
         bar.close()
 
     summary = _write_summary(out, target, seed, kind, tests, st, config, done=True)
     if figures:
         counts = panel_counts or default_panels(n_tests)
-        _figures(out, target, lattice, tests, st, ga, best_rest, presence, counts, seed)
+        from ..inference.figures import ga_figures
+        ga_figures(out, target, lattice, tests, st, ga, best_rest, presence, counts, seed)
     if recording:
         write_recording(out / "evolution.rrd", target, lattice, ga, tests)
     return summary
-
-
-def _config_dict(config: GAConfig) -> dict:
-    import dataclasses
-    return dataclasses.asdict(config)
 
 
 def default_panels(n_tests: int) -> list[int]:
@@ -258,52 +245,12 @@ def _write_summary(out, target, seed, kind, tests, st, config, done) -> dict:
         "solver_seconds": st.get("solver_seconds"),
         "evaluations_per_second": evals / wall if wall > 0 else None,
         "finished": bool(done),
-        "config": _config_dict(config),
+        "config": config.to_dict(),
+        "refinements": st.get("refinements", []),   # --refine: one record per test
         "best_models": [f"best_after_test_{k + 1:02d}.toml" for k in range(st["done"])],
     }
     write_json(Path(out) / "summary.json", summary)
     return summary
-
-
-def _figures(out, target, lattice, tests, st, ga, best_rest, presence, counts, seed):
-    from ..inference.draw import fig_fitness, fig_networks
-    from ..inference.fitness import responses
-
-    display = tests[0]
-    counts = [c for c in counts if 1 <= c <= len(best_rest)]
-    if not counts:
-        return
-    rest = np.array([best_rest[c - 1] for c in counts])
-    res = responses(lattice, rest, display[None], max_iter=20000, tol=1e-6)
-    panels = []
-    for j, c in enumerate(counts):
-        panels.append({"n_tests": c, "presence": presence[c - 1], "fitness": st["best_fitness"][c - 1],
-                       "result": _Sub(res, j)})
-    tres = target.solve(display[None])
-    if target.n_inputs == 1:
-        force = f"force {np.round(display[0, :2], 3).tolist()} N"
-    else:
-        force = ("|forces| " + ", ".join(f"{n} {v:.2f}" for n, v in
-                                         zip(target.inputs, np.linalg.norm(display, axis=1)))
-                 + " N")
-    fig_networks(out / "fig_networks.png", target_result=tres, target=target, lattice=lattice,
-                 panels=panels, display_test=display,
-                 suptitle=f"{target.name}: best lattice after k tests vs target "
-                          f"(drawn under test 1, {force})")
-    held = None
-    if st["heldout_error"] and st["heldout_error"][0] is not None:
-        held = [(e, 1.0 - h) for e, h in zip(st["evaluations"], st["heldout_error"])]
-    fig_fitness(out / "fig_fitness.png", ga.history, st["marks"], held,
-                title=f"{target.name}: best fitness vs evaluations ({len(best_rest)} tests, "
-                      f"seed {seed})")
-
-
-class _Sub:
-    """Network j of a batched `Result`, seen as a batch of one (for drawing)."""
-
-    def __init__(self, res, j):
-        self.positions = res.positions[j:j + 1]
-        self.tension = res.tension[j:j + 1]
 
 
 def write_recording(path, target: Target, lattice, ga: PlanarGA, tests) -> None:
@@ -316,7 +263,7 @@ def write_recording(path, target: Target, lattice, ga: PlanarGA, tests) -> None:
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from ..recording import log_network
+    from ..recording import log_network, tension_views
 
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -327,7 +274,8 @@ def write_recording(path, target: Target, lattice, ga: PlanarGA, tests) -> None:
             rrb.Vertical(rrb.Spatial3DView(origin="/", name="best network",
                                            contents="/network/**"),
                          rrb.Spatial3DView(origin="/", name="target", contents="/target/**")),
-            rrb.TimeSeriesView(origin="/fitness", name="best fitness"),
+            rrb.Vertical(rrb.TimeSeriesView(origin="/fitness", name="best fitness"),
+                         *tension_views()),    # the best network's tensions, colour legend
             column_shares=[3, 2]),
         collapse_panels=True))
     tres = target.solve(np.asarray(tests)[:1])
@@ -353,22 +301,20 @@ def write_recording(path, target: Target, lattice, ga: PlanarGA, tests) -> None:
 
 def main(args) -> int:
     """Entry point of ``ti-tendon infer`` (see the module docstring)."""
-    from ..cli import UsageError
-
-    try:
-        target = load_target(args.target)
-    except ModelError as exc:
-        raise UsageError(str(exc)) from None
+    target = load_target(args.target)
     kind = args.tests or target.default_tests
     n = args.n_tests
     if n is None:
         n = len(target.systematic_tests()) if kind == "systematic" and target.systematic \
             else DEFAULT_RANDOM_TESTS
     out = args.out or str(Path("results") / f"infer-{target.name}")
-    try:
-        summary = run(target, kind, n, seed=args.seed, out=out, resume=args.resume)
-    except (StudyError, ModelError) as exc:
-        raise UsageError(str(exc)) from None
+    from ..artifacts import check_output_dir
+    check_output_dir(out)                      # a file there: one line, exit 2, before any work
+    config = None
+    if getattr(args, "refine", None):
+        config = GAConfig.from_dict({**GAConfig(**target.ga).to_dict(), "refine": args.refine})
+    summary = run(target, kind, n, seed=args.seed, out=out, resume=args.resume, config=config,
+                  force=bool(getattr(args, "force", False)))
     herr = summary["heldout_error"][-1] if summary["heldout_error"] else None
     print(f"{target.name}: {len(summary['tests'])} tests, best fitness "
           f"{summary['best_fitness'][-1]:.4f}, held-out error "

@@ -1,0 +1,117 @@
+"""Local refinement of a model's rest lengths: damped Gauss–Newton
+(Levenberg–Marquardt) on the current tests — a memetic step beyond the paper
+(evolution searches topology, gradients tune the parameters).
+
+The paper calls the search gradient-free because topology (which links are
+taut) is discrete.  But given a topology the data are smooth functions of the
+rest lengths of the taut links, and the equilibrium's tangent gives their
+derivatives (`ti_tendon.inference.tangent.rest_length_jacobian`: d(reactions,
+input locations)/d(rest lengths), exact to first order while no link changes
+between slack and taut).
+
+One iteration, from a model r with equilibria under the T tests:
+
+1. residuals e (the objective's `residuals`: per test, rows whose norms make up
+   ε_p) and their Jacobian J = ∂e/∂r (`residual_jacobian` of the tangent's
+   derivatives), stacked over the tests;
+2. steps δ(λ) = −(JᵀJ + λ diag(JᵀJ))⁻¹ Jᵀe for the damping factors
+   ``λ₀ × (1e-3, 1e-2, 1e-1, 1, 10)``, each capped to ``max_step`` × span per
+   link and clamped to the config's ``clamp`` × span;
+3. all candidates solved exactly on all tests in one batched solve, warm-started
+   from the model's equilibria, at the search's tolerance;
+4. the candidate with the lowest total error ε (the search's own fitness, not
+   the least-squares proxy) is accepted if ε drops; λ₀ shrinks 10× on success
+   and grows 10× on failure.  Stops after ``iterations`` or when no candidate
+   improves twice in a row.
+
+A refined model is never worse on the data than the model it started from (it
+is accepted only if its ε is lower).  Slack links have zero derivatives, so
+refinement never changes the topology; that remains evolution's job.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .core import Population, pair_errors, solve_pairs, total_error
+from .lattice import Lattice
+from .tangent import rest_length_jacobian
+
+DAMPING = (1e-3, 1e-2, 1e-1, 1.0, 10.0)     # × λ₀: tried together in one batched solve
+MAX_STEP = 0.02                             # largest change of a rest length per step, × span
+
+
+def refine(lattice: Lattice, rest, positions, tests, objective, config, *, iterations: int,
+           lambda0: float = 1e-2, max_step: float = MAX_STEP):
+    """Levenberg–Marquardt on genome ``rest`` (L,) whose equilibria under
+    ``tests`` (T, n_inputs, 3) are ``positions`` (T, N, 3) (module docstring).
+
+    Returns (pop: a one-model `Population` with its data on every test — the
+    refined model, or the model re-solved if nothing improved —, record: dict
+    with ``error_before``, ``error_after`` (ε), ``iterations``, ``accepted``,
+    ``solved`` (networks))."""
+    tests = np.asarray(tests, float)
+    T = len(tests)
+    ti = np.arange(T)
+    rest = np.asarray(rest, float).copy()
+    lo, hi = config.clamp[0] * lattice.span, config.clamp[1] * lattice.span
+    sv = solve_pairs(lattice, np.repeat(rest[None], T, 0), tests, positions,
+                     max_iter=config.max_iter, tol=config.tol, method=config.method)
+    eps = pair_errors(objective, sv, ti)
+    solved = T
+    err0 = err = float(total_error(eps))
+    lam, accepted, fails, it = float(lambda0), 0, 0, 0
+    for it in range(1, iterations + 1):
+        dR, dX = rest_length_jacobian(lattice, rest, sv.positions)
+        J = objective.residual_jacobian(dR, dX, ti).reshape(-1, lattice.n_links)
+        e = objective.residuals(sv, ti).reshape(-1)
+        A = J.T @ J
+        g = J.T @ e
+        diag = np.diag(A).copy()
+        active = diag > 0
+        if not active.any():
+            break
+        steps = []
+        for f in DAMPING:
+            M = A[np.ix_(active, active)] + lam * f * np.diag(diag[active])
+            d = np.zeros(lattice.n_links)
+            d[active] = -np.linalg.lstsq(M, g[active], rcond=None)[0]
+            cap = max_step * lattice.span
+            d = np.clip(d, -cap, cap)
+            steps.append(np.clip(rest + d, lo, hi))
+        cand = np.array(steps)                                     # (S, L)
+        S = len(cand)
+        cs = solve_pairs(lattice, np.repeat(cand, T, axis=0), np.tile(tests, (S, 1, 1)),
+                         np.tile(sv.positions, (S, 1, 1)), max_iter=config.max_iter,
+                         tol=config.tol, method=config.method)
+        solved += S * T
+        ce = pair_errors(objective, cs, np.tile(ti, S)).reshape(S, T)
+        tot = total_error(ce)
+        k = int(np.argmin(np.where(np.isfinite(tot), tot, np.inf)))
+        if tot[k] < err:
+            rows = slice(k * T, (k + 1) * T)
+            rest, eps, err = cand[k], ce[k], float(tot[k])
+            sv = type(sv)(**{f: getattr(cs, f)[rows] for f in sv.__dataclass_fields__})
+            accepted += 1
+            fails = 0
+            lam = max(lam * 0.1, 1e-8)
+        else:
+            fails += 1
+            lam = min(lam * 10.0, 1e8)
+            if fails >= 2:
+                break
+    pop = Population.from_solved(rest, sv, eps, 1, T)
+    return pop, {"error_before": err0, "error_after": err, "iterations": it,
+                 "accepted": accepted, "solved": int(solved)}
+
+
+def refine_population(lattice: Lattice, pop: Population, tests, objective, config, *,
+                      iterations: int) -> dict:
+    """Refine ``pop``'s best model (`refine`) and put the result in its place
+    when it is fitter (in place).  Returns the record (plus ``replaced``)."""
+    i = pop.best_index()
+    new, rec = refine(lattice, pop.rest[i], pop.positions[i], tests, objective, config,
+                      iterations=iterations)
+    replaced = bool(new.fitness[0] > pop.fitness[i])
+    if replaced:
+        pop.replace([i], new, [0])
+    return {**rec, "replaced": replaced}
