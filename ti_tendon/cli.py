@@ -5,7 +5,10 @@
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
   ti-tendon study robustness [--samples N] [--seed S] [--out DIR] [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
+                  [--force] [--refine K]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
+                  [--scheduler HOST:PORT] [--test-space declared|vertical]
+                  [--disagreement scaled|relative] [--force] [--refine K]
   ti-tendon bench [--quick] [--arch] [--json OUT.json]
   ti-tendon canonical MODEL --target TARGET --out CANON.toml [--json] [--fig]  (or --group FILES...)
   ti-tendon --version;  --verbose (anywhere) shows Taichi's start-up messages
@@ -242,6 +245,16 @@ def _add_canonical(command) -> None:
     c.set_defaults(func=_cmd_canonical)
 
 
+def _inference_options(p):
+    """Options shared by ``infer`` and ``explore`` (ti_tendon.inference, issue 12)."""
+    p.add_argument("--force", action="store_true",
+                   help="run even if the data cannot identify the network (one grounded "
+                        "node, reactions fixed by statics; see docs/inference.md)")
+    p.add_argument("--refine", type=_positive_int, default=None, metavar="K",
+                   help="after each test's evolution, K Levenberg–Marquardt iterations on "
+                        "the best model's rest lengths (default off)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -285,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--seed", type=int, default=0, help="random seed (runs are reproducible)")
     inf.add_argument("--out", default=None, help="output folder (default results/infer-TARGET)")
     inf.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    _inference_options(inf)                    # --force, --refine (issue 12)
     inf.set_defaults(func=_cmd_infer)
 
     ex = command("explore", "estimation–exploration: intelligent vs random tests")
@@ -296,6 +310,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes (default: one per CPU, at most one per run)")
     ex.add_argument("--out", default=None, help="output folder (default results/explore-TARGET)")
     ex.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
+    _inference_options(ex)                     # --force, --refine (issue 12)
+    ex.add_argument("--scheduler", default=None, metavar="HOST:PORT",
+                    help="run the cycles on this Dask scheduler instead of local workers "
+                         "(pip install 'ti-tendon[distributed]'; see the README)")
+    ex.add_argument("--test-space", choices=["declared", "vertical"], default=None,
+                    help="candidate, random and held-out tests: the target's declared random "
+                         "ranges, or the paper's vertical tension at the input nodes "
+                         "(default declared)")
+    ex.add_argument("--disagreement", choices=["scaled", "relative"], default=None,
+                    help="test-choice measure: |d_A - d_B| in units of the target's typical "
+                         "response, or v1's relative form (default scaled; docs/eea.md)")
     ex.set_defaults(func=_cmd_explore)
 
     b = command("bench", "measure solver speed on this machine")
