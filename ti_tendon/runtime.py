@@ -50,6 +50,18 @@ print("TI_TENDON_PROBE", ti.lang.impl.current_cfg().arch, flush=True)
 """
 
 
+def import_taichi():
+    """``import taichi``, without the DeprecationWarning Taichi 1.7.4's own start-up
+    raises on Python ≥ 3.11 (``locale.getdefaultlocale`` in taichi/_lib/utils.py):
+    it is not ours to fix and would show in every test run and ``-W`` session."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*getdefaultlocale", category=DeprecationWarning)
+        import taichi
+    return taichi
+
+
 def probe(arch: str) -> str:
     """The Taichi backend that ``arch`` really starts on here ('cuda', 'vulkan',
     'x64', …), found by a ``ti.init`` in a child process (a missing driver may
@@ -94,7 +106,7 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
     if arch != "cpu" and probe(arch) in CPU_ARCH_NAMES:
         raise BackendError(f"arch {arch!r} is not available on this machine "
                            "(Taichi would fall back to the CPU); use --arch cpu")
-    import taichi as ti
+    ti = import_taichi()
 
     want = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal,
             "gpu": ti.gpu}[arch]
