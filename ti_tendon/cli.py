@@ -50,7 +50,8 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
     default is decided later (None) or a flag (False) say so in their help."""
 
     def _get_help_string(self, action):
-        if action.default is None or action.default is False or action.default is True:
+        if (action.default is None or action.default is False or action.default is True
+                or "default" in (action.help or "")):      # already said in words
             return action.help
         return super()._get_help_string(action)
 
