@@ -10,19 +10,25 @@ from ti_tendon.kernels import physics as tp
 
 @ti.kernel
 def _elements(d: ti.types.ndarray(), rest: ti.types.ndarray(), k: ti.types.ndarray(),
-              is_string: ti.types.ndarray(), slack_scale: float,
+              is_string: ti.types.ndarray(), toe_strain: ti.types.ndarray(), toe_shape: float,
+              slack_scale: float,
               t_out: ti.types.ndarray(), e_out: ti.types.ndarray(), k_out: ti.types.ndarray(),
-              kpos_out: ti.types.ndarray()):
+              kpos_out: ti.types.ndarray(), tlin_out: ti.types.ndarray(),
+              dt_out: ti.types.ndarray()):
     for i in range(d.shape[0]):
         v = ti.Vector([d[i, 0], d[i, 1], d[i, 2]])
         length = v.norm()
         n = v / length
-        t = tp.element_tension(length, rest[i], k[i], is_string[i] != 0)
+        tlin_out[i] = tp.element_tension(length, rest[i], k[i], is_string[i] != 0)
+        t, dt = tp.element_tension_and_stiffness(length, rest[i], k[i], is_string[i] != 0,
+                                                 toe_strain[i], toe_shape)
         t_out[i] = t
-        e_out[i] = tp.element_energy(length, rest[i], k[i], is_string[i] != 0)
+        dt_out[i] = dt
+        e_out[i] = tp.element_energy(length, rest[i], k[i], is_string[i] != 0, toe_strain[i],
+                                     toe_shape)
         slack = is_string[i] != 0 and t <= 0.0
-        kb = tp.element_stiffness(n, length, t, k[i], slack, slack_scale, False)
-        kp = tp.element_stiffness(n, length, t, k[i], slack, slack_scale, True)
+        kb = tp.element_stiffness(n, length, t, dt, slack, slack_scale, False)
+        kp = tp.element_stiffness(n, length, t, dt, slack, slack_scale, True)
         for c in ti.static(range(6)):
             k_out[i, c] = kb[c]
             kpos_out[i, c] = kp[c]
@@ -67,25 +73,62 @@ def _taichi():
 
 def test_element_law_and_stiffness_twins():
     rng = np.random.default_rng(1)
-    n = 400
+    n = 600
     d = rng.normal(size=(n, 3)) * rng.uniform(1, 50, (n, 1))
     length = np.linalg.norm(d, axis=1)
-    rest = length * rng.uniform(0.8, 1.2, n)          # taut and slack, tension and compression
+    rest = length / rng.uniform(0.9, 1.08, n)   # slack, toe region, linear part; compression
     k = rng.uniform(1.0, 500.0, n)
     is_string = rng.random(n) < 0.6
+    toe = np.where(is_string & (rng.random(n) < 0.5), 0.03, 0.0)
     for slack_scale in (1.0, 1e-3):
-        t, e, K, Kp = (np.zeros(n), np.zeros(n), np.zeros((n, 6)), np.zeros((n, 6)))
-        _elements(d, rest, k, is_string.astype(np.int32), slack_scale, t, e, K, Kp)
-        t_np = physics.element_tension(length, rest, k * rest, is_string)
-        assert np.allclose(t, t_np, rtol=1e-13, atol=1e-12)
-        assert np.any(t_np == 0) and np.any(t_np < 0) and np.any(t_np > 0)
-        assert np.allclose(e, physics.element_energy(length, rest, k * rest, is_string),
+        t, e, K, Kp, tlin, dt = (np.zeros(n), np.zeros(n), np.zeros((n, 6)), np.zeros((n, 6)),
+                                 np.zeros(n), np.zeros(n))
+        _elements(d, rest, k, is_string.astype(np.int32), toe, physics.TOE_SHAPE, slack_scale,
+                  t, e, K, Kp, tlin, dt)
+        law = dict(toe_strain=toe, toe_shape=physics.TOE_SHAPE)
+        t_np, dt_np = physics.element_tension_and_stiffness(length, rest, k * rest, is_string,
+                                                            **law)
+        scale = np.abs(t_np).max()
+        assert np.allclose(t, t_np, rtol=1e-12, atol=1e-12 * scale)
+        assert np.allclose(dt, dt_np, rtol=1e-12, atol=1e-12)
+        assert np.allclose(tlin, physics.element_tension(length, rest, k * rest, is_string),
                            rtol=1e-13, atol=1e-12)
+        strain = length / rest - 1
+        assert np.any(t_np == 0) and np.any(t_np < 0) and np.any(t_np > 0)
+        assert np.any((toe > 0) & (strain > 0) & (strain < 0.03))   # inside the toe
+        assert np.any((toe > 0) & (strain > 0.03))                  # past it
+        assert np.allclose(e, physics.element_energy(length, rest, k * rest, is_string, **law),
+                           rtol=1e-11, atol=1e-10)
         slack = is_string & (t_np <= 0)
         for blocks, pos in ((K, False), (Kp, True)):
-            ref = physics.element_stiffness(d / length[:, None], length, t_np, k, slack,
+            ref = physics.element_stiffness(d / length[:, None], length, t_np, dt_np, slack,
                                             slack_scale, positive_geometric=pos)
             assert np.allclose(blocks, physics.pack_sym3(ref), rtol=1e-12, atol=1e-10)
+
+
+def test_toe_law_closed_form():
+    """The toe law: exponential up to the toe strain, linear with the modulus beyond,
+    C¹ where they join, always more compliant than the linear law, and its energy
+    and stiffness are the integral and derivative of its tension."""
+    ea, L0, et, kshape = 785.4, 80.0, 0.03, 3.0
+    strain = np.linspace(-0.01, 0.08, 9001)
+    L = L0 * (1 + strain)
+    t, dt = physics.element_tension_and_stiffness(L, L0, ea, True, et, kshape)
+    toe = (strain > 0) & (strain <= et)
+    want = ea * et * (np.exp(kshape * strain / et) - 1) / (kshape * np.exp(kshape))
+    assert np.allclose(t[toe], want[toe], rtol=1e-12)
+    t_et = ea * et * (1 - np.exp(-kshape)) / kshape
+    assert np.allclose(t[strain > et], t_et + ea * (strain[strain > et] - et), rtol=1e-12)
+    assert np.all(t[strain <= 0] == 0)
+    assert np.all(t[strain > 0] < ea * strain[strain > 0])               # more compliant
+    assert np.all(np.diff(t[strain > 0]) > 0)                              # monotone
+    i = np.argmin(np.abs(strain - et))
+    assert dt[i] == pytest.approx(ea / L0, rel=1e-3)                       # C¹ at the join
+    assert np.allclose(np.gradient(t, L)[1:-1][strain[1:-1] > 1e-3],
+                       dt[1:-1][strain[1:-1] > 1e-3], rtol=2e-3)
+    w = physics.element_energy(L, L0, ea, True, et, kshape)
+    assert np.allclose(np.gradient(w, L)[strain > 1e-3], t[strain > 1e-3], rtol=2e-3,
+                       atol=1e-6)
 
 
 def test_stiffness_is_the_hessian_of_the_energy():

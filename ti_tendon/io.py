@@ -19,6 +19,7 @@ from .model import BONE, ROD, STRING, Model, ModelBuilder, ModelError
 
 _NODE_KEYS = {"name", "position", "fixed", "plane"}
 _ELEM_KEYS = {"name", "nodes", "modulus", "radius", "area", "rest_length", "segments"}
+_LAW_KEYS = ("law", "toe_strain", "toe_shape")   # strings only: the tendon law
 _BONE_KEYS = {"name", "nodes", "radius", "modulus"}
 _LOAD_KEYS = {"node", "force"}
 _TOP_KEYS = {"name", "nodes", "strings", "rods", "bones", "loads"}
@@ -68,15 +69,16 @@ def model_from_dict(doc: dict, source: str | None = None) -> Model:
         singular = key[:-1]
         for n, entry in enumerate(_table_list(doc, key, source)):
             what = f"{singular} {entry.get('name', f'#{n + 1}')!r}"
-            allowed = _ELEM_KEYS if key == "strings" else _ELEM_KEYS - {"segments"}
+            allowed = (_ELEM_KEYS | set(_LAW_KEYS) if key == "strings"
+                       else _ELEM_KEYS - {"segments"})
             _check_keys(entry, allowed, what, source)
             for req in ("name", "nodes", "modulus"):
                 if req not in entry:
                     raise ModelError(f"{what}: missing '{req}'", source)
             nodes = _two_names(entry["nodes"], what, source)
             kw = {k: entry[k] for k in ("radius", "area", "rest_length") if k in entry}
-            if key == "strings" and "segments" in entry:
-                kw["segments"] = entry["segments"]
+            if key == "strings":
+                kw.update({k: entry[k] for k in ("segments", *_LAW_KEYS) if k in entry})
             add(entry["name"], nodes[0], nodes[1], entry["modulus"], **kw)
     for n, entry in enumerate(_table_list(doc, "bones", source)):
         what = f"bone {entry.get('name', f'#{n + 1}')!r}"
@@ -179,6 +181,9 @@ def model_to_toml(model: Model, *, loads=None, positions=None, rest_length=None,
                   f"rest_length = {_fmt(rest[k])}"]
         if e.segments > 1:
             lines.append(f"segments = {e.segments}")
+        if e.law != "linear":
+            lines += [f"law = {_toml_value(e.law)}", f"toe_strain = {_fmt(e.toe_strain)}",
+                      f"toe_shape = {_fmt(e.toe_shape)}"]
     load = model.loads if loads is None else np.asarray(loads, float)
     for i in range(model.n_user_nodes):
         if np.any(load[i] != 0):

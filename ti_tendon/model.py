@@ -32,7 +32,8 @@ import numpy as np
 
 from .errors import ModelError
 
-from .physics import BONE, KIND_NAMES, ROD, STRING  # noqa: F401  (re-exported)
+from .physics import (BONE, KIND_NAMES, LAWS, ROD, STRING, TOE_SHAPE,  # noqa: F401
+                      TOE_STRAIN)
 
 BONE_MODULUS = 8000.0  # MPa, paper §II-C ("high stiffness of 8 GPa")
 
@@ -91,6 +92,9 @@ class Element:
     rest_length: float        # mm
     segments: int = 1
     radius: float = 0.0       # bone capsule radius, mm (0 for strings/rods)
+    law: str = "linear"       # strings: "linear" or "toe" (ti_tendon.physics)
+    toe_strain: float = 0.0   # toe law: strain where the toe region ends (0: linear law)
+    toe_shape: float = TOE_SHAPE   # toe law: exponential shape factor
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,8 @@ class Model:
     stiffness: np.ndarray                # (E,) E·A in N
     rest_length: np.ndarray              # (E,) mm
     owner: np.ndarray                    # (E,) int32 index into `elements`
+    toe_strain: np.ndarray               # (E,) toe-law strain limit, 0 for the linear law
+    toe_shape: np.ndarray                # (E,) toe-law shape factor
     paths: tuple[np.ndarray, ...]        # per named element: node indices from first to last node
     bone_nodes: np.ndarray               # (n_bones, 2) int32
     bone_radius: np.ndarray              # (n_bones,) mm
@@ -139,6 +145,8 @@ class Model:
     has_bones: bool = field(init=False, repr=False, compare=False)
     has_segmented: bool = field(init=False, repr=False, compare=False)
     """Whether any string has segments > 1 (particles)."""
+    has_toe: bool = field(init=False, repr=False, compare=False)
+    """Whether any string follows the toe law."""
     free_rank: np.ndarray = field(init=False, repr=False, compare=False)
     """(N,) int32 position of each free node in reverse Cuthill–McKee order over the
     elements (-1 for fixed nodes): the numbering that keeps Newton's stiffness banded."""
@@ -168,6 +176,7 @@ class Model:
         object.__setattr__(self, "free_rank", _readonly(rank))
         object.__setattr__(self, "free_band", band)
         object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
+        object.__setattr__(self, "has_toe", bool(np.any(self.toe_strain > 0)))
         object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
         object.__setattr__(self, "has_segmented",
                            any(e.kind == STRING and e.segments > 1 for e in self.elements))
@@ -382,13 +391,32 @@ class ModelBuilder:
         return len(self._elements) - 1
 
     def add_string(self, name, a, b, modulus, radius=None, area=None, rest_length=None,
-                   segments: int = 1) -> int:
+                   segments: int = 1, law: str = "linear", toe_strain=None,
+                   toe_shape=None) -> int:
         """Tension-only elastic string from node ``a`` to ``b``.
 
         ``modulus`` MPa; ``radius`` mm or ``area`` mm²; ``rest_length`` mm
-        (default: initial distance); ``segments`` > 1 lets it wrap over bones.
+        (default: initial distance); ``segments`` > 1 lets it wrap over bones;
+        ``law`` 'linear' or 'toe' (an exponential toe region up to the strain
+        ``toe_strain``, default 0.03, shape ``toe_shape``, default 3, then linear
+        with ``modulus``; see `ti_tendon.physics`).
         """
-        return self._add_element(STRING, name, a, b, modulus, radius, area, rest_length, segments)
+        where = self._where(f"string {name!r}")
+        if not isinstance(law, str) or law not in LAWS:
+            raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}",
+                             where)
+        if law == "linear" and (toe_strain is not None or toe_shape is not None):
+            raise ModelError("toe_strain and toe_shape go with law = 'toe'", where)
+        k = self._add_element(STRING, name, a, b, modulus, radius, area, rest_length, segments)
+        if law == "toe":
+            e = self._elements[k]
+            self._elements[k] = _replace(
+                e, law="toe",
+                toe_strain=TOE_STRAIN if toe_strain is None else _positive(
+                    toe_strain, "toe_strain", where),
+                toe_shape=TOE_SHAPE if toe_shape is None else _positive(
+                    toe_shape, "toe_shape", where))
+        return k
 
     def add_rod(self, name, a, b, modulus, radius=None, area=None, rest_length=None) -> int:
         """Two-sided elastic rod (tension and compression); fields as strings."""
@@ -429,6 +457,7 @@ class ModelBuilder:
                  + [e for e in self._elements if e.kind == ROD]
                  + [e for e in self._elements if e.kind == BONE])
         ends, kind, stiff, rest, owner, paths = [], [], [], [], [], []
+        toe_strain, toe_shape = [], []
         particles = []
         for k, e in enumerate(order):
             a, b = e.nodes
@@ -452,6 +481,8 @@ class ModelBuilder:
                 stiff.append(e.modulus * e.area)
                 rest.append(e.rest_length / e.segments)
                 owner.append(k)
+                toe_strain.append(e.toe_strain)
+                toe_shape.append(e.toe_shape)
             paths.append(np.asarray(path, dtype=np.int32))
         n = len(pos)
         fixed = np.array(fixed, bool)
@@ -488,6 +519,8 @@ class ModelBuilder:
             stiffness=ro(np.array(stiff, float)),
             rest_length=ro(np.array(rest, float)),
             owner=ro(np.array(owner, np.int32)),
+            toe_strain=ro(np.array(toe_strain, float)),
+            toe_shape=ro(np.array(toe_shape, float)),
             paths=tuple(paths),
             bone_nodes=ro(np.array([e.nodes for e in bones], np.int32).reshape(-1, 2)),
             bone_radius=ro(np.array([e.radius for e in bones], float)),

@@ -22,6 +22,24 @@ tightens; Newton keeps a shrinking fraction, its continuation), and
 ``positive_geometric`` drops a negative geometric term (a rod in
 compression) so a block stays positive semi-definite.
 
+Tendon laws.  A string follows the *linear* law above or the *toe* law of
+real tendon (`LAWS`): the stress–strain curve of tendon starts with a
+compliant, exponential "toe" region while crimped collagen fibres straighten,
+up to a strain of about 2–3 % (Butler, Grood, Noyes & Zernicke 1978, Exerc.
+Sport Sci. Rev. 6:125; Maganaris & Paul 1999, J. Physiol. 521:307 in vivo), and
+is linear beyond it.  We use the exponential toe of Thelen (2003, J. Biomech.
+Eng. 125:70, shape factor k = 3), joined C¹ to the string's linear modulus at
+the toe strain ε_t (default 3 %):
+
+    T(ε) = EA ε_t (e^{kε/ε_t} − 1) / (k e^k)          0 < ε ≤ ε_t
+    T(ε) = T(ε_t) + EA (ε − ε_t)                       ε > ε_t,
+    T(ε_t) = EA ε_t (1 − e^{−k}) / k,                  ε = L/L0 − 1,
+
+so dT/dε rises from EA e^{−k} (5 % of EA) to EA at ε_t and the toe law is the
+more compliant one everywhere (T_toe(ε) < EA ε).  Both laws are monotone in
+L, so a network of tension-only strings keeps a convex energy.  An element's
+``toe_strain`` is 0 for the linear law.
+
 Packed symmetric 3×3 blocks are stored as 6 numbers in the slot order
 `SYM3_SLOTS` = (xx, yy, zz, xy, xz, yz).
 
@@ -40,6 +58,12 @@ import numpy as np
 STRING, ROD, BONE = 0, 1, 2
 KIND_NAMES = {STRING: "string", ROD: "rod", BONE: "bone"}
 
+# tendon laws (per string); toe defaults: Thelen 2003 shape, toe up to 3 % strain
+LINEAR, TOE = 0, 1
+LAWS = {"linear": LINEAR, "toe": TOE}
+TOE_STRAIN = 0.03
+TOE_SHAPE = 3.0
+
 # packed symmetric 3×3 slots
 XX, YY, ZZ, XY, XZ, YZ = range(6)
 SYM3_SLOTS = ("xx", "yy", "zz", "xy", "xz", "yz")
@@ -50,20 +74,61 @@ def tension_only(kind) -> np.ndarray:
     return np.asarray(kind) == STRING
 
 
-def element_tension(length, rest_length, ea, is_string) -> np.ndarray:
+def element_tension(length, rest_length, ea, is_string, toe_strain=0.0,
+                    toe_shape=TOE_SHAPE) -> np.ndarray:
     """Axial force T (N) of elements of length L (mm), rest length L0 (mm) and
-    E·A (N): ``EA/L0 · (L − L0)``, zero for a slack string (negative = compression)."""
-    length, rest_length, ea = map(np.asarray, (length, rest_length, ea))
-    t = ea / rest_length * (length - rest_length)
-    return np.where(np.asarray(is_string) & (t <= 0.0), 0.0, t)
+    E·A (N): ``EA/L0 · (L − L0)``, zero for a slack string (negative = compression);
+    the toe law where ``toe_strain`` > 0 (see the module)."""
+    return element_tension_and_stiffness(length, rest_length, ea, is_string, toe_strain,
+                                         toe_shape)[0]
 
 
-def element_energy(length, rest_length, ea, is_string) -> np.ndarray:
-    """Strain energy ½ k (L − L0)² (N·mm) of each element (0 for a slack string)."""
-    length, rest_length, ea = map(np.asarray, (length, rest_length, ea))
+def element_tension_and_stiffness(length, rest_length, ea, is_string, toe_strain=0.0,
+                                  toe_shape=TOE_SHAPE):
+    """(T, dT/dL): the tension (N) and the axial tangent stiffness (N/mm) of each
+    element; dT/dL = EA/L0 for the linear law (also when slack: the material
+    stiffness a solver may keep, see `element_stiffness`)."""
+    length, rest_length, ea = (np.asarray(a, float) for a in (length, rest_length, ea))
+    toe_strain = np.asarray(toe_strain, float)
+    k = np.asarray(toe_shape, float)
+    strain = length / rest_length - 1.0
+    linear_t = ea * strain
+    t, dt = linear_t, ea / rest_length + 0.0 * strain
+    if np.any(toe_strain > 0):
+        et = np.where(toe_strain > 0, toe_strain, 1.0)
+        inside = np.minimum(np.maximum(strain, 0.0), et)
+        toe_t = ea * et * np.expm1(k * inside / et) / (k * np.exp(k))
+        toe_dt = ea * np.exp(k * (inside / et - 1.0)) / rest_length
+        beyond = strain > et
+        toe_t = np.where(beyond, ea * et * -np.expm1(-k) / k + ea * (strain - et), toe_t)
+        toe_dt = np.where(beyond, ea / rest_length, toe_dt)
+        toe = toe_strain > 0
+        t = np.where(toe, toe_t, t)
+        dt = np.where(toe, toe_dt, dt)
+    return np.where(np.asarray(is_string) & (t <= 0.0), 0.0, t), dt
+
+
+def element_energy(length, rest_length, ea, is_string, toe_strain=0.0,
+                   toe_shape=TOE_SHAPE) -> np.ndarray:
+    """Strain energy ∫ T dL (N·mm) of each element: ½ k (L − L0)² for the
+    linear law; 0 for a slack string."""
+    length, rest_length, ea = (np.asarray(a, float) for a in (length, rest_length, ea))
     stretch = length - rest_length
     active = ~np.asarray(is_string) | (stretch > 0.0)
-    return np.where(active, 0.5 * ea / rest_length * stretch ** 2, 0.0)
+    energy = 0.5 * ea / rest_length * stretch ** 2
+    toe_strain = np.asarray(toe_strain, float)
+    if np.any(toe_strain > 0):
+        k = np.asarray(toe_shape, float)
+        et = np.where(toe_strain > 0, toe_strain, 1.0)
+        strain = stretch / rest_length
+        inside = np.minimum(np.maximum(strain, 0.0), et)
+        c = ea * et / (k * np.exp(k))
+        toe_w = rest_length * c * (et / k * np.expm1(k * inside / et) - inside)
+        t_et = ea * et * -np.expm1(-k) / k
+        over = np.maximum(strain - et, 0.0)
+        toe_w = toe_w + rest_length * (t_et * over + 0.5 * ea * over ** 2)
+        energy = np.where(toe_strain > 0, toe_w, energy)
+    return np.where(active, energy, 0.0)
 
 
 def element_stiffness(direction, length, tension, k_axial, is_slack=False,

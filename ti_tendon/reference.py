@@ -1,8 +1,9 @@
 """A per-network reference solver: SciPy minimisation of the potential energy.
 
 For networks of strings and rods (no bones, no planes) the equilibrium is a
-stationary point of Π(x) = Σ_e ½ (EA/L0)(L − L0)² [taut strings and all rods]
-− Σ_i F_i · x_i over the free coordinates.  This module minimises Π with
+stationary point of Π(x) = Σ_e W_e(L_e) − Σ_i F_i · x_i over the free
+coordinates, W_e = ½ (EA/L0)(L − L0)² for taut linear strings and all rods, the
+integral of the toe law for toe strings (`ti_tendon.physics`).  This module minimises Π with
 SciPy's ``trust-exact`` using the analytic gradient and the dense Hessian
 (material + geometric stiffness), one network at a time.  It is the baseline
 that ``ti-tendon bench`` compares the batched Taichi solver against and the
@@ -15,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .model import BONE, Model
-from .physics import element_energy, element_stiffness, element_tension, tension_only
+from .physics import (element_energy, element_stiffness, element_tension_and_stiffness,
+                      tension_only)
 
 
 def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
@@ -25,13 +27,14 @@ def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
     d = x[ends[:, 1]] - x[ends[:, 0]]
     length = np.linalg.norm(d, axis=1)
     n = d / length[:, None]
-    t = element_tension(length, rest, ea, is_string)
-    energy = np.sum(element_energy(length, rest, ea, is_string)) - np.sum(loads * x)
+    law = dict(toe_strain=model.toe_strain, toe_shape=model.toe_shape)
+    t, dt = element_tension_and_stiffness(length, rest, ea, is_string, **law)
+    energy = np.sum(element_energy(length, rest, ea, is_string, **law)) - np.sum(loads * x)
     grad = -loads.copy()
     np.add.at(grad, ends[:, 1], t[:, None] * n)
     np.add.at(grad, ends[:, 0], -t[:, None] * n)
     # the exact Hessian: nothing from a slack string, the full geometric term
-    kel = element_stiffness(n, length, t, ea / rest, is_slack=is_string & (t <= 0.0))
+    kel = element_stiffness(n, length, t, dt, is_slack=is_string & (t <= 0.0))
     N = x.shape[0]
     H = np.zeros((N, 3, N, 3))
     for (a, b), blk in zip(ends, kel):

@@ -195,6 +195,8 @@ class Result:
                      "strain": float(self.strain[b, k])}
             if e.kind == STRING:
                 entry["slack"] = bool(self.slack[b, k])
+                if e.law != "linear":
+                    entry["law"] = e.law
             if e.segments > 1:
                 entry["tension_min"] = float(self.tension_min[b, k])
                 entry["tension_max"] = float(self.tension_max[b, k])

@@ -24,7 +24,8 @@ status `FALLBACK`; the driver hands it to the relaxation.
 """
 import taichi as ti
 
-from .physics import element_energy, element_stiffness, element_tension, unpack_sym3
+from .physics import (element_energy, element_stiffness, element_tension,
+                      element_tension_and_stiffness, unpack_sym3)
 
 RUNNING, CONVERGED, FALLBACK, NOT_CONVERGED = 0, 1, 2, 3
 EPS_START, EPS_FACTOR, EPS_MIN = 0.1, 0.3, 1e-6
@@ -38,10 +39,25 @@ def _position(x: ti.template(), b, i):
 
 
 @ti.func
+def _law(length, rest, k, is_string, toe_strain: ti.template(), toe_shape: ti.template(), e,
+         has_toe: ti.template()):
+    """(T, dT/dL) of element e: the linear law, or each string's own (toe) law."""
+    t = 0.0
+    dt = k
+    if ti.static(has_toe):
+        t, dt = element_tension_and_stiffness(length, rest, k, is_string, toe_strain[e],
+                                              toe_shape[e])
+    else:
+        t = element_tension(length, rest, k, is_string)
+    return t, dt
+
+
+@ti.func
 def evaluate(x: ti.template(), load: ti.template(), rest: ti.template(),
-             k_axial: ti.template(), is_string: ti.template(), ends: ti.template(),
+             k_axial: ti.template(), is_string: ti.template(), toe_strain: ti.template(),
+             toe_shape: ti.template(), ends: ti.template(),
              dof: ti.template(), tension: ti.template(), force: ti.template(),
-             g: ti.template(), b, dim: ti.template()):
+             g: ti.template(), b, dim: ti.template(), has_toe: ti.template()):
     """Tensions, the gathered force at every node (load + elements), the free
     DOFs' unbalanced force ``g``; returns (Π, largest free-node |force|)."""
     n_nodes = x.shape[1]
@@ -56,8 +72,10 @@ def evaluate(x: ti.template(), load: ti.template(), rest: ti.template(),
         d = _position(x, b, ib) - _position(x, b, ia)
         length = d.norm()
         n = d / ti.max(length, 1e-30)
-        t = element_tension(length, rest[b, e], k_axial[b, e], is_string[e] != 0)
-        energy += element_energy(length, rest[b, e], k_axial[b, e], is_string[e] != 0)
+        t, _ = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, toe_strain,
+                    toe_shape, e, has_toe)
+        energy += element_energy(length, rest[b, e], k_axial[b, e], is_string[e] != 0,
+                                 toe_strain[e], toe_shape[e])
         tension[b, e] = t
         for c in ti.static(range(3)):   # one thread per network: plain (non-atomic) sums
             force[b, ia, c] = force[b, ia, c] + t * n[c]
@@ -81,9 +99,9 @@ def _band_add(H: ti.template(), b, row, col, value, bw):
 
 @ti.func
 def assemble(x: ti.template(), rest: ti.template(), k_axial: ti.template(),
-             is_string: ti.template(), ends: ti.template(), dof: ti.template(),
-             tension: ti.template(), H: ti.template(), b, n_dof, bw, slack_scale,
-             dim: ti.template()):
+             is_string: ti.template(), toe_strain: ti.template(), toe_shape: ti.template(),
+             ends: ti.template(), dof: ti.template(), H: ti.template(), b, n_dof, bw,
+             slack_scale, dim: ti.template(), has_toe: ti.template()):
     """The reduced stiffness of network b (lower band), slack strings at slack_scale·k."""
     for r in range(n_dof):
         for c in range(bw + 1):
@@ -97,10 +115,10 @@ def assemble(x: ti.template(), rest: ti.template(), k_axial: ti.template(),
             d = _position(x, b, ib) - _position(x, b, ia)
             length = ti.max(d.norm(), 1e-30)
             n = d / length
-            t = tension[b, e]
+            t, dt = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, toe_strain,
+                         toe_shape, e, has_toe)
             slack = is_string[e] != 0 and t <= 0.0
-            K = unpack_sym3(element_stiffness(n, length, t, k_axial[b, e], slack,
-                                              slack_scale, False))
+            K = unpack_sym3(element_stiffness(n, length, t, dt, slack, slack_scale, False))
             for p in ti.static(range(dim)):
                 for q in ti.static(range(dim)):
                     if p >= q:   # diagonal blocks: lower triangle only
@@ -152,12 +170,13 @@ def cholesky_solve(H: ti.template(), g: ti.template(), step: ti.template(), b, n
 @ti.kernel
 def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray(),
            rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
-           is_string: ti.types.ndarray(), ends: ti.types.ndarray(), dof: ti.types.ndarray(),
+           is_string: ti.types.ndarray(), toe_strain: ti.types.ndarray(),
+           toe_shape: ti.types.ndarray(), ends: ti.types.ndarray(), dof: ti.types.ndarray(),
            tol: ti.types.ndarray(), iters: ti.types.ndarray(), residual: ti.types.ndarray(),
            status: ti.types.ndarray(), tension: ti.types.ndarray(),
            force: ti.types.ndarray(), H: ti.types.ndarray(), g: ti.types.ndarray(),
            step: ti.types.ndarray(), max_iter: ti.i32, n_dof: ti.i32, bw: ti.i32,
-           dim: ti.template(), grain: ti.template()):
+           dim: ti.template(), has_toe: ti.template(), grain: ti.template()):
     """Newton iterations for every network b with status[b] == RUNNING
     (``grain``: loop slots per network, see kernels/relax.py)."""
     n_net = x.shape[0]
@@ -165,8 +184,8 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
     for slot in range(n_net * grain):
         b = slot // grain
         if slot % grain == 0 and status[b] == RUNNING:
-            energy, res = evaluate(x, load, rest, k_axial, is_string, ends, dof, tension,
-                                   force, g, b, dim)
+            energy, res = evaluate(x, load, rest, k_axial, is_string, toe_strain, toe_shape,
+                                   ends, dof, tension, force, g, b, dim, has_toe)
             slack_scale = EPS_START
             n_iter = 0
             for it in range(max_iter + 1):
@@ -176,8 +195,8 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                 if it == max_iter:
                     status[b] = NOT_CONVERGED
                     break
-                assemble(x, rest, k_axial, is_string, ends, dof, tension, H, b, n_dof, bw,
-                         slack_scale, dim)
+                assemble(x, rest, k_axial, is_string, toe_strain, toe_shape, ends, dof, H, b,
+                         n_dof, bw, slack_scale, dim, has_toe)
                 if not cholesky_solve(H, g, step, b, n_dof, bw):
                     status[b] = FALLBACK
                     break
@@ -196,8 +215,9 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                         if dof[i] >= 0:
                             for c in ti.static(range(dim)):
                                 x[b, i, c] = x0[b, i, c] + alpha * step[b, dof[i] + c]
-                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, ends, dof,
-                                            tension, force, g, b, dim)
+                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, toe_strain,
+                                            toe_shape, ends, dof, tension, force, g, b, dim,
+                                            has_toe)
                     # Armijo; or, where Π cannot resolve the decrease (its rounding
                     # ~1e-13 |Π| exceeds α f·p near the solution), a smaller force
                     if (e_new - energy <= -ARMIJO * alpha * slope
@@ -210,8 +230,9 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                     for i in range(n_nodes):
                         for c in ti.static(range(3)):
                             x[b, i, c] = x0[b, i, c]
-                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, ends, dof,
-                                            tension, force, g, b, dim)
+                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, toe_strain,
+                                            toe_shape, ends, dof, tension, force, g, b, dim,
+                                            has_toe)
                     status[b] = FALLBACK
                     res = r_new
                     break

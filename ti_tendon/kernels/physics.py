@@ -6,7 +6,8 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import BONE, ROD, STRING, XX, XY, XZ, YY, YZ, ZZ  # noqa: F401  (named constants)
+from ..physics import (BONE, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,  # noqa: F401
+                       XX, XY, XZ, YY, YZ, ZZ)  # named constants
 
 vec2 = ti.math.vec2
 vec3 = ti.math.vec3
@@ -19,8 +20,8 @@ mat3 = ti.math.mat3
 
 @ti.func
 def element_tension(length, rest_length, k_axial, is_string):
-    """T = k (L − L0), N; 0 for a slack string (``is_string`` true and L ≤ L0).
-    ``k_axial`` = EA/L0 (N/mm)."""
+    """Linear law: T = k (L − L0), N; 0 for a slack string (``is_string`` true and
+    L ≤ L0).  ``k_axial`` = EA/L0 (N/mm)."""
     t = k_axial * (length - rest_length)
     if is_string and t <= 0.0:
         t = 0.0
@@ -28,10 +29,43 @@ def element_tension(length, rest_length, k_axial, is_string):
 
 
 @ti.func
-def element_energy(length, rest_length, k_axial, is_string):
-    """½ k (L − L0)², N·mm; 0 for a slack string."""
+def element_tension_and_stiffness(length, rest_length, k_axial, is_string, toe_strain,
+                                  toe_shape):
+    """(T, dT/dL) of an element (N, N/mm) with ``k_axial`` = EA/L0: the linear law,
+    or the toe law where ``toe_strain`` > 0 (`ti_tendon.physics`)."""
+    t = k_axial * (length - rest_length)
+    dt = k_axial
+    if toe_strain > 0.0:
+        ea = k_axial * rest_length
+        strain = length / rest_length - 1.0
+        if strain > toe_strain:
+            t = ea * (toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
+                      + (strain - toe_strain))
+        else:
+            inside = ti.max(strain, 0.0) / toe_strain
+            t = ea * toe_strain * (ti.exp(toe_shape * inside) - 1.0) / (
+                toe_shape * ti.exp(toe_shape))
+            dt = k_axial * ti.exp(toe_shape * (inside - 1.0))
+    if is_string and t <= 0.0:
+        t = 0.0
+    return t, dt
+
+
+@ti.func
+def element_energy(length, rest_length, k_axial, is_string, toe_strain, toe_shape):
+    """∫ T dL (N·mm): ½ k (L − L0)² for the linear law; 0 for a slack string."""
     s = length - rest_length
     e = 0.5 * k_axial * s * s
+    if toe_strain > 0.0:
+        ea = k_axial * rest_length
+        strain = s / rest_length
+        inside = ti.min(ti.max(strain, 0.0), toe_strain)
+        c = ea * toe_strain / (toe_shape * ti.exp(toe_shape))
+        e = rest_length * c * (toe_strain / toe_shape
+                               * (ti.exp(toe_shape * inside / toe_strain) - 1.0) - inside)
+        over = ti.max(strain - toe_strain, 0.0)
+        t_et = ea * toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
+        e += rest_length * (t_et * over + 0.5 * ea * over * over)
     if is_string and s <= 0.0:
         e = 0.0
     return e

@@ -37,7 +37,8 @@ import taichi as ti
 CPU_GRAIN = 512  # see `relax`
 
 from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
-                      capsule_surface_point, element_stiffness, element_tension, lever_weights,
+                      capsule_surface_point, element_stiffness, element_tension,
+                      element_tension_and_stiffness, lever_weights,
                       solve_sym3, unpack_sym3, vec3)
 
 mat3 = ti.math.mat3
@@ -115,7 +116,8 @@ def _project_out_of_bones(x: ti.template(), b, i, p, bones: ti.template(),
 @ti.kernel
 def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray(),
           load: ti.types.ndarray(), rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
-          k_floor: ti.types.ndarray(),
+          k_floor: ti.types.ndarray(), toe_strain: ti.types.ndarray(),
+          toe_shape: ti.types.ndarray(),
           ends: ti.types.ndarray(), kind: ti.types.ndarray(),
           inc_ptr: ti.types.ndarray(), inc_elem: ti.types.ndarray(),
           inc_sign: ti.types.ndarray(),
@@ -130,7 +132,8 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           contact_n: ti.types.ndarray(),
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
-          has_bones: ti.template(), has_planes: ti.template(), grain: ti.template()):
+          has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
+          grain: ti.template()):
     """Relax networks ``b`` with ``done[b] == 0`` for up to ``max_iter`` sweeps.
 
     ``grain`` (compile-time): iterations of the parallel loop per network.
@@ -140,8 +143,8 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
     core; with ``grain = CPU_GRAIN`` every network is its own block (the idle
     iterations cost a compare).  On GPUs ``grain = 1``.
 
-    ``has_bones`` / ``has_planes`` (compile-time) drop the contact and plane
-    code for networks without them (e.g. GA lattices).
+    ``has_bones`` / ``has_planes`` / ``has_toe`` (compile-time) drop the contact,
+    plane and toe-law code for networks without them (e.g. GA lattices).
     """
     n_net = x.shape[0]
     n_nodes = x.shape[1]
@@ -199,12 +202,19 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     inv = 1.0 / ti.max(length, 1e-30)
                     n = d * inv
                     k = k_axial[b, e]
-                    t = element_tension(length, rest[b, e], k, kind[e] == STRING)
+                    t = 0.0
+                    dt = k
+                    if ti.static(has_toe):
+                        t, dt = element_tension_and_stiffness(length, rest[b, e], k,
+                                                              kind[e] == STRING, toe_strain[e],
+                                                              toe_shape[e])
+                    else:
+                        t = element_tension(length, rest[b, e], k, kind[e] == STRING)
                     tension[b, e] = t
                     _set3(fe, b, e, t * n)
-                    # a slack string keeps its k n nᵀ in the step (slack_scale 1):
-                    # no over-shoot when it tightens, no slack↔taut limit cycles
-                    kb = element_stiffness(n, ti.max(length, 1e-30), t, k, t <= 0.0, 1.0, True)
+                    # a slack string keeps its material stiffness in the step (slack_scale
+                    # 1): no over-shoot when it tightens, no slack↔taut limit cycles
+                    kb = element_stiffness(n, ti.max(length, 1e-30), t, dt, t <= 0.0, 1.0, True)
                     for c in ti.static(range(6)):
                         ke[b, e, c] = kb[c]
                 # ---- node pass: gather forces and stiffness ----------------

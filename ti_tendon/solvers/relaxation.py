@@ -38,6 +38,7 @@ def planar_applies(model: Model, params: Params, state: State) -> bool:
     """The specialised 2-D kernel applies: a planar model (no bones, no planes),
     no particles, and every start position and load in the plane z = 0."""
     return (not model.has_bones and not model.has_planes and not model.has_segmented
+            and not model.has_toe
             and bool(np.all(state.positions[..., 2] == 0.0))
             and bool(np.all(params.loads[..., 2] == 0.0)))
 
@@ -71,7 +72,8 @@ class Relaxation:
         if self.kernel == "planar":
             if not planar_applies(model, params, state):
                 raise ValueError("the planar kernel needs a planar model without bones, "
-                                 "planes or particles, with loads and positions in z = 0")
+                                 "planes, particles or toe-law strings, with loads and "
+                                 "positions in z = 0")
             if self.callback is not None:
                 raise ValueError("callbacks are called by the general kernel only")
             from .planar import relax_planar
@@ -128,12 +130,13 @@ class Relaxation:
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
         while True:
             this = min(chunk, remaining)
-            relax(x, vel, kcount, load, rest, k_axial, k_floor, ends, kind, model.incidence_ptr,
+            relax(x, vel, kcount, load, rest, k_axial, k_floor, c(model.toe_strain),
+                  c(model.toe_shape), ends, kind, model.incidence_ptr,
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
                   knode, cforce, cbone, ct, cn, this, ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
-                  model.has_bones, model.has_planes, grain)
+                  model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
             remaining -= this
             if callback is not None:
