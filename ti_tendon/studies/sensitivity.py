@@ -395,6 +395,16 @@ def fig7(summary_cases: list, postures, path, title: str = "") -> None:
             ax.plot(xs, ys, "o", color=color, ms=8, mec="k", label=lab)
         ax.axhline(1.0, color="k", lw=1, ls="--")
         _ratio_axis(ax, lo, hi)
+        top = ax.get_ylim()[1] / 1.12
+        for k, (topo, ins) in enumerate(NETWORK_STYLE):
+            for j, loading in enumerate(loadings):
+                for c in summary_cases:
+                    if (c["topology"], c["insertion"], c["posture"], c["loading"]) == (
+                            topo, ins, posture, loading) and not c.get("ratio"):
+                        ax.plot(j + (k - 1.5) * 0.12, top, "^", color=NETWORK_STYLE[(topo, ins)][0],
+                                ms=8, mec="k", label="terminal slip slack (ratio ∞)"
+                                if "∞" not in " ".join(ax.get_legend_handles_labels()[1])
+                                else None)
         ax.set_xticks(range(len(loadings)))
         ax.set_xticklabels(loadings)
         ax.set_xlabel("loading")
@@ -469,6 +479,15 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
         ax.axhline(1 / LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", lw=1, ls=":",
                    label="Lee et al. 2008 (terminal : central ≈ 1.7)" if i == 0 else None)
         _ratio_axis(ax, min(allr + [1.0]), max(allr + [1.0]))
+        top = ax.get_ylim()[1] / 1.12
+        for k, v in enumerate(names):
+            for j, ld in enumerate(loadings):
+                n_slack = sum(r is None for r in variants[v]["slip_ratio"][p][ld])
+                if n_slack:
+                    x = j + (k - (len(names) - 1) / 2) * 0.14
+                    ax.plot(x, top, "^", color=colors[k], ms=7, mec="k", mew=0.5)
+                    ax.annotate(f"{n_slack}×∞", (x, top), xytext=(0, -13),
+                                textcoords="offset points", ha="center", fontsize=7)
         ax.set_xticks(range(len(loadings)))
         ax.set_xticklabels(loadings)
         ax.set_xlabel("loading")
@@ -477,7 +496,8 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
         if i == 0:
             ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
     axes[0, 0].legend(fontsize=7, loc="upper left")
-    fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks)",
+    fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks; "
+                 "▲ n×∞: n networks with a slack terminal slip)",
                  fontsize=11)
     fig.tight_layout()
     _png(fig, path)
