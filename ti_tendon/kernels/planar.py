@@ -17,8 +17,8 @@ processes (the first compile of a 25-node, 72-link lattice takes a few seconds).
 """
 import taichi as ti
 
-from .physics import (XX, XY, YY, element_stiffness, element_tension, solve_sym2, vec2,
-                      vec3)
+from .node import capped, capped_step2, converged, nesterov_beta
+from .physics import XX, XY, YY, element_stiffness, element_tension, vec2, vec3
 
 
 def planar_kernel(n_nodes: int, ends: tuple, is_string: tuple, fixed: tuple,
@@ -51,17 +51,12 @@ def planar_kernel(n_nodes: int, ends: tuple, is_string: tuple, fixed: tuple,
                 for it in range(max_iter + 1):
                     beta = 0.0
                     if momentum != 0:
-                        kc = ti.cast(k_count, float)
-                        beta = ti.min(kc / (kc + 3.0), beta_max)
+                        beta = nesterov_beta(k_count, beta_max)
                     # ---- extrapolate to y (momentum capped like the step) ----
                     for i in ti.static(range(n_nodes)):
                         p = vec2(x[b, i, 0], x[b, i, 1])
                         if ti.static(not fixed[i]):
-                            mv = beta * vec2(v[b, i, 0], v[b, i, 1])
-                            mn2 = mv.dot(mv)
-                            if mn2 > step_cap[i] * step_cap[i]:
-                                mv *= step_cap[i] / ti.sqrt(mn2)
-                            p += mv
+                            p += capped(beta * vec2(v[b, i, 0], v[b, i, 1]), step_cap[i])
                         y[b, i, 0] = p[0]
                         y[b, i, 1] = p[1]
                     # ---- element pass -----------------------------------------
@@ -99,11 +94,8 @@ def planar_kernel(n_nodes: int, ends: tuple, is_string: tuple, fixed: tuple,
                         force[b, i, 1] = f[1]
                         if ti.static(not fixed[i]):
                             res = ti.max(res, f.dot(f))
-                            step = solve_sym2(kxx, kyy, kxy, f)
-                            sn2 = step.dot(step)
-                            if sn2 > step_cap[i] * step_cap[i]:
-                                step *= step_cap[i] / ti.sqrt(sn2)
-                            p = vec2(y[b, i, 0], y[b, i, 1]) + alpha * step
+                            p = (vec2(y[b, i, 0], y[b, i, 1])
+                                 + alpha * capped_step2(kxx, kyy, kxy, f, step_cap[i]))
                             vi = p - vec2(x[b, i, 0], x[b, i, 1])
                             power += f.dot(vi)
                             v[b, i, 0] = vi[0]
@@ -111,10 +103,10 @@ def planar_kernel(n_nodes: int, ends: tuple, is_string: tuple, fixed: tuple,
                             x[b, i, 0] = p[0]
                             x[b, i, 1] = p[1]
                     res = ti.sqrt(res)
-                    if res <= tol_b or it == max_iter:
+                    if converged(res, tol_b) or it == max_iter:
                         # stop at y, where the residual was measured (undo the step)
                         residual[b] = res
-                        if res <= tol_b:
+                        if converged(res, tol_b):
                             done[b] = 1
                             k_count = 0
                         kcount[b] = k_count
