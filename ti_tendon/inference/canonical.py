@@ -620,17 +620,27 @@ def equivalence_classes(models, target, tests, heldout, *, agree: float = AGREE,
             "_canonical": canons, "_target_canonical": tcanon, "_reports": reports}
 
 
+def _taut_tension(result) -> np.ndarray:
+    """Tensions of network 0, zero where slack by the reduction's rule."""
+    ten = np.array(result.tension[0], float)
+    ten[ten <= SLACK_REL * ten.max(initial=0.0)] = 0.0
+    return ten
+
+
 def _draw_canonical(ax, m, result, tmax, display_test, title):
-    """One network at equilibrium (``result``, network 0) with its junctions dotted."""
+    """One network at equilibrium (``result``, network 0) with its junctions
+    dotted; tensions at or below `SLACK_REL` × the largest are drawn slack (an
+    unloaded dangling cluster carries residual-level tension, ~1e-10 N)."""
     from .draw import draw_network
 
     inputs, grounded = roles(m)
     ii = [m.node_index(n) for n in inputs]
     gi = [m.node_index(n) for n in grounded]
-    draw_network(ax, result.positions[0], m.ends, result.tension[0], fixed=gi, inputs=ii,
+    ten = _taut_tension(result)
+    draw_network(ax, result.positions[0], m.ends, ten, fixed=gi, inputs=ii,
                  forces=display_test, tension_max=tmax)
     junc = [i for i in range(m.n_user_nodes) if i not in set(ii) | set(gi)]
-    held = set(m.ends[result.tension[0] > 0].ravel().tolist())   # on a taut string now
+    held = set(m.ends[ten > 0].ravel().tolist())   # on a taut string now
     shown = [i for i in junc if i in held]
     if shown:
         p = result.positions[0][shown]
@@ -651,7 +661,7 @@ def fig_canonical(path, model, canon, tcanon, target, display_test, sim) -> None
     box = np.ptp(target.box, axis=0)
     h = 3.2 * (box[1] + 0.24 * box.max()) / (box[0] + 0.24 * box.max()) + 0.8
     fig, axes = plt.subplots(1, 3, figsize=(9.6, h))
-    taut = int((solved[0].tension[0] > 0).sum())
+    taut = int((_taut_tension(solved[0]) > 0).sum())
     _draw_canonical(axes[0], model, solved[0], tmax, display_test,
                     f"model: {model.n_elements} strings, {taut} taut\nunder this test")
     j = _draw_canonical(axes[1], canon, solved[1], tmax, display_test, "")
