@@ -92,3 +92,130 @@ def solve_reference(model: Model, rest_length=None, loads=None, start=None,
     _, g, _ = energy_parts(model, x, rest, ea, loads)
     residual = float(np.abs(g.reshape(-1)[flat]).max(initial=0.0))
     return x, residual <= target * 1.0000001, residual
+
+
+def solve_reference_contact(model: Model, rest_length=None, loads=None, start=None,
+                            tol: float = 1e-9, max_iter: int = 500):
+    """Equilibrium of one network *with bones* by constrained energy minimisation.
+
+    Π(x) (as `energy_parts`, bones included as stiff rods) is minimised by
+    SciPy's SLSQP over the free coordinates with one inequality per contact
+    node and capsule, ``|x_i − axis_c| − r_c ≥ 0`` (analytic gradients: the
+    normal n at the node, −(1 − t) n and −t n at the bone's ends, the lever
+    rule), and one equality per plane-held node; then polished on the KKT
+    conditions of the constraints SLSQP left active (``scipy.optimize.root``).
+    It shares only the element law and the energy with the solver, and finds
+    the equilibrium by a different principle (a constrained minimum).
+
+    ``rest_length`` per named element, ``loads`` (N, 3), ``start`` (N, 3).
+    Returns a dict: ``positions`` (N, 3) mm; ``contact`` {(node, bone):
+    force (3,) N the bone exerts on the node} for active contacts;
+    ``reaction`` (N, 3) N at fixed nodes (the supports' force on the network,
+    bone contact shares included); ``residual`` (N) the largest KKT residual;
+    ``converged``.  Segmented strings are chains of segments, as in the model.
+    """
+    from scipy.optimize import minimize, root
+
+    named = model.named_rest_lengths() if rest_length is None else np.asarray(rest_length)
+    rest = model.internal_rest_lengths(named)
+    ea = model.stiffness
+    loads = model.loads if loads is None else np.asarray(loads, float)
+    x0 = (model.positions if start is None else np.asarray(start, float)).copy()
+    free = np.nonzero(~model.fixed)[0]
+    flat = (free[:, None] * 3 + np.arange(3)).reshape(-1)
+    bones, radius = model.bone_nodes, model.bone_radius
+    pairs = [(int(i), c) for i in np.nonzero(model.contact)[0] for c in range(len(radius))]
+    planes = [int(i) for i in np.nonzero(np.any(model.plane_normal != 0, axis=1))[0]]
+
+    def unpack(u):
+        x = x0.reshape(-1).copy()
+        x[flat] = u
+        return x.reshape(-1, 3)
+
+    def gap(x, i, c):
+        a, b = x[bones[c, 0]], x[bones[c, 1]]
+        ab = b - a
+        t = float(np.clip((x[i] - a) @ ab / (ab @ ab), 0.0, 1.0))
+        d = x[i] - (a + t * ab)
+        dist = float(np.linalg.norm(d))
+        return dist - radius[c], d / max(dist, 1e-300), t
+
+    def gaps(u):
+        x = unpack(u)
+        return np.array([gap(x, i, c)[0] for i, c in pairs])
+
+    def gaps_jac(u):
+        x = unpack(u)
+        J = np.zeros((len(pairs), x.size))
+        for row, (i, c) in enumerate(pairs):
+            _, n, t = gap(x, i, c)
+            J[row, 3 * i:3 * i + 3] += n
+            J[row, 3 * bones[c, 0]:3 * bones[c, 0] + 3] -= (1 - t) * n
+            J[row, 3 * bones[c, 1]:3 * bones[c, 1] + 3] -= t * n
+        return J[:, flat]
+
+    def planes_res(u):
+        x = unpack(u)
+        return np.array([(x[i] - model.plane_point[i]) @ model.plane_normal[i] for i in planes])
+
+    def planes_jac(u):
+        J = np.zeros((len(planes), x0.size))
+        for row, i in enumerate(planes):
+            J[row, 3 * i:3 * i + 3] = model.plane_normal[i]
+        return J[:, flat]
+
+    def fun(u):
+        e, g, _ = energy_parts(model, unpack(u), rest, ea, loads)
+        return e, g.reshape(-1)[flat]
+
+    cons = []
+    if pairs:
+        cons.append(dict(type="ineq", fun=gaps, jac=gaps_jac))
+    if planes:
+        cons.append(dict(type="eq", fun=planes_res, jac=planes_jac))
+    res = minimize(fun, x0.reshape(-1)[flat], jac=True, method="SLSQP", constraints=cons,
+                   options=dict(ftol=1e-16, maxiter=max_iter))
+    u = res.x
+    scale = max(float(np.linalg.norm(loads, axis=1).max()), 1e-12)
+    active = [k for k, g in enumerate(gaps(u)) if g < 1e-5] if pairs else []
+
+    def kkt(z):
+        """∇Π = Jᵀλ (active contacts) + Jᵀμ (planes), and every active gap = 0."""
+        uu, lam, mu = z[:u.size], z[u.size:u.size + len(active)], z[u.size + len(active):]
+        _, g = fun(uu)
+        r = g.copy()
+        if active:
+            r -= gaps_jac(uu)[active].T @ lam
+        if planes:
+            r -= planes_jac(uu).T @ mu
+        out = [r / scale]
+        if active:
+            out.append(gaps(uu)[active])
+        if planes:
+            out.append(planes_res(uu))
+        return np.concatenate(out)
+
+    # multipliers from least squares at the SLSQP point, then Newton on the KKT system
+    _, g = fun(u)
+    A = np.vstack(([gaps_jac(u)[active]] if active else [np.zeros((0, u.size))])
+                  + ([planes_jac(u)] if planes else []))
+    mult = np.linalg.lstsq(A.T, g, rcond=None)[0] if A.size else np.zeros(0)
+    z0 = np.concatenate([u, mult])
+    sol = root(kkt, z0, method="hybr", options=dict(xtol=1e-15))
+    z = sol.x if np.abs(kkt(sol.x)).max() <= np.abs(kkt(z0)).max() else z0
+    u, lam = z[:u.size], z[u.size:u.size + len(active)]
+    x = unpack(u)
+    contact = {}
+    node_force = -energy_parts(model, x, rest, ea, loads)[1]   # elements + loads on each node
+    for k, lk in zip(active, lam):
+        i, c = pairs[k]
+        _, n, t = gap(x, i, c)
+        contact[(i, c)] = lk * n
+        node_force[bones[c, 0]] -= (1 - t) * lk * n
+        node_force[bones[c, 1]] -= t * lk * n
+    reaction = np.where(model.fixed[:, None], -node_force, 0.0)
+    residual = float(np.abs(kkt(z)[:u.size]).max() * scale)
+    ok = residual <= tol * scale and (not pairs or gaps(u).min() >= -1e-9) and all(
+        lk >= -1e-9 * scale for lk in lam)
+    return dict(positions=x, contact=contact, reaction=reaction, residual=residual,
+                converged=bool(ok))

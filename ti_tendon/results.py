@@ -35,6 +35,9 @@ class Result:
     method: str = "relax"           # the solver that produced it: relax, jacobi, newton
     precision: str = "f64"
     fallback: np.ndarray | None = None   # (B,) bool: Newton handed the network to the relaxation
+    # a node in a crease touches two bones: the second one and its part of contact_force
+    contact_bone_second: np.ndarray | None = None    # (B, N), -1 if none
+    contact_force_second: np.ndarray | None = None   # (B, N, 3) N
 
     def take(self, index) -> "Result":
         """The networks ``index`` (index array or mask) as their own Result."""
@@ -114,8 +117,14 @@ class Result:
         nb = len(self.model.bone_names)
         out = np.zeros((self.batch, nb, 3))
         for b in range(self.batch):
+            first = self.contact_force[b]
+            if self.contact_bone_second is not None:
+                second = self.contact_bone_second[b] >= 0
+                first = first - self.contact_force_second[b]
+                np.add.at(out[b], self.contact_bone_second[b][second],
+                          -self.contact_force_second[b][second])
             touching = self.contact_bone[b] >= 0
-            np.add.at(out[b], self.contact_bone[b][touching], -self.contact_force[b][touching])
+            np.add.at(out[b], self.contact_bone[b][touching], -first[touching])
         return out
 
     @cached_property

@@ -50,12 +50,14 @@ class Params:
 class State:
     """What changes during a solve, for B networks: positions (B, N, 3) mm,
     velocity (B, N, 3) mm per sweep, the momentum counter (B,), and the contact
-    set: ``contact_bone`` (B, N), the bone each node touches (-1: none)."""
+    set: ``contact_bone`` (B, N), the bone each node touches (-1: none), and
+    ``contact_bone_second`` (B, N), a second bone it touches in a crease."""
 
     positions: np.ndarray
     velocity: np.ndarray
     momentum_count: np.ndarray
     contact_bone: np.ndarray | None = None
+    contact_bone_second: np.ndarray | None = None
 
     @classmethod
     def at(cls, positions: np.ndarray) -> "State":
@@ -72,5 +74,7 @@ class State:
     def take(self, index) -> "State":
         """The networks ``index`` as their own State."""
         cb = None if self.contact_bone is None else self.contact_bone[index]
-        return State(self.positions[index], self.velocity[index], self.momentum_count[index], cb)
+        c2 = None if self.contact_bone_second is None else self.contact_bone_second[index]
+        return State(self.positions[index], self.velocity[index], self.momentum_count[index],
+                     cb, c2)
 

@@ -24,9 +24,18 @@ damped block Jacobi (the baseline).  Safeguards: every string keeps its
 material stiffness k n nᵀ in the step even when slack (so the preconditioned
 operator has λmax ≤ 2 and no slack↔taut limit cycles), a per-node cap on the
 step and on the momentum, a stiffness floor at nodes with nothing taut around
-them, and the restart itself.  Known limit: a node is held outside each bone
-separately, so a string pressed into the concave crease where two capsules
-meet can stall (reported as not converged, never answered).
+them, and the restart itself.
+
+Contact (frictionless, unilateral) is an active set per node of up to two
+bones, kept in the `State` (``contact_bone`` (B, N, 2)), so a warm start keeps
+it: a bone the trial step enters joins the node's set; the contact forces come
+from a 2-variable NNLS (the least unbalanced force with λ ≥ 0 on each normal);
+a node pressing on one bone steps in its tangent plane and is put back on its
+surface, a node pressing on two steps along their crease (the null space of
+both normals) and is put back on both surfaces (`_onto_crease`).  Each
+contact force goes to its own bone's end nodes by the lever rule.  (Held
+outside each bone separately, a node pressed into the crease where two
+capsules meet was pushed back and forth and never converged: issue 10.)
 
 Scratch arrays hold, when the kernel returns, the quantities of the last
 evaluated state: tension per element, gathered force per node (elements +
@@ -36,6 +45,8 @@ import taichi as ti
 
 CPU_GRAIN = 512  # see `relax`
 
+from .node import (capped, capped_step, converged, nesterov_beta, project_to_plane,
+                   restrict_to_plane, tangential)
 from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
                       capsule_surface_point, element_stiffness, element_tension,
                       element_tension_and_stiffness, lever_weights,
@@ -67,13 +78,6 @@ def _get6(a: ti.template(), b, i):
 
 
 @ti.func
-def _tangent(K, n, scale):
-    """K restricted to the plane ⟂ n, made invertible along n."""
-    P = mat3([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) - n.outer_product(n)
-    return P @ K @ P + scale * n.outer_product(n)
-
-
-@ti.func
 def _onto_surface(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
     """Closest point to p on the surface of capsule c (p off its axis)."""
     return capsule_surface_point(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]),
@@ -81,36 +85,138 @@ def _onto_surface(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.templ
 
 
 @ti.func
-def _project_out_of_bones(x: ti.template(), b, i, p, bones: ti.template(),
-                          bone_r: ti.template(), n_bones, contact_bone: ti.template(),
-                          contact_t: ti.template(), contact_n: ti.template(), eps):
-    """Push point p out of every capsule; record the (last) touching bone."""
-    contact_bone[b, i] = -1
-    for _ in range(2):  # twice: leaving one capsule may enter its neighbour
-        for c in range(n_bones):
-            xa = _get3(x, b, bones[c, 0])
-            xb = _get3(x, b, bones[c, 1])
-            ab = xb - xa
-            t = capsule_parameter(p, xa, xb)
-            q = xa + t * ab
-            d = p - q
-            dist = d.norm()
-            r = bone_r[c]
-            if dist <= r * (1.0 + eps):
-                n = vec3(0.0)
-                if dist > 1e-12 * r:
-                    n = d / dist
-                else:  # on the axis: leave along any perpendicular
-                    perp = ab.cross(vec3(1.0, 0.0, 0.0))
-                    if perp.norm() < 1e-6 * ab.norm():
-                        perp = ab.cross(vec3(0.0, 1.0, 0.0))
-                    n = perp.normalized()
-                if dist < r:
-                    p = q + n * r
-                contact_bone[b, i] = c
-                contact_t[b, i] = t
-                _set3(contact_n, b, i, n)
+def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
+    """(t, n, dist): axis parameter of the point of capsule c closest to p, the
+    outward unit normal there, and p's distance from the axis (mm)."""
+    xa = _get3(x, b, bones[c, 0])
+    xb = _get3(x, b, bones[c, 1])
+    ab = xb - xa
+    t = capsule_parameter(p, xa, xb)
+    d = p - (xa + t * ab)
+    dist = d.norm()
+    n = vec3(0.0)
+    if dist > 1e-12 * bone_r[c]:
+        n = d / dist
+    else:  # on the axis: leave along any perpendicular
+        perp = ab.cross(vec3(1.0, 0.0, 0.0))
+        if perp.norm() < 1e-6 * ab.norm():
+            perp = ab.cross(vec3(0.0, 1.0, 0.0))
+        n = perp.normalized()
+    return t, n, dist
+
+
+@ti.func
+def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c0, c1):
+    """The point near p on both capsule surfaces c0 and c1 (their crease): Newton
+    steps on the two distance constraints, each the least-norm correction
+    p -= Jᵀ(J Jᵀ)⁻¹ g with J the two normals (quadratic convergence; 4 steps
+    reach rounding from a sweep's step away).  Parallel normals: onto c0."""
+    for _ in range(4):
+        t0, n0, d0 = _gap(x, b, p, bones, bone_r, c0)
+        t1, n1, d1 = _gap(x, b, p, bones, bone_r, c1)
+        g0 = d0 - bone_r[c0]
+        g1 = d1 - bone_r[c1]
+        a = n0.dot(n1)
+        det = 1.0 - a * a
+        if det > 1e-9:
+            p -= ((g0 - a * g1) / det) * n0 + ((g1 - a * g0) / det) * n1
+        else:
+            p -= g0 * n0
     return p
+
+
+@ti.func
+def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
+           bone_r: ti.template(), n_bones, contact_bone: ti.template(),
+           contact_t: ti.template(), contact_n: ti.template(), eps):
+    """Hold point p (node i) outside every capsule and record its contact set.
+
+    The active set (issue 10): ``keep0``/``keep1`` are bones p stays on (it
+    pressed on them, -1: none); a bone p has entered joins them.  On one bone p
+    goes to that surface, on two to their crease (`_onto_crease`); a third bone
+    entered (three capsules meeting) pushes it out radially.  The contact set
+    recorded (up to two bones, with axis parameter t and normal n) is every
+    bone p then touches (distance ≤ r (1 + eps))."""
+    a0 = keep0
+    a1 = keep1
+    if a0 < 0:
+        a0 = a1
+        a1 = -1
+    for c in range(n_bones):
+        if c != a0 and c != a1:
+            t, n, dist = _gap(x, b, p, bones, bone_r, c)
+            if dist < bone_r[c]:
+                if a0 < 0:
+                    a0 = c
+                elif a1 < 0:
+                    a1 = c
+    if a1 >= 0:
+        p = _onto_crease(x, b, p, bones, bone_r, a0, a1)
+    elif a0 >= 0:
+        t, n, dist = _gap(x, b, p, bones, bone_r, a0)
+        p += (bone_r[a0] - dist) * n
+    for c in range(n_bones):
+        if c != a0 and c != a1:
+            t, n, dist = _gap(x, b, p, bones, bone_r, c)
+            if dist < bone_r[c]:
+                p += (bone_r[c] - dist) * n
+    contact_bone[b, i, 0] = -1
+    contact_bone[b, i, 1] = -1
+    s = 0
+    for c in range(n_bones):
+        t, n, dist = _gap(x, b, p, bones, bone_r, c)
+        if dist <= bone_r[c] * (1.0 + eps) and s < 2:
+            contact_bone[b, i, s] = c
+            contact_t[b, i, s] = t
+            for k in ti.static(range(3)):
+                contact_n[b, i, 3 * s + k] = n[k]
+            s += 1
+    return p
+
+
+@ti.func
+def _contact_nnls(f, n0, n1, two):
+    """Contact forces (λ0, λ1) ≥ 0 that leave the least unbalanced force
+    |f + λ0 n0 + λ1 n1| (a 2-variable NNLS: the KKT point among the active sets
+    {both}, {0}, {1}, {}); ``two`` false: only n0."""
+    l0 = ti.max(0.0, -f.dot(n0) / n0.dot(n0))
+    l1 = 0.0
+    if two:
+        a00 = n0.dot(n0)
+        a11 = n1.dot(n1)
+        a01 = n0.dot(n1)
+        b0 = -f.dot(n0)
+        b1 = -f.dot(n1)
+        det = a00 * a11 - a01 * a01
+        both = False
+        if det > 1e-9 * a00 * a11:
+            x0 = (a11 * b0 - a01 * b1) / det
+            x1 = (a00 * b1 - a01 * b0) / det
+            if x0 > 0.0 and x1 > 0.0:
+                l0 = x0
+                l1 = x1
+                both = True
+        if not both:
+            c0 = ti.max(0.0, b0 / a00)
+            c1 = ti.max(0.0, b1 / a11)
+            r0 = f + c0 * n0
+            r1 = f + c1 * n1
+            ok0 = r0.dot(n1) >= 0.0   # with n0 alone, not pressing into n1
+            ok1 = r1.dot(n0) >= 0.0
+            if ok0 and (not ok1 or r0.dot(r0) <= r1.dot(r1)):
+                l0 = c0
+                l1 = 0.0
+            elif ok1:
+                l0 = 0.0
+                l1 = c1
+            else:  # (rounding) the smaller residual
+                if r0.dot(r0) <= r1.dot(r1):
+                    l0 = c0
+                    l1 = 0.0
+                else:
+                    l0 = 0.0
+                    l1 = c1
+    return l0, l1
 
 
 @ti.kernel
@@ -129,7 +235,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           ke: ti.types.ndarray(), tension: ti.types.ndarray(), force: ti.types.ndarray(),
           knode: ti.types.ndarray(), contact_force: ti.types.ndarray(),
           contact_bone: ti.types.ndarray(), contact_t: ti.types.ndarray(),
-          contact_n: ti.types.ndarray(),
+          contact_n: ti.types.ndarray(), contact_lam: ti.types.ndarray(),
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
@@ -156,11 +262,13 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
             if ti.static(has_bones):
                 if init_contacts != 0:
                     for i in range(n_nodes):
-                        contact_bone[b, i] = -1
+                        contact_bone[b, i, 0] = -1
+                        contact_bone[b, i, 1] = -1
                         if can_contact[i] != 0:
-                            p = _project_out_of_bones(x, b, i, _get3(x, b, i), bones, bone_r,
-                                                      n_bones, contact_bone, contact_t,
-                                                      contact_n, contact_eps)
+                            # a warm start's contact set: the bones it touches now
+                            p = _place(x, b, i, _get3(x, b, i), -1, -1, bones, bone_r,
+                                       n_bones, contact_bone, contact_t, contact_n,
+                                       contact_eps)
                             _set3(x, b, i, p)
             # per-network counters live in registers until the network stops:
             # neighbouring networks share cache lines, and run on other threads
@@ -171,29 +279,21 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                 # ---- extrapolate (Nesterov) to the evaluation point y -------
                 beta = 0.0
                 if momentum != 0:
-                    kc = ti.cast(k_count, float)
-                    beta = ti.min(kc / (kc + 3.0), beta_max)
+                    beta = nesterov_beta(k_count, beta_max)
                 for i in range(n_nodes):
                     p = _get3(x, b, i)
                     if fixed[i] == 0:
                         # x and v lie in a node's plane: so does y.  Momentum is
                         # capped like the step, so no node runs away (mechanisms)
-                        mv = beta * _get3(v, b, i)
-                        mn2 = mv.dot(mv)  # squared norms: a sqrt only when capping
-                        if mn2 > step_cap[i] * step_cap[i]:
-                            mv *= step_cap[i] / ti.sqrt(mn2)
-                        p += mv
+                        p += capped(beta * _get3(v, b, i), step_cap[i])
                     _set3(y, b, i, p)
                 if ti.static(has_bones):  # after every y is set: bone ends move too
                     for i in range(n_nodes):
                         if fixed[i] == 0 and can_contact[i] != 0:
-                            p = _get3(y, b, i)
-                            c = contact_bone[b, i]
-                            if c >= 0:  # touching at x: extrapolate along the surface
-                                p = _onto_surface(y, b, p, bones, bone_r, c)
-                            p = _project_out_of_bones(y, b, i, p, bones, bone_r, n_bones,
-                                                      contact_bone, contact_t, contact_n,
-                                                      contact_eps)
+                            # touching at x: extrapolate along the surface (or crease)
+                            p = _place(y, b, i, _get3(y, b, i), contact_bone[b, i, 0],
+                                       contact_bone[b, i, 1], bones, bone_r, n_bones,
+                                       contact_bone, contact_t, contact_n, contact_eps)
                             _set3(y, b, i, p)
                 # ---- element pass ------------------------------------------
                 for e in range(n_elem):
@@ -234,18 +334,38 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                 if ti.static(has_bones):
                     for i in range(n_nodes):
                         _set3(contact_force, b, i, vec3(0.0))
-                        c = contact_bone[b, i]
-                        if c >= 0:
-                            n = _get3(contact_n, b, i)
-                            lam = -_get3(force, b, i).dot(n)
-                            if lam > 0.0:  # pressing in: the bone pushes back
-                                cf = lam * n
-                                _set3(contact_force, b, i, cf)
-                                w = lever_weights(contact_t[b, i])
-                                ia = bones[c, 0]
-                                ib = bones[c, 1]
-                                _set3(force, b, ia, _get3(force, b, ia) - w[0] * cf)
-                                _set3(force, b, ib, _get3(force, b, ib) - w[1] * cf)
+                        contact_lam[b, i, 0] = 0.0
+                        contact_lam[b, i, 1] = 0.0
+                        c0 = contact_bone[b, i, 0]
+                        c1 = contact_bone[b, i, 1]
+                        if c0 >= 0 and fixed[i] == 0:
+                            n0 = vec3(contact_n[b, i, 0], contact_n[b, i, 1], contact_n[b, i, 2])
+                            n1 = vec3(contact_n[b, i, 3], contact_n[b, i, 4], contact_n[b, i, 5])
+                            f = _get3(force, b, i)
+                            m0 = n0
+                            m1 = n1
+                            fp = f
+                            if ti.static(has_planes):  # the plane takes its normal part
+                                pn = _get3s(plane_n, i)
+                                m0 -= m0.dot(pn) * pn
+                                m1 -= m1.dot(pn) * pn
+                                fp -= fp.dot(pn) * pn
+                            lam0, lam1 = _contact_nnls(fp, m0, m1, c1 >= 0)
+                            contact_lam[b, i, 0] = lam0
+                            contact_lam[b, i, 1] = lam1
+                            _set3(contact_force, b, i, lam0 * n0 + lam1 * n1)
+                            for s in ti.static(range(2)):  # the bones take it by the lever rule
+                                cs = contact_bone[b, i, s]
+                                lam = contact_lam[b, i, s]
+                                if cs >= 0 and lam > 0.0:
+                                    cf = lam * vec3(contact_n[b, i, 3 * s],
+                                                    contact_n[b, i, 3 * s + 1],
+                                                    contact_n[b, i, 3 * s + 2])
+                                    w = lever_weights(contact_t[b, i, s])
+                                    ia = bones[cs, 0]
+                                    ib = bones[cs, 1]
+                                    _set3(force, b, ia, _get3(force, b, ia) - w[0] * cf)
+                                    _set3(force, b, ib, _get3(force, b, ib) - w[1] * cf)
                 # ---- node pass: residual, block-Jacobi step, constraints ---
                 res = 0.0
                 power = 0.0
@@ -254,19 +374,43 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         r = _get3(force, b, i)
                         K = unpack_sym3(_get6(knode, b, i))
                         trace = K[0, 0] + K[1, 1] + K[2, 2]
-                        pressing = False
+                        press0 = -1  # bones the node presses on: it stays on them
+                        press1 = -1
+                        crease = vec3(0.0)
                         if ti.static(has_bones):
                             r += _get3(contact_force, b, i)
-                            if contact_bone[b, i] >= 0 and _get3(contact_force, b, i).norm() > 0.0:
-                                pressing = True
-                                K = _tangent(K, _get3(contact_n, b, i), trace)
+                            if contact_lam[b, i, 0] > 0.0:
+                                press0 = contact_bone[b, i, 0]
+                            if contact_lam[b, i, 1] > 0.0:
+                                press1 = contact_bone[b, i, 1]
+                            n0 = vec3(contact_n[b, i, 0], contact_n[b, i, 1], contact_n[b, i, 2])
+                            n1 = vec3(contact_n[b, i, 3], contact_n[b, i, 4], contact_n[b, i, 5])
+                            if press0 >= 0 and press1 >= 0:
+                                # in a crease: the step runs along it (⟂ both normals)
+                                e = n0.cross(n1)
+                                if e.norm() > 1e-6:
+                                    crease = e.normalized()
+                                else:
+                                    press1 = -1
+                            if press0 >= 0 and press1 < 0:
+                                K = restrict_to_plane(K, n0, trace)
+                            elif press1 >= 0 and press0 < 0:
+                                K = restrict_to_plane(K, n1, trace)
                         if ti.static(has_planes):
                             pn = _get3s(plane_n, i)
                             if pn.dot(pn) > 0.0:
                                 r -= r.dot(pn) * pn
-                                K = _tangent(K, pn, trace)
+                                K = restrict_to_plane(K, pn, trace)
                         res = ti.max(res, r.dot(r))  # squared until the end
-                        step = solve_sym3(K, r)
+                        step = vec3(0.0)
+                        if crease.dot(crease) > 0.0:
+                            step = (crease.dot(r) / (crease.dot(K @ crease))) * crease
+                            if ti.static(has_planes):   # plane and two bones: held
+                                pn = _get3s(plane_n, i)
+                                if pn.dot(pn) > 0.0:
+                                    step = vec3(0.0)
+                        else:
+                            step = solve_sym3(K, r)
                         sn2 = step.dot(step)
                         if sn2 > step_cap[i] * step_cap[i]:
                             step *= step_cap[i] / ti.sqrt(sn2)
@@ -277,20 +421,19 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                 p -= (p - _get3s(plane_p, i)).dot(pn) * pn
                         if ti.static(has_bones):
                             if can_contact[i] != 0:
-                                if pressing:  # slide on the bone's surface
-                                    p = _onto_surface(y, b, p, bones, bone_r, contact_bone[b, i])
-                                p = _project_out_of_bones(y, b, i, p, bones, bone_r, n_bones,
-                                                          contact_bone, contact_t, contact_n,
-                                                          contact_eps)
+                                # slide on the bones it presses on; a bone the trial
+                                # step enters joins its contact set (`_place`)
+                                p = _place(y, b, i, p, press0, press1, bones, bone_r, n_bones,
+                                           contact_bone, contact_t, contact_n, contact_eps)
                         vi = p - _get3(x, b, i)
                         power += r.dot(vi)
                         _set3(v, b, i, vi)
                         _set3(x, b, i, p)
                 res = ti.sqrt(res)
-                if res <= tol_b or it == max_iter:
+                if converged(res, tol_b) or it == max_iter:
                     # stop at y, where the residual was measured (undo the step)
                     residual[b] = res
-                    if res <= tol_b:
+                    if converged(res, tol_b):
                         done[b] = 1
                         k_count = 0
                     kcount[b] = k_count

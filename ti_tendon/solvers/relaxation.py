@@ -117,9 +117,12 @@ class Relaxation:
         force = np.zeros((batch, n, 3), x.dtype)
         knode = np.zeros((batch, n, 6), x.dtype)
         cforce = np.zeros((batch, n, 3), x.dtype)
-        cbone = np.full((batch, n), -1, np.int32)
-        ct = np.zeros((batch, n), x.dtype)
-        cn = np.zeros((batch, n, 3), x.dtype)
+        # the contact set: up to two bones per node (a crease), their axis
+        # parameters, normals (slot k in cn[..., 3k:3k+3]) and contact forces
+        cbone = np.full((batch, n, 2), -1, np.int32)
+        ct = np.zeros((batch, n, 2), x.dtype)
+        cn = np.zeros((batch, n, 6), x.dtype)
+        clam = np.zeros((batch, n, 2), x.dtype)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -134,24 +137,28 @@ class Relaxation:
                   c(model.toe_shape), ends, kind, model.incidence_ptr,
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
-                  knode, cforce, cbone, ct, cn, this, ALPHA[self.momentum], BETA_MAX,
+                  knode, cforce, cbone, ct, cn, clam, this, ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
             remaining -= this
             if callback is not None:
                 callback(int(iters.max()), State(x.astype(float), vel.astype(float),
-                                                 kcount.copy(), cbone.copy()),
+                                                 kcount.copy(), cbone[..., 0].copy(),
+                                                 cbone[..., 1].copy()),
                          residual.astype(float), tension.astype(float))
             if remaining <= 0 or done.all() or this == 0:
                 break
             # The kernel ends each chunk after evaluating (not applying) a step;
             # the next chunk re-evaluates the same state, so nothing is lost.
         return Result(model=model,
-                      state=State(x.astype(float), vel.astype(float), kcount, cbone),
+                      state=State(x.astype(float), vel.astype(float), kcount,
+                                  cbone[..., 0].copy(), cbone[..., 1].copy()),
                       rest_length=params.rest_length, stiffness=params.stiffness,
                       loads=params.loads, tension_internal=tension.astype(float),
                       node_force=force.astype(float), contact_force=cforce.astype(float),
-                      contact_bone=cbone, iterations=iters.astype(int),
+                      contact_bone=cbone[..., 0].copy(), iterations=iters.astype(int),
+                      contact_bone_second=cbone[..., 1].copy(),
+                      contact_force_second=(clam[..., 1:2] * cn[..., 3:6]).astype(float),
                       residual=residual.astype(float), tolerance=tol_b,
                       converged=done.astype(bool), method=self.name, precision=prec)
