@@ -137,6 +137,7 @@ class ReactionObjective:
     """The planar GA's per-node reaction error against observed reactions (T, G, 3)."""
 
     observed: np.ndarray
+    group_size = 3            # ε_p = Σ over grounded nodes of ‖one 3-vector of residuals‖
 
     def errors(self, solved: Solved, test_index) -> np.ndarray:
         t = np.asarray(test_index, int)
@@ -171,6 +172,12 @@ class StackedObjective:
     scales: tuple
     location_weight: float
     rest_location: np.ndarray
+
+    @property
+    def group_size(self) -> int:
+        """ε_p is the norm of the whole stacked row."""
+        G, I = np.shape(self.observed_reaction)[1], np.shape(self.observed_displacement)[1]
+        return 3 * G + (3 * I if self.location_weight else 0)
 
     def _blocks(self, reaction, location, t):
         B = len(t)

@@ -83,7 +83,7 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
 
     best = summary.get("best_intelligent")
     side = target is not None and best is not None
-    fig = plt.figure(figsize=(10.0 if side else 7.0, 4.8))
+    fig = plt.figure(figsize=(10.0 if side else 7.0, 5.6))
     gs = fig.add_gridspec(2, 2 if side else 1, width_ratios=[2.4, 1] if side else [1])
     ax = fig.add_subplot(gs[:, 0])
     styles = {"intelligent": dict(ls="-", color="tab:red", label="intelligent tests (EEA)"),
@@ -120,7 +120,9 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    # below the axes: inside it hid the significance stars and the early curves
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8,
+              frameon=False)
     if side:
         try:
             _side(fig, gs, target, best)

@@ -11,9 +11,12 @@ between slack and taut).
 
 One iteration, from a model r with equilibria under the T tests:
 
-1. residuals e (the objective's `residuals`: per test, rows whose norms make up
-   ε_p) and their Jacobian J = ∂e/∂r (`residual_jacobian` of the tangent's
-   derivatives), stacked over the tests;
+1. residuals e (the objective's `residuals`: per test, groups whose norms add
+   up to ε_p) and their Jacobian J = ∂e/∂r (`residual_jacobian` of the
+   tangent's derivatives), stacked over the tests and weighted so that least
+   squares descends on ε itself, not on Σ ε_p² (`_irls_weights`: without them
+   the steps lowered the squared residual and raised ε on winslow, whose ε is
+   set by its worst test);
 2. steps δ(λ) = −(JᵀJ + λ diag(JᵀJ))⁻¹ Jᵀe for the damping factors
    ``λ₀ × (1e-3, 1e-2, 1e-1, 1, 10)``, each capped to ``max_step`` × span per
    link and clamped to the config's ``clamp`` × span;
@@ -22,7 +25,7 @@ One iteration, from a model r with equilibria under the T tests:
 4. the candidate with the lowest total error ε (the search's own fitness, not
    the least-squares proxy) is accepted if ε drops; λ₀ shrinks 10× on success
    and grows 10× on failure.  Stops after ``iterations`` or when no candidate
-   improves twice in a row.
+   improves three times in a row.
 
 A refined model is never worse on the data than the model it started from (it
 is accepted only if its ε is lower).  Slack links have zero derivatives, so
@@ -32,12 +35,37 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import Population, pair_errors, solve_pairs, total_error
+from .core import REACTION_FLOOR, Population, pair_errors, penalty, solve_pairs, total_error
 from .lattice import Lattice
 from .tangent import rest_length_jacobian
 
 DAMPING = (1e-3, 1e-2, 1e-1, 1.0, 10.0)     # × λ₀: tried together in one batched solve
+WEIGHTINGS = (0.0, 0.05, None)              # IRLS towards ε with the worst test(s) within 0 %
+                                            # or 5 % of the max, and plain least squares: the
+                                            # max makes ε a kink, and no one weighting won on
+                                            # winslow, so all are tried (one batched solve)
 MAX_STEP = 0.02                             # largest change of a rest length per step, × span
+
+
+def _irls_weights(e, eps, group_size: int, near: float) -> np.ndarray:
+    """Weights (T, D) that make least squares descend on ε (see `refine`).
+
+    ε = ½ mean_p ε_p + ½ max_p ε_p with ε_p = Σ_g ‖r_pg‖ (groups g of
+    ``group_size`` residuals: a grounded node's reaction for the planar GA, the
+    whole stacked row for estimation–exploration).  Its gradient with respect to
+    r_pg is c_p r_pg / ‖r_pg‖, c_p = ½/T + ½ [p is a worst test]; the weighted
+    sum Σ w_pg ‖r_pg‖² with w_pg = c_p / ‖r_pg‖ has the same gradient, so its
+    Gauss–Newton step is a descent direction for ε (iteratively reweighted
+    least squares)."""
+    T, D = e.shape
+    g = e.reshape(T, -1, group_size)
+    norm = np.maximum(np.linalg.norm(g, axis=2), REACTION_FLOOR)          # (T, G)
+    # the max is a kink: tests within ``near`` (relative) of the worst share its weight
+    worst = eps >= (1.0 - near) * eps.max() if near is not None else np.zeros(T, bool)
+    if not worst.any():                      # plain (unweighted) least squares
+        return np.ones((T, D))
+    c = 0.5 / T + 0.5 * worst / worst.sum()
+    return np.repeat(c[:, None] / norm, group_size, axis=1).reshape(T, D)
 
 
 def refine(lattice: Lattice, rest, positions, tests, objective, config, *, iterations: int,
@@ -62,22 +90,27 @@ def refine(lattice: Lattice, rest, positions, tests, objective, config, *, itera
     lam, accepted, fails, it = float(lambda0), 0, 0, 0
     for it in range(1, iterations + 1):
         dR, dX = rest_length_jacobian(lattice, rest, sv.positions)
-        J = objective.residual_jacobian(dR, dX, ti).reshape(-1, lattice.n_links)
-        e = objective.residuals(sv, ti).reshape(-1)
-        A = J.T @ J
-        g = J.T @ e
-        diag = np.diag(A).copy()
-        active = diag > 0
-        if not active.any():
-            break
+        J0 = objective.residual_jacobian(dR, dX, ti)                 # (T, D, L)
+        e0 = objective.residuals(sv, ti)                             # (T, D)
         steps = []
-        for f in DAMPING:
-            M = A[np.ix_(active, active)] + lam * f * np.diag(diag[active])
-            d = np.zeros(lattice.n_links)
-            d[active] = -np.linalg.lstsq(M, g[active], rcond=None)[0]
-            cap = max_step * lattice.span
-            d = np.clip(d, -cap, cap)
-            steps.append(np.clip(rest + d, lo, hi))
+        for near in WEIGHTINGS:
+            w = np.sqrt(_irls_weights(e0, eps - penalty(sv), objective.group_size, near))
+            J = (w[..., None] * J0).reshape(-1, lattice.n_links)
+            e = (w * e0).reshape(-1)
+            A = J.T @ J
+            g = J.T @ e
+            diag = np.diag(A).copy()
+            active = diag > 0
+            if not active.any():
+                continue
+            for f in DAMPING:
+                M = A[np.ix_(active, active)] + lam * f * np.diag(diag[active])
+                d = np.zeros(lattice.n_links)
+                d[active] = -np.linalg.lstsq(M, g[active], rcond=None)[0]
+                cap = max_step * lattice.span
+                steps.append(np.clip(rest + np.clip(d, -cap, cap), lo, hi))
+        if not steps:
+            break
         cand = np.array(steps)                                     # (S, L)
         S = len(cand)
         cs = solve_pairs(lattice, np.repeat(cand, T, axis=0), np.tile(tests, (S, 1, 1)),
@@ -97,7 +130,7 @@ def refine(lattice: Lattice, rest, positions, tests, objective, config, *, itera
         else:
             fails += 1
             lam = min(lam * 10.0, 1e8)
-            if fails >= 2:
+            if fails >= 3:
                 break
     pop = Population.from_solved(rest, sv, eps, 1, T)
     return pop, {"error_before": err0, "error_after": err, "iterations": it,
