@@ -343,14 +343,19 @@ def test_lattice_embedding_the_target_exactly_is_similar_1(tmp_path):
     assert np.abs(r0 - r1).max() < 1e-7
 
 
-def test_series_guard_refuses_a_kinked_chain():
-    """Equilibrium makes a two-string node collinear; the guard still refuses
-    a kink it is shown (positions made up for the test)."""
+def test_series_guard_refuses_an_unbalanced_pair():
+    """Equilibrium makes a two-string node's strings balance; the guard still
+    refuses a kink or unequal tensions it is shown (made-up positions)."""
     from ti_tendon.inference.canonical import _series_refusal
-    pos = np.array([[[0.0, 0, 0], [10.0, 1.0, 0], [20.0, 0, 0]]])   # node 1 off the line
+    pos = np.array([[[0.0, 0, 0], [10.0, 0.1, 0], [20.0, 0, 0]]])   # node 1 off the line
     s = dict(taut=np.array([True]), tension=np.array([1.0]))
-    assert "not collinear" in _series_refusal(s, dict(s), 0, 2, 1, pos, np.array([1.0]))
+    allowed = np.array([1e-8])
+    # net force 2 T sin(0.573°) = 0.02 N
+    assert "do not balance" in _series_refusal(s, dict(s), 0, 2, 1, pos, allowed)
+    assert _series_refusal(s, dict(s), 0, 2, 1, pos, np.array([0.03])) == ""
     pos[0, 1, 1] = 0.0
-    assert _series_refusal(s, dict(s), 0, 2, 1, pos, np.array([1.0])) == ""
+    assert _series_refusal(s, dict(s), 0, 2, 1, pos, allowed) == ""
+    heavier = dict(taut=np.array([True]), tension=np.array([1.0 + 1e-6]))
+    assert "do not balance" in _series_refusal(s, heavier, 0, 2, 1, pos, allowed)
     other = dict(taut=np.array([False]), tension=np.array([0.0]))
-    assert "different tests" in _series_refusal(s, other, 0, 2, 1, pos, np.array([1.0]))
+    assert "different tests" in _series_refusal(s, other, 0, 2, 1, pos, allowed)

@@ -13,16 +13,21 @@ Reduction (`reduce_network`), on the equilibria of the model under every test
    `SLACK_REL` × the largest tension of that test (and is positive); a string
    taut in no test is removed.  A string taut in some tests only is kept.
 2. *Series chains.*  A free, unloaded node (not an input, not grounded) with
-   exactly two strings, taut in exactly the same tests, with equal tension and
-   collinear (``|u₁ + u₂| ≤ COLLINEAR_TOL`` for the unit vectors from the node
-   to its two neighbours) in every test where they are taut, is removed and its
+   exactly two strings, taut in exactly the same tests and balancing each
+   other at the node in every test where they are taut — their net force
+   ``|T₁u₁ + T₂u₂|`` (u: unit vectors from the node to its two neighbours) at
+   most `SERIES_FORCE_FACTOR` × the solve's force tolerance plus the tension of
+   the strings removed at that node, i.e. equal tension and collinear to what
+   the equilibrium resolves (``|u₁ + u₂| ≲ tol/T``) — is removed and its
    two strings become one: ``L0 = L0₁ + L0₂`` and series compliance
    ``L0/(E·A) = L0₁/(E₁A₁) + L0₂/(E₂A₂)``; the merged string keeps the first
    string's area and gets the equivalent modulus.  This is exact for the linear
    law: a taut chain whose middle node is frictionless and unloaded is straight
    with one tension, and a slack one stays slack as one string
-   (``|a − b| ≤ |a − m| + |m − b| ≤ L0₁ + L0₂``).  The collinearity check is a
+   (``|a − b| ≤ |a − m| + |m − b| ≤ L0₁ + L0₂``).  The balance check is a
    numerical guard; a chain that fails it is kept and the report says why.
+   (A fixed geometric bound, ``|u₁ + u₂| ≤ 1e-6``, refused chains in 5 of 19
+   real best models: lightly loaded chains kink by residual/T ≈ 1e-6–1e-5.)
 3. *Parallel strings* between the same two nodes merge when that is exact:
    equal rest lengths (``E·A`` adds; exact under any load), or both taut in the
    same tests (then, on those tests, ``T = Σ E_iA_i/L0_i · L − Σ E_iA_i``, one
@@ -72,8 +77,7 @@ from ..model import STRING, Model, ModelBuilder
 SOLVE_TOL = 1e-9          # × the largest load: the equilibria the reduction reads
 SOLVE_MAX_ITER = 400_000
 SLACK_REL = 1e-6          # taut: tension > SLACK_REL × the test's largest tension
-COLLINEAR_TOL = 1e-6      # |u1 + u2| of a series node's two unit vectors
-TENSION_REL = 1e-5        # equal tension of a series pair, × the test's largest tension
+SERIES_FORCE_FACTOR = 10  # series pair's net force at its node ≤ this × the solve tolerance
 EQUAL_REST_REL = 1e-12    # parallel strings with rest lengths equal to this are merged
 JUNCTION_DISTANCE = 0.10  # × diagonal of the terminals' box: farthest junction match
 AGREE = 0.05              # function classes: max held-out ‖ΔR‖/‖R_target‖
@@ -229,6 +233,14 @@ def reduce_network(model: Model, inputs, grounded, tests, *, name: str | None = 
         else:
             strings[e.name] = rec
     protected = {model.node_index(n) for n in keep_nodes}
+    # what may unbalance a series pair at its node: the solver's residual and the
+    # (sub-threshold) tension of strings removed there, per test (T, N), N
+    allowed = np.repeat(SERIES_FORCE_FACTOR * np.asarray(res.tolerance, float)[:, None],
+                        model.n_user_nodes, axis=1)
+    for r in removed:
+        e = model.elements[model.element_index(r["string"])]
+        for i in e.nodes:
+            allowed[:, i] += ten[:, model.element_index(r["string"])]
     refused = set()           # series nodes already refused (reported once)
     changed = True
     while changed:
@@ -244,7 +256,7 @@ def reduce_network(model: Model, inputs, grounded, tests, *, name: str | None = 
             s1, s2 = strings[here[0]], strings[here[1]]
             a = s1["b"] if s1["a"] == m else s1["a"]
             b = s2["b"] if s2["a"] == m else s2["a"]
-            why = _series_refusal(s1, s2, a, b, m, pos, tmax[:, 0])
+            why = _series_refusal(s1, s2, a, b, m, pos, allowed[:, m])
             if why:
                 refused.add(m)
                 notes.append({"node": names[m], "strings": [s1["name"], s2["name"]],
@@ -261,7 +273,8 @@ def reduce_network(model: Model, inputs, grounded, tests, *, name: str | None = 
             merged.append({"string": new["name"], "kind": "series", "node": names[m],
                            "members": new["members"], "rest_length": L0, "EA": EA,
                            "why": "free unloaded node with two strings, taut together, "
-                                  "equal tension, collinear in every taut test"})
+                                  "balancing each other (equal tension, collinear) in "
+                                  "every taut test"})
             changed = True
             break                       # incidences changed: rebuild them
         if changed:
@@ -335,7 +348,7 @@ def reduce_network(model: Model, inputs, grounded, tests, *, name: str | None = 
         "n_tests": int(tests.shape[0]),
         "tests": tests.round(12).tolist(),
         "thresholds": {"solve_tol": SOLVE_TOL, "slack_rel": SLACK_REL,
-                       "collinear_tol": COLLINEAR_TOL, "tension_rel": TENSION_REL},
+                       "series_force_factor": SERIES_FORCE_FACTOR},
         "counts": {"strings_in": model.n_elements, "strings_removed": len(removed),
                    "merges": len(merged), "strings_out": canon.n_elements,
                    "nodes_in": model.n_user_nodes, "nodes_out": canon.n_user_nodes,
@@ -353,25 +366,27 @@ def reduce_network(model: Model, inputs, grounded, tests, *, name: str | None = 
     return canon, report
 
 
-def _series_refusal(s1, s2, a, b, m, pos, tmax) -> str:
-    """Why a two-string node ``m`` cannot be merged away ('' if it can)."""
+def _series_refusal(s1, s2, a, b, m, pos, allowed) -> str:
+    """Why a two-string node ``m`` cannot be merged away ('' if it can):
+    ``pos`` (T, N, 3) equilibria, ``allowed`` (T,) N the largest net force the
+    pair may leave at ``m`` in each test."""
     if a == b:
         return "both strings go to the same node"
     if not np.array_equal(s1["taut"], s2["taut"]):
         return "the two strings are taut in different tests"
     t = s1["taut"]
-    if np.any(np.abs(s1["tension"][t] - s2["tension"][t]) > TENSION_REL * tmax[t]):
-        k = int(np.argmax(np.abs(s1["tension"] - s2["tension"]) * t))
-        return (f"unequal tension in test {k + 1} ({s1['tension'][k]:.6g} vs "
-                f"{s2['tension'][k]:.6g} N)")
     u1 = pos[:, a] - pos[:, m]
     u2 = pos[:, b] - pos[:, m]
     u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
     u2 /= np.linalg.norm(u2, axis=1, keepdims=True)
-    kink = np.linalg.norm(u1 + u2, axis=1)
-    if np.any(kink[t] > COLLINEAR_TOL):
-        k = int(np.argmax(kink * t))
-        return f"not collinear in test {k + 1} (|u1 + u2| = {kink[k]:.3g})"
+    net = np.linalg.norm(s1["tension"][:, None] * u1 + s2["tension"][:, None] * u2, axis=1)
+    bad = t & (net > allowed)
+    if bad.any():
+        k = int(np.argmax(np.where(bad, net / np.maximum(allowed, 1e-300), 0)))
+        kink = float(np.linalg.norm(u1[k] + u2[k]))
+        return (f"the two strings do not balance in test {k + 1}: net force {net[k]:.3g} N "
+                f"> {allowed[k]:.3g} N (tensions {s1['tension'][k]:.6g} and "
+                f"{s2['tension'][k]:.6g} N, |u1 + u2| = {kink:.3g})")
     return ""
 
 
