@@ -247,6 +247,26 @@ class Model:
         rest = self.internal_rest_lengths(named)
         return _replace(self, elements=elements, rest_length=_readonly(rest))
 
+    def with_tendon_law(self, law: str = "toe", strings=None, toe_strain: float = TOE_STRAIN,
+                        toe_shape: float = TOE_SHAPE) -> "Model":
+        """A copy whose strings (all, or those named in ``strings``) follow ``law``
+        ('linear' or 'toe', see `ti_tendon.physics`); rods and bones keep theirs."""
+        if law not in LAWS:
+            raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}")
+        names = None if strings is None else set(strings)
+        unknown = (names or set()) - {e.name for e in self.elements if e.kind == STRING}
+        if unknown:
+            raise ModelError(f"no string named {', '.join(sorted(map(repr, unknown)))}")
+        elements = tuple(
+            _replace(e, law=law, toe_strain=toe_strain if law == "toe" else 0.0,
+                     toe_shape=toe_shape)
+            if e.kind == STRING and (names is None or e.name in names) else e
+            for e in self.elements)
+        strain = np.array([elements[k].toe_strain for k in self.owner], float)
+        shape = np.array([elements[k].toe_shape for k in self.owner], float)
+        return _replace(self, elements=elements, toe_strain=_readonly(strain),
+                        toe_shape=_readonly(shape))
+
 
 def _banded_order(fixed: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, int]:
     """Free nodes numbered by reverse Cuthill–McKee (SciPy), and the bandwidth."""

@@ -42,7 +42,7 @@ def element_tension_and_stiffness(length, rest_length, k_axial, is_string, toe_s
             t = ea * (toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
                       + (strain - toe_strain))
         else:
-            inside = ti.max(strain, 0.0) / toe_strain
+            inside = ti.max(strain, 0.0) / ti.max(toe_strain, 1e-30)   # no 0/0 warning
             t = ea * toe_strain * (ti.exp(toe_shape * inside) - 1.0) / (
                 toe_shape * ti.exp(toe_shape))
             dt = k_axial * ti.exp(toe_shape * (inside - 1.0))
@@ -62,7 +62,8 @@ def element_energy(length, rest_length, k_axial, is_string, toe_strain, toe_shap
         inside = ti.min(ti.max(strain, 0.0), toe_strain)
         c = ea * toe_strain / (toe_shape * ti.exp(toe_shape))
         e = rest_length * c * (toe_strain / toe_shape
-                               * (ti.exp(toe_shape * inside / toe_strain) - 1.0) - inside)
+                               * (ti.exp(toe_shape * inside / ti.max(toe_strain, 1e-30))
+                                  - 1.0) - inside)
         over = ti.max(strain - toe_strain, 0.0)
         t_et = ea * toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
         e += rest_length * (t_et * over + 0.5 * ea * over * over)

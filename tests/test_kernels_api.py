@@ -1,0 +1,93 @@
+"""The public kernel API: every name in ti_tendon.kernels.__all__ importable and
+documented, the node-pass building blocks against their contracts, and every
+example runs and checks itself."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import taichi as ti
+
+import ti_tendon.kernels as tk
+from ti_tendon import runtime
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_public_names_are_importable_and_documented():
+    assert len(tk.__all__) == len(set(tk.__all__))
+    for name in tk.__all__:
+        obj = getattr(tk, name)
+        if callable(obj):
+            doc = getattr(obj, "__doc__", None) or getattr(getattr(obj, "func", None),
+                                                           "__doc__", None)
+            assert doc and doc.strip(), f"{name} has no docstring"
+            assert name in tk.__doc__, f"{name} missing from the module's overview"
+
+
+@ti.kernel
+def _node_blocks(K: ti.types.ndarray(), r: ti.types.ndarray(), n: ti.types.ndarray(),
+                 cap: ti.types.ndarray(), step: ti.types.ndarray(), plane: ti.types.ndarray(),
+                 tang: ti.types.ndarray()):
+    for i in range(K.shape[0]):
+        M = tk.unpack_sym3(ti.Vector([K[i, c] for c in ti.static(range(6))], dt=float))
+        ri = ti.Vector([r[i, 0], r[i, 1], r[i, 2]])
+        ni = ti.Vector([n[i, 0], n[i, 1], n[i, 2]])
+        s = tk.capped_step(M, ri, cap[i])
+        Kp = tk.restrict_to_plane(M, ni, M.trace())
+        sp = tk.solve_sym3(Kp, tk.tangential(ri, ni))
+        t = tk.tangential(ri, ni)
+        for c in ti.static(range(3)):
+            step[i, c] = s[c]
+            plane[i, c] = sp[c]
+            tang[i, c] = t[c]
+
+
+def test_node_blocks_meet_their_contracts():
+    runtime.ensure()
+    rng = np.random.default_rng(0)
+    m = 300
+    A = rng.normal(size=(m, 3, 3))
+    K = A @ A.transpose(0, 2, 1) + np.eye(3)
+    r = rng.normal(size=(m, 3)) * 5
+    n = rng.normal(size=(m, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cap = rng.uniform(0.1, 3.0, m)
+    packed = np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 2, 2], K[:, 0, 1], K[:, 0, 2], K[:, 1, 2]],
+                      axis=1)
+    step, plane, tang = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
+    _node_blocks(packed, r, n, cap, step, plane, tang)
+    free = np.linalg.solve(K, r[..., None])[..., 0]
+    long = np.linalg.norm(free, axis=1) > cap
+    assert long.any() and (~long).any()
+    assert np.allclose(step[~long], free[~long])
+    assert np.allclose(np.linalg.norm(step[long], axis=1), cap[long])
+    assert np.allclose(np.cross(step[long], free[long]), 0, atol=1e-9)     # same direction
+    # the tangential force has no normal part; the restricted step stays in the plane
+    # and balances the tangential force with the tangential stiffness
+    assert np.allclose(np.sum(tang * n, axis=1), 0, atol=1e-12)
+    assert np.allclose(np.sum(plane * n, axis=1), 0, atol=1e-9)
+    P = np.eye(3) - n[:, :, None] * n[:, None, :]
+    assert np.allclose(np.einsum("bij,bjk,bk->bi", P, K, plane), tang, atol=1e-9)
+
+
+def _run(script, *args, cwd=None):
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
+    return subprocess.run([sys.executable, str(ROOT / "examples" / script), *args],
+                          capture_output=True, text=True, env=env, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("script, args", [
+    ("custom_kernel.py", []),
+    ("batch_random.py", ["--n", "300", "--out", "{tmp}/fan.png"]),
+    ("toe_finger.py", ["--posture", "extended"]),
+])
+def test_examples_run_and_check_themselves(tmp_path, script, args):
+    proc = _run(script, *[a.format(tmp=tmp_path) for a in args], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.strip().endswith("OK")
+    assert "checked:" in proc.stdout
+    if script == "batch_random.py":
+        assert (tmp_path / "fan.png").stat().st_size > 10_000
