@@ -359,3 +359,4 @@ def test_series_guard_refuses_an_unbalanced_pair():
     assert "do not balance" in _series_refusal(s, heavier, 0, 2, 1, pos, allowed)
     other = dict(taut=np.array([False]), tension=np.array([0.0]))
     assert "different tests" in _series_refusal(s, other, 0, 2, 1, pos, allowed)
+

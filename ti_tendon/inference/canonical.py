@@ -534,11 +534,16 @@ def lattice_similarity(lattice, rest, target, tests, reference: Model | None = N
     per-test summaries of ``infer`` and ``explore`` (about 0.03 s for 100
     tests).  ``reference``: `target_reference(target, tests)`, if already
     computed.  Returns `similarity`'s score and counts, plus the canonical
-    form's string and junction counts."""
+    form's string and junction counts; never raises on the lattice: if it has
+    no equilibrium under a test, ``score`` is None and ``why`` says so."""
     model = lattice.with_rest_lengths(np.asarray(rest, float))
     names = model.node_names
-    canon, rep = reduce_network(model, [names[i] for i in lattice.input_index],
-                                [names[i] for i in lattice.grounded_index], tests, check=False)
+    try:
+        canon, rep = reduce_network(model, [names[i] for i in lattice.input_index],
+                                    [names[i] for i in lattice.grounded_index], tests,
+                                    check=False)
+    except StudyError as exc:
+        return {"score": None, "why": str(exc)}
     tcanon = reference if reference is not None else target_reference(target, tests)
     s = similarity(canon, tcanon)
     return {"score": s["score"], "matched": s["matched"], "missing": s["missing"],
