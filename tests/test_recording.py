@@ -62,7 +62,7 @@ def test_one_entity_and_one_tension_series_per_element_across_cases(tmp_path):
         rec.set_time("case", sequence=b)
         log_network(rec, result, b, tension_max=tmax)
     rec.flush()
-    del rec
+    rec.disconnect()                          # closes the file (with its footer)
     chunks = read_rrd(path)
     groups = {"strings": ["left", "right"], "rods": ["strut"], "bones": ["bone"]}
     for group, names in groups.items():

@@ -255,4 +255,5 @@ def record_solve(path, model, app_id: str = "ti-tendon", every: int = 0, **solve
     log_network(rec, result, 0, tension_max=tmax)
     rec.log("residual", rr.Scalars(float(result.residual[0])))
     rec.flush()
+    rec.disconnect()            # closes the file sink: the .rrd is complete on return
     return result
