@@ -822,17 +822,18 @@ _LEGEND = [("lateral_slip", "lateral_slip_r/u: I → L"), ("offshoot", "offshoot
            ("transverse", "transverse_r/u: C2 → L (optional; variant transverse_c1_i: C1 → I)")]
 
 
-def draw_network(path, posture="extended") -> None:
+def draw_network(path, posture="extended", variant=DEFAULT_VARIANT) -> None:
     """Draw which node joins which: dorsal and side views of the network's start
-    configuration on the bones (``with_transverse``, proximal insertion; the
+    configuration on the bones (``with_transverse``, proximal insertion, of
+    ``variant`` — for form-found variants the network settled under the tone; the
     optional transverse bands dashed; hollow circles and arrows show where the
     distal insertion moves the cross strings' insertion nodes).  PNG at ``path``."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    prox = winslow(posture, "with_transverse", "proximal")
-    dist = winslow(posture, "with_transverse", "distal")
+    prox = winslow(posture, "with_transverse", "proximal", variant=variant)
+    dist = winslow(posture, "with_transverse", "distal", variant=variant)
     x = drape(prox)
     f = finger(posture)
     fig, axes = plt.subplots(2, 1, figsize=(11, 8.5), gridspec_kw={"height_ratios": [1.25, 1]})
@@ -896,7 +897,8 @@ def draw_network(path, posture="extended") -> None:
         ax.set_xlim(-35, f.joints["TIP"][0] + 8)
         ax.grid(alpha=0.2)
     axes[0].set_ylim(-16, 16)
-    fig.suptitle("Winslow's rhombus on the index finger, %s posture (mm)\n"
+    vname = variant if isinstance(variant, str) else "custom"
+    fig.suptitle(f"Winslow's rhombus on the index finger, variant {vname}, " + "%s posture (mm)\n"
                  "white: central-band nodes held to the midline · red squares: insertions "
                  "(fixed) · black squares: joints (fixed)\narrows: input loads · dashed: "
                  "optional transverse bands · hollow circles: distal insertion of the cross "
