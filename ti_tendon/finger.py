@@ -96,9 +96,10 @@ ch. 1; the numbers are our reading of the description, not measurements):
      bands converge over the distal half of the middle phalanx, held by the
      triangular ligament).
 
-Its junctions sit in the crease in flexion, so it needs the crease contact of
-issue 10; until the solver has it, the variant may report
-``all_converged: false``.
+C1 sits where the crease begins, so this layout needs the crease contact of
+issue 10 in general.  With today's solver all 24 cases of the drawn finger
+converge, and the variant converged on 15 of 16 sampled fingers (the 16th
+stalls at the MCP crease); the study reports ``all_converged`` as found.
 
 Rest lengths (`Variant.rest`):
 
