@@ -390,18 +390,59 @@ def test_first_cycle_is_computed_once(tmp_path, monkeypatch):
     assert ti["test_spread"][0]["n_tests"] == 2
 
 
-def test_dask_run_equals_the_local_pool(tmp_path):
+def _ga_comparable(folder):
+    s = json.loads((folder / "summary.json").read_text())
+    models = sorted(folder.glob("best_after_test_*.toml"))
+    return ({k: s[k] for k in ("seed", "tests", "best_fitness", "evaluations",
+                               "heldout_error", "generations")},
+            [m.read_text() for m in models])
+
+
+def test_infer_over_seeds_equals_single_runs(tmp_path, target_a):
+    from ti_tendon.studies import planar_ga
+
+    kw = dict(config=GAConfig(**GA_TINY), progress=False, n_heldout=10, figures=False,
+              recording=False)
+    res = planar_ga.run_seeds(target_a, "systematic", 2, [5, 7], out=tmp_path / "m",
+                              workers=1, **kw)
+    assert res["seeds"] == [5, 7]
+    for s in (5, 7):
+        planar_ga.run(target_a, "systematic", 2, seed=s, out=tmp_path / f"one{s}", **kw)
+        assert _ga_comparable(tmp_path / "m" / f"seed_{s}") == \
+            _ga_comparable(tmp_path / f"one{s}")
+    disk = json.loads((tmp_path / "m" / "seeds.json").read_text())
+    assert disk["seeds"] == [5, 7] and set(disk["heldout_error"]) == {"5", "7"}
+    # resuming a finished multi-seed run changes nothing
+    planar_ga.run_seeds(target_a, "systematic", 2, [5, 7], out=tmp_path / "m", workers=1,
+                        resume=True, **kw)
+    assert _ga_comparable(tmp_path / "m" / "seed_5") == _ga_comparable(tmp_path / "one5")
+
+
+def test_dask_run_equals_the_local_pool(tmp_path, target_a):
+    """explore (1 run, 1 test) and infer over two seeds through a local Dask
+    scheduler and worker equal the local pool's results for the same seeds."""
     distributed = pytest.importorskip("distributed")
     from ti_tendon.studies import eea as study
+    from ti_tendon.studies import planar_ga
 
     kw = dict(runs=1, n_tests=1, seed=6, config=EEAConfig(**EEA_TINY), progress=False,
               figures=False)
     local = study.run("winslow", workers=1, out=tmp_path / "local", **kw)
+    gkw = dict(config=GAConfig(**GA_TINY), progress=False, n_heldout=10, figures=False,
+               recording=False)
+    planar_ga.run_seeds(target_a, "systematic", 2, [5, 7], out=tmp_path / "glocal", workers=1,
+                        **gkw)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None,
                                   env={"TI_SKIP_VERSION_CHECK": "ON"}) as cluster:
         dask = study.run("winslow", scheduler=cluster.scheduler_address,
                          out=tmp_path / "dask", **kw)
+        planar_ga.run_seeds(target_a, "systematic", 2, [5, 7], out=tmp_path / "gdask",
+                            scheduler=cluster.scheduler_address, **gkw)
+    for s in (5, 7):
+        assert _ga_comparable(tmp_path / "gdask" / f"seed_{s}") == \
+            _ga_comparable(tmp_path / "glocal" / f"seed_{s}")
+        assert (tmp_path / "gdask" / f"seed_{s}" / "checkpoint.npz").exists()
     for arm in ("intelligent", "random"):
         assert dask["arms"][arm]["error"] == local["arms"][arm]["error"]
         assert dask["arms"][arm]["tests"] == local["arms"][arm]["tests"]

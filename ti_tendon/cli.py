@@ -5,7 +5,7 @@
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
   ti-tendon study robustness [--samples N] [--seed S] [--out DIR] [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
-                  [--force] [--refine K]
+                  [--force] [--refine K] [--seeds S ... [--workers N | --scheduler HOST:PORT]]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
                   [--scheduler HOST:PORT] [--test-space declared|vertical]
                   [--disagreement scaled|relative] [--force] [--refine K]
@@ -300,6 +300,12 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--out", default=None, help="output folder (default results/infer-TARGET)")
     inf.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     _inference_options(inf)                    # --force, --refine (issue 12)
+    inf.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                     help="run these seeds side by side into OUT/seed_S (instead of --seed)")
+    inf.add_argument("--workers", type=_positive_int, default=None,
+                     help="with --seeds: worker processes (default: one per CPU)")
+    inf.add_argument("--scheduler", default=None, metavar="HOST:PORT",
+                     help="with --seeds: run on this Dask scheduler (see the README)")
     inf.set_defaults(func=_cmd_infer)
 
     ex = command("explore", "estimation–exploration: intelligent vs random tests")

@@ -2,7 +2,8 @@
 Figs. 5, 8, 9) — the thin runner behind ``ti-tendon infer``.
 
     ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S]
-                    [--out DIR] [--resume]
+                    [--out DIR] [--resume] [--refine K] [--force]
+                    [--seeds S1 S2 ... [--workers N | --scheduler HOST:PORT]]
 
 TARGET is a bundled target (``a``, ``winslow``) or a target file (a model file
 with an ``[inference]`` section, see `ti_tendon.inference.targets`).  The run:
@@ -29,6 +30,11 @@ with an ``[inference]`` section, see `ti_tendon.inference.targets`).  The run:
 exactly where the uninterrupted run with the same seed ends (the RNG state,
 population, warm-start states and history are in the checkpoint, and the test
 sequence is re-drawn from the seed and checked against it).
+
+``--seeds`` runs several seeds side by side (`run_seeds`): one test of one
+seed per task on local worker processes or a Dask cluster (`ti_tendon.pool`),
+every file written by this process into ``DIR/seed_S`` (each exactly what
+`run` writes for that seed) plus ``DIR/seeds.json``.
 
 Random streams: ``SeedSequence(seed).spawn(3)`` → GA, test sequence, held-out
 tests.  Evaluations are network simulations (one lattice under one test).  The
@@ -58,8 +64,8 @@ N_HELDOUT = 100
 DEFAULT_RANDOM_TESTS = 30
 HELDOUT_SOLVE = dict(max_iter=5000, tol=1e-5)   # held-out check of the best model
 
-__all__ = ["CHECKPOINT", "StudyError", "best_model_text", "heldout_tests", "main", "run",
-           "test_sequence", "write_recording"]
+__all__ = ["CHECKPOINT", "GARun", "StudyError", "best_model_text", "heldout_tests", "main",
+           "one_test_task", "run", "run_seeds", "test_sequence", "write_recording"]
 
 
 def test_sequence(target: Target, kind: str, n_tests: int, seed: int) -> np.ndarray:
@@ -108,6 +114,133 @@ def best_model_text(lattice, target: Target, rest, *, n_tests: int, fitness: flo
                          header=header)
 
 
+class GARun:
+    """One run's data and state, shared by `run` (in this process) and
+    `one_test_task` (one test in a pool worker): the tests, held-out tests and the
+    target's responses (from the seed), the `PlanarGA`, the study record ``st``
+    and the per-test best models and link presence."""
+
+    def __init__(self, target: Target, kind: str, n_tests: int, seed: int, config: GAConfig,
+                 n_heldout: int):
+        self.target, self.kind, self.n_tests, self.seed = target, kind, int(n_tests), int(seed)
+        self.config = config
+        self.tests = test_sequence(target, kind, n_tests, seed)
+        self.held = heldout_tests(target, seed, n_heldout) if n_heldout else None
+        self.lattice = build_lattice(target)
+        self.ident = {"target": target.name, "fingerprint": fingerprint(target.model),
+                      "tests_kind": kind, "seed": int(seed), "config": config.to_dict()}
+        self.observed = target.observe(self.tests)
+        self.held_obs = target.observe(self.held) if self.held is not None else None
+        self.fresh()
+
+    def fresh(self) -> None:
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(3)[0])
+        self.ga = PlanarGA.start(self.lattice, self.config, rng)
+        self.st = {"done": 0, "best_fitness": [], "evaluations": [], "heldout_error": [],
+                   "heldout_mean_error": [], "generations": [], "wall_seconds": 0.0,
+                   "marks": []}
+        self.best_rest, self.presence = [], []
+
+    def restore(self, meta: dict, arrays: dict, where="the checkpoint") -> None:
+        """From `checkpoint` output (checked against this run's tests)."""
+        st = meta["study"]
+        done = st["done"]
+        if done > self.n_tests or not np.array_equal(arrays["study.tests"], self.tests[:done]):
+            raise StudyError(f"{where}: the checkpoint has {done} tests, which do not match "
+                             f"this run's first tests (--n-tests {self.n_tests})")
+        self.st = st
+        self.ga = PlanarGA.from_state_dict(self.lattice, meta["ga"], {
+            k[3:]: v for k, v in arrays.items() if k.startswith("ga.")})
+        self.best_rest = list(arrays["study.best_rest"])
+        self.presence = list(arrays["study.presence"])
+
+    @property
+    def done(self) -> int:
+        return self.st["done"]
+
+    def advance(self, tick=None) -> None:
+        """Perform the next test: add it, evolve (refine), measure the held-out
+        error and record it (``st``); ``tick(ga)`` after every generation."""
+        ga, st, k, lattice = self.ga, self.st, self.done, self.lattice
+        t0 = time.perf_counter()
+        ga.add_test(self.tests[k], self.observed[k])
+        st["marks"].append([ga.evaluations, ga.best()[1]])
+        ga.evolve(callback=tick)
+        rest, fit = ga.best()
+        herr = hmean = None
+        if self.held is not None:
+            start = np.broadcast_to(ga.evaluation.positions[ga.best_index(), -1],
+                                    (1, len(self.held)) + lattice.model.positions.shape)
+            hev = evaluate(lattice, rest[None], self.held, self.held_obs, start,
+                           **HELDOUT_SOLVE)
+            herr = float(total_error(hev.eps)[0])
+            hmean = float(hev.eps[0].mean())
+        st["done"] = k + 1
+        st["best_fitness"].append(fit)
+        st["evaluations"].append(ga.evaluations)
+        st["heldout_error"].append(herr)
+        st.setdefault("heldout_mean_error", []).append(hmean)
+        st["generations"].append(ga.generation)
+        st["wall_seconds"] += time.perf_counter() - t0
+        st["solver_seconds"] = ga.solve_seconds
+        st["refinements"] = ga.refinements
+        self.best_rest.append(rest)
+        self.presence.append(ga.presence())
+
+    def checkpoint(self) -> tuple[dict, dict]:
+        """(meta, arrays) of the checkpoint after the tests done so far."""
+        gmeta, garrays = self.ga.state_dict()
+        arrays = {f"ga.{k2}": v for k2, v in garrays.items()}
+        arrays["study.tests"] = self.tests[: self.done]
+        arrays["study.best_rest"] = np.array(self.best_rest)
+        arrays["study.presence"] = np.array(self.presence)
+        return {"study": self.st, "ga": gmeta}, arrays
+
+    def write(self, out: Path, meta=None, arrays=None) -> None:
+        """Write the latest test's best model, the summary and the checkpoint."""
+        k, st = self.done, self.st
+        write_atomic(out / f"best_after_test_{k:02d}.toml",
+                     best_model_text(self.lattice, self.target, self.best_rest[-1], n_tests=k,
+                                     fitness=st["best_fitness"][-1],
+                                     heldout=st["heldout_error"][-1], seed=self.seed))
+        _write_summary(out, self.target, self.seed, self.kind, self.tests[:k], st, self.config,
+                       done=False)
+        if meta is None:
+            meta, arrays = self.checkpoint()
+        save_study_checkpoint(out / CHECKPOINT, self.ident, meta, arrays)
+
+    def finish(self, out: Path, figures: bool, recording: bool, panel_counts=None) -> dict:
+        summary = _write_summary(out, self.target, self.seed, self.kind, self.tests, self.st,
+                                 self.config, done=True)
+        if figures:
+            from ..inference.figures import ga_figures
+            ga_figures(out, self.target, self.lattice, self.tests, self.st, self.ga,
+                       self.best_rest, self.presence,
+                       panel_counts or default_panels(self.n_tests), self.seed)
+        if recording:
+            write_recording(out / "evolution.rrd", self.target, self.lattice, self.ga,
+                            self.tests)
+        return summary
+
+
+def _prepare(target, kind, n_tests, seed, config, n_heldout, force) -> tuple[GAConfig, int]:
+    config = config or GAConfig(**target.ga)
+    n_heldout = N_HELDOUT if n_heldout is None else n_heldout
+    if not force:
+        from ..inference.identify import check_identifiable
+        check_identifiable(target, test_sequence(target, kind, n_tests, seed))
+    return config, n_heldout
+
+
+def _resume(r: GARun, out: Path, resume: bool, progress: bool) -> None:
+    ckpt = out / CHECKPOINT
+    if resume and ckpt.exists():
+        meta, arrays = load_study_checkpoint(ckpt, r.ident, what="run")
+        r.restore(meta, arrays, where=str(ckpt))
+    elif resume and progress:
+        print(f"ti-tendon infer: no checkpoint in {out}, starting afresh", file=sys.stderr)
+
+
 def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
         resume: bool = False, config: GAConfig | None = None, progress: bool = True,
         n_heldout: int | None = None, figures: bool = True, recording: bool = True,
@@ -118,49 +251,15 @@ def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
     Before any work the data are checked for identifiability
     (`ti_tendon.inference.identify.check_identifiable`); ``force`` skips it."""
     out = Path(out) if out is not None else Path("results") / f"infer-{target.name}"
-    config = config or GAConfig(**target.ga)
-    n_heldout = N_HELDOUT if n_heldout is None else n_heldout
-    tests = test_sequence(target, kind, n_tests, seed)
-    if not force:
-        from ..inference.identify import check_identifiable
-        check_identifiable(target, tests)
-    held = heldout_tests(target, seed, n_heldout) if n_heldout else None
-    lattice = build_lattice(target)
-    ident = {"target": target.name, "fingerprint": fingerprint(target.model),
-             "tests_kind": kind, "seed": int(seed), "config": config.to_dict()}
-
-    ckpt = out / CHECKPOINT
-    st = None
-    if resume and ckpt.exists():
-        meta, arrays = load_study_checkpoint(ckpt, ident, what="run")
-        st = meta["study"]
-        done = st["done"]
-        if done > n_tests or not np.array_equal(arrays["study.tests"], tests[:done]):
-            raise StudyError(f"{ckpt}: the checkpoint has {done} tests, which do not match "
-                             f"this run's first tests (--n-tests {n_tests})")
-        ga = PlanarGA.from_state_dict(lattice, meta["ga"], {
-            k[3:]: v for k, v in arrays.items() if k.startswith("ga.")})
-        best_rest = list(arrays["study.best_rest"])
-        presence = list(arrays["study.presence"])
-    elif resume and progress:
-        print(f"ti-tendon infer: no checkpoint in {out}, starting afresh", file=sys.stderr)
-    if st is None:
-        rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[0])
-        ga = PlanarGA.start(lattice, config, rng)
-        st = {"done": 0, "best_fitness": [], "evaluations": [], "heldout_error": [],
-              "heldout_mean_error": [], "generations": [], "wall_seconds": 0.0, "marks": []}
-        best_rest, presence = [], []
-
-    observed = target.observe(tests)
-    held_obs = target.observe(held) if held is not None else None
+    config, n_heldout = _prepare(target, kind, n_tests, seed, config, n_heldout, force)
+    r = GARun(target, kind, n_tests, seed, config, n_heldout)
+    _resume(r, out, resume, progress)
     out.mkdir(parents=True, exist_ok=True)
 
     from ..progress import progress as progress_bar   # a bar on a terminal, else a line per test
 
-    bar = progress_bar(total=n_tests, initial=st["done"], desc=f"infer {target.name}",
+    bar = progress_bar(total=n_tests, initial=r.done, desc=f"infer {target.name}",
                        unit="test", enabled=progress)
-    t_start = time.perf_counter()
-    wall0 = st["wall_seconds"]
 
     def tick(g):
         if progress and g.generation % 5 == 0:
@@ -170,54 +269,120 @@ def run(target: Target, kind: str, n_tests: int, *, seed: int = 0, out=None,
             on_generation(g)
 
     try:
-        for k in range(st["done"], n_tests):
-            ga.add_test(tests[k], observed[k])
-            st["marks"].append([ga.evaluations, ga.best()[1]])
-            ga.evolve(callback=tick)
-            rest, fit = ga.best()
-            herr = hmean = None
-            if held is not None:
-                start = np.broadcast_to(ga.evaluation.positions[ga.best_index(), -1],
-                                        (1, len(held)) + lattice.model.positions.shape)
-                hev = evaluate(lattice, rest[None], held, held_obs, start, **HELDOUT_SOLVE)
-                herr = float(total_error(hev.eps)[0])
-                hmean = float(hev.eps[0].mean())
-            st["done"] = k + 1
-            st["best_fitness"].append(fit)
-            st["evaluations"].append(ga.evaluations)
-            st["heldout_error"].append(herr)
-            st.setdefault("heldout_mean_error", []).append(hmean)
-            st["generations"].append(ga.generation)
-            st["wall_seconds"] = wall0 + time.perf_counter() - t_start
-            st["solver_seconds"] = ga.solve_seconds
-            st["refinements"] = ga.refinements
-            best_rest.append(rest)
-            presence.append(ga.presence())
-            write_atomic(out / f"best_after_test_{k + 1:02d}.toml",
-                         best_model_text(lattice, target, rest, n_tests=k + 1, fitness=fit,
-                                         heldout=herr, seed=seed))
-            _write_summary(out, target, seed, kind, tests[: k + 1], st, config, done=False)
-            gmeta, garrays = ga.state_dict()
-            arrays = {f"ga.{k2}": v for k2, v in garrays.items()}
-            arrays["study.tests"] = tests[: k + 1]
-            arrays["study.best_rest"] = np.array(best_rest)
-            arrays["study.presence"] = np.array(presence)
-            save_study_checkpoint(ckpt, ident, {"study": st, "ga": gmeta}, arrays)
-            bar.set_postfix_str(f"best {fit:.4f} held-out err "
+        while r.done < n_tests:
+            r.advance(tick)
+            r.write(out)
+            herr = r.st["heldout_error"][-1]
+            bar.set_postfix_str(f"best {r.st['best_fitness'][-1]:.4f} held-out err "
                                 f"{herr if herr is None else round(herr, 4)} "
-                                f"evals {ga.evaluations}")
+                                f"evals {r.ga.evaluations}")
             bar.update(1)
     finally:
         bar.close()
+    return r.finish(out, figures, recording, panel_counts)
 
-    summary = _write_summary(out, target, seed, kind, tests, st, config, done=True)
-    if figures:
-        counts = panel_counts or default_panels(n_tests)
-        from ..inference.figures import ga_figures
-        ga_figures(out, target, lattice, tests, st, ga, best_rest, presence, counts, seed)
-    if recording:
-        write_recording(out / "evolution.rrd", target, lattice, ga, tests)
-    return summary
+
+# ---- several seeds through a pool (local workers or a Dask cluster) -------------------
+_RUNS = {}                # per process: GARun by (target text, kind, n_tests, seed, ...)
+
+
+def one_test_task(spec: dict, state):
+    """One test of one seed's run, in a pool worker: ``state`` (meta, arrays) of
+    its checkpoint or None.  Returns the new (meta, arrays)."""
+    import os
+
+    from .eea import _target
+
+    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+    key = (spec["target"]["key"], spec["kind"], spec["n_tests"], spec["seed"],
+           json_key(spec["config"]), spec["n_heldout"])
+    r = _RUNS.get(key)
+    if r is None:
+        r = _RUNS[key] = GARun(_target(spec["target"]), spec["kind"], spec["n_tests"],
+                               spec["seed"], GAConfig.from_dict(spec["config"]),
+                               spec["n_heldout"])
+    if state is None:
+        r.fresh()
+    else:
+        r.restore(*state)
+    r.advance()
+    return r.checkpoint()
+
+
+def json_key(obj) -> str:
+    import json
+    return json.dumps(obj, sort_keys=True)
+
+
+def run_seeds(target: Target, kind: str, n_tests: int, seeds, *, out=None,
+              workers: int | None = None, scheduler: str | None = None,
+              resume: bool = False, config: GAConfig | None = None, progress: bool = True,
+              n_heldout: int | None = None, figures: bool = True, recording: bool = True,
+              force: bool = False) -> dict:
+    """Runs of several seeds side by side, one test of one seed per task, on
+    ``workers`` local processes or a Dask ``scheduler`` (`ti_tendon.pool`).
+    Seed S goes to ``out/seed_S`` with exactly `run`'s files, all written by
+    this process (so ``resume`` works the same wherever the tests ran); a
+    seed's results equal `run`'s for that seed.  Returns {"seeds": [...],
+    "runs": {seed: summary}} (also ``out/seeds.json``)."""
+    import os
+
+    from ..pool import drive, open_pool, sigterm_as_interrupt
+    from .eea import target_payload
+
+    seeds = [int(s) for s in seeds]
+    if len(set(seeds)) != len(seeds):
+        raise StudyError("--seeds lists a seed twice")
+    out = Path(out) if out is not None else Path("results") / f"infer-{target.name}"
+    config, n_heldout = _prepare(target, kind, n_tests, seeds[0], config, n_heldout, force)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(seeds)))
+    if (workers > 1 or scheduler) and not target.source:
+        raise StudyError("a target built in memory cannot be sent to worker processes: "
+                         "use workers=1 or a target file")
+    payload = target_payload(target)
+    runs, folders = {}, {}
+    for s in seeds:
+        runs[s] = GARun(target, kind, n_tests, s, config, n_heldout)
+        folders[s] = out / f"seed_{s}"
+        _resume(runs[s], folders[s], resume, progress)
+        folders[s].mkdir(parents=True, exist_ok=True)
+    spec = lambda s: {"target": payload, "kind": kind, "n_tests": int(n_tests), "seed": s,
+                      "config": config.to_dict(), "n_heldout": n_heldout}
+    from ..progress import progress as progress_bar
+
+    bar = progress_bar(total=len(seeds) * n_tests, initial=sum(r.done for r in runs.values()),
+                       desc=f"infer {target.name} x{len(seeds)} seeds", unit="test",
+                       enabled=progress)
+
+    def task(s):
+        r = runs[s]
+        if r.done >= n_tests:
+            return []
+        return [(s, one_test_task, (spec(s), None if r.done == 0 else r.checkpoint()))]
+
+    def on_result(s, result):
+        meta, arrays = result
+        r = runs[s]
+        r.restore(meta, arrays)
+        r.write(folders[s], meta, arrays)
+        bar.update(1)
+        return task(s)
+
+    try:
+        with sigterm_as_interrupt():
+            drive(open_pool(workers, scheduler), [t for s in seeds for t in task(s)],
+                  on_result)
+    finally:
+        bar.close()
+    summaries = {s: runs[s].finish(folders[s], figures, recording) for s in seeds}
+    total = {"target": target.name, "tests_kind": kind, "seeds": seeds,
+             "ran_on": f"scheduler {scheduler}" if scheduler else f"{workers} worker(s)",
+             "best_fitness": {str(s): summaries[s]["best_fitness"][-1] for s in seeds},
+             "heldout_error": {str(s): summaries[s]["heldout_error"][-1] for s in seeds},
+             "evaluations": {str(s): summaries[s]["evaluations"][-1] for s in seeds},
+             "folders": {str(s): f"seed_{s}" for s in seeds}}
+    write_json(out / "seeds.json", total)
+    return {"seeds": seeds, "runs": summaries, "total": total}
 
 
 def default_panels(n_tests: int) -> list[int]:
@@ -313,8 +478,23 @@ def main(args) -> int:
     config = None
     if getattr(args, "refine", None):
         config = GAConfig.from_dict({**GAConfig(**target.ga).to_dict(), "refine": args.refine})
+    force = bool(getattr(args, "force", False))
+    seeds = getattr(args, "seeds", None)
+    if not seeds and (getattr(args, "workers", None) or getattr(args, "scheduler", None)):
+        from ..errors import UsageError
+        raise UsageError("--workers and --scheduler run several seeds: give --seeds S1 S2 ...")
+    if seeds:
+        res = run_seeds(target, kind, n, seeds, out=out, workers=getattr(args, "workers", None),
+                        scheduler=getattr(args, "scheduler", None), resume=args.resume,
+                        config=config, force=force)
+        t = res["total"]
+        print(f"{target.name}: {len(seeds)} seeds x {n} tests on {t['ran_on']}; held-out "
+              f"error per seed " + ", ".join(f"{s}: {v if v is None else round(v, 4)}"
+                                            for s, v in t["heldout_error"].items())
+              + f"; results in {out}/seed_S", file=sys.stderr)
+        return 0
     summary = run(target, kind, n, seed=args.seed, out=out, resume=args.resume, config=config,
-                  force=bool(getattr(args, "force", False)))
+                  force=force)
     herr = summary["heldout_error"][-1] if summary["heldout_error"] else None
     print(f"{target.name}: {len(summary['tests'])} tests, best fitness "
           f"{summary['best_fitness'][-1]:.4f}, held-out error "
