@@ -340,7 +340,8 @@ def _single_ground(tmp_path):
     return p
 
 
-def test_identifiability_refuses_one_ground_and_accepts_the_bundled(tmp_path, capsys):
+def test_identifiability_refuses_one_ground_and_accepts_the_bundled(tmp_path, capsys,
+                                                                    monkeypatch):
     p = _single_ground(tmp_path)
     target = load_target(p)
     assert target.grounded == ("foot_l",)
@@ -354,6 +355,14 @@ def test_identifiability_refuses_one_ground_and_accepts_the_bundled(tmp_path, ca
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "--force" in err, err
     assert not (tmp_path / "o").exists()
+    # --force runs anyway, and shows why it was refused: any lattice fits perfectly
+    from ti_tendon.studies import planar_ga
+    monkeypatch.setattr(planar_ga, "GAConfig", lambda **kw: GAConfig(**GA_TINY))
+    monkeypatch.setattr(planar_ga, "N_HELDOUT", 10)
+    rc = cli.main(["infer", str(p), "--n-tests", "2", "--force", "--out", str(tmp_path / "f")])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert min(s["best_fitness"]) > 0.999 and max(s["heldout_error"]) < 1e-3
 
 
 def test_identifiability_numerical_check_catches_statics(tmp_path):
