@@ -125,7 +125,8 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
               frameon=False)
     if side:
         try:
-            _side(fig, gs, target, best)
+            _side(fig, gs, target, best, (summary.get("config") or {}).get("test_space",
+                                                                          "declared"))
         except Exception as exc:   # noqa: BLE001 — the side panel is decoration
             print(f"ti-tendon explore: no network panel ({exc})", file=sys.stderr)
     import io as _io
@@ -136,13 +137,13 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     write_atomic(path, buf.getvalue())
 
 
-def _side(fig, gs, target, best) -> None:
+def _side(fig, gs, target, best, space: str = "declared") -> None:
     from .draw import draw_network
     from ..solver import solve
 
     lattice = build_lattice(target)
     rest = np.asarray(best["rest"], float)
-    test = target.random_tests(np.random.default_rng(0), 1)
+    test = target.random_tests(np.random.default_rng(0), 1, space)   # the run's test space
     tres = target.solve(test)
     ax_t = fig.add_subplot(gs[0, 1])
     draw_network(ax_t, tres.positions[0], target.model.ends, tres.tension_internal[0],
