@@ -238,6 +238,8 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                     break
                 energy = e_new
                 res = r_new
+                # (raising ε again after a shortened step was tried: 3 % more
+                # iterations on GA lattices, no help on slack-dominated grids)
                 slack_scale = ti.max(slack_scale * EPS_FACTOR, EPS_MIN)
                 n_iter += 1
             iters[b] = n_iter

@@ -26,6 +26,13 @@ from .common import SolverOptions, contiguous, merge, precision
 MAX_ITER = 100
 # Largest reduced system Newton takes on (DOFs) and band work (n_dof·(bw+1)²
 # multiply–adds per factorisation); larger networks go to the relaxation.
+# Measured (tol 1e-6, 200 networks, planar grids with diagonals, rest lengths
+# 0.97–1.15 × span, two loaded corners): 5×5 (44 DOFs) Newton 18× the
+# relaxation; 8×8 (122 DOFs) 3.2× (21 % handed back after 100 iterations);
+# 12×12 (282 DOFs, 85 % of strings slack) 0.75× — there the active set keeps
+# changing and Newton needs 130–650 iterations, so nearly all are handed back.
+# What limits Newton is slackness more than size, and a hand-back costs at most
+# its 100 iterations, so the limits below only bound the factor's memory.
 MAX_DOF = 1500
 MAX_BAND_WORK = 2_000_000
 
