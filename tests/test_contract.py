@@ -168,7 +168,7 @@ def test_cli_tol_option(tmp_path, capsys, models_dir):
 def test_cli_not_converged_exit_3_still_writes_json(tmp_path, capsys, models_dir):
     out = tmp_path / "v.json"
     code, _, err = run_cli(capsys, "solve", models_dir / "v_pair.toml", "--json", out,
-                           "--max-iter", "3")
+                           "--max-iter", "3", "--method", "relax")   # Newton needs only 3
     assert code == 3
     assert "NOT converged" in err and "Traceback" not in err
     d = finite_json(out)
@@ -187,7 +187,9 @@ def test_mechanism_is_reported_not_answered(tmp_path, capsys):
     text = V_TOML.replace('radius = 0.5\n', 'radius = 0.5\nrest_length = 1e9\n')
     model = write(tmp_path, text)
     out = tmp_path / "m.json"
-    code, _, err = run_cli(capsys, "solve", model, "--json", out)
+    # the relaxation's capped steps never reach the far-away equilibrium of strings
+    # 1e9 mm long (Newton does: tests/test_newton.py covers a true mechanism)
+    code, _, err = run_cli(capsys, "solve", model, "--json", out, "--method", "relax")
     assert code == 3
     assert "mechanism" in err and "hub" in err
     d = finite_json(out)
