@@ -76,7 +76,7 @@ class PlanarGA:
     evaluations: int = 0                       # network simulations so far
     history: list = field(default_factory=list)      # (generation, evaluations, n_tests, best)
     snapshots: list = field(default_factory=list)    # Snapshot when the best changes
-    solve_seconds: float = 0.0
+    solve_seconds: float = 0.0                 # in the core's evaluation + selection (v1: solves)
     refinements: list = field(default_factory=list)  # one dict per refinement
 
     @classmethod
