@@ -37,6 +37,7 @@ WORKER_ENV = {"TI_SKIP_VERSION_CHECK": "ON", "OMP_NUM_THREADS": "1",
               "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "TI_TENDON_CPU_THREADS": "1"}
 
+CONNECT_TIMEOUT_S = 20   # a scheduler that does not answer in this time is an input error
 _QUEUE = None            # set in local workers: where `report` sends progress
 _SINK = None             # set in this process by InlinePool
 
@@ -162,7 +163,7 @@ class DaskPool(Pool):
             raise UsageError("--scheduler needs Dask: pip install 'ti-tendon[distributed]'") \
                 from None
         try:
-            self._client = Client(address, timeout=30)
+            self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             raise UsageError(f"--scheduler {address}: cannot connect ({exc})") from None
         self._ex = self._client.get_executor(pure=False)

@@ -220,6 +220,7 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     if (workers > 1 or scheduler) and not target.source:
         raise StudyError("a target built in memory cannot be sent to worker processes: "
                          "use workers=1 or a target file")
+    remote = open_pool(scheduler=scheduler) if scheduler else None   # connect before any work
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         for pattern in ("*.npz", "*.json"):
@@ -278,7 +279,7 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
                 initial += next_of((arm, k))
     try:
         with sigterm_as_interrupt():
-            drive(open_pool(workers, scheduler, on_message=on_msg), initial, on_result, on_msg)
+            drive(remote or open_pool(workers, on_message=on_msg), initial, on_result, on_msg)
     finally:
         bar.close()
     summary = summary_now(finished=True)

@@ -340,6 +340,7 @@ def run_seeds(target: Target, kind: str, n_tests: int, seeds, *, out=None,
         raise StudyError("a target built in memory cannot be sent to worker processes: "
                          "use workers=1 or a target file")
     payload = target_payload(target)
+    remote = open_pool(scheduler=scheduler) if scheduler else None   # connect before any work
     runs, folders = {}, {}
     for s in seeds:
         runs[s] = GARun(target, kind, n_tests, s, config, n_heldout)
@@ -370,8 +371,7 @@ def run_seeds(target: Target, kind: str, n_tests: int, seeds, *, out=None,
 
     try:
         with sigterm_as_interrupt():
-            drive(open_pool(workers, scheduler), [t for s in seeds for t in task(s)],
-                  on_result)
+            drive(remote or open_pool(workers), [t for s in seeds for t in task(s)], on_result)
     finally:
         bar.close()
     summaries = {s: runs[s].finish(folders[s], figures, recording) for s in seeds}
