@@ -24,7 +24,7 @@ from ti_tendon.inference.config import EEAConfig, GAConfig
 from ti_tendon.inference.core import (ReactionObjective, fitness_from_errors, solve_pairs,
                                       stage_bounds, total_error)
 from ti_tendon.inference.eea import (choose_test, disagreement, evaluate_population,
-                                     generation, make_heldout, observe, pair_errors,
+                                     generation, observe, pair_errors,
                                      spread_of_tests)
 from ti_tendon.inference.fitness import evaluate
 from ti_tendon.inference.ga import PlanarGA

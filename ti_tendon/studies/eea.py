@@ -41,7 +41,6 @@ atomically:
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import sys
 import time
@@ -50,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
-from ..errors import ModelError, StudyError, UsageError
+from ..errors import StudyError
 from ..inference.eea import ARMS, EEAConfig, EEARun, make_heldout, spread_of_tests
 from ..inference.lattice import build_lattice
 from ..inference.targets import Target, load_target
