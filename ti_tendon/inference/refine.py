@@ -19,7 +19,9 @@ One iteration, from a model r with equilibria under the T tests:
    set by its worst test);
 2. steps δ(λ) = −(JᵀJ + λ diag(JᵀJ))⁻¹ Jᵀe for the damping factors
    ``λ₀ × (1e-3, 1e-2, 1e-1, 1, 10)``, each capped to ``max_step`` × span per
-   link and clamped to the config's ``clamp`` × span;
+   link and clamped to the config's ``clamp`` × span; plus steps of sequential
+   linear programming on the linearised ε (`_minimax_steps`), which handle
+   the max's kink that least squares cannot;
 3. all candidates solved exactly on all tests in one batched solve, warm-started
    from the model's equilibria, at the search's tolerance;
 4. the candidate with the lowest total error ε (the search's own fitness, not
@@ -44,6 +46,7 @@ WEIGHTINGS = (0.0, 0.05, None)              # IRLS towards ε with the worst tes
                                             # or 5 % of the max, and plain least squares: the
                                             # max makes ε a kink, and no one weighting won on
                                             # winslow, so all are tried (one batched solve)
+LP_RADII = (0.001, 0.003, 0.01)             # trust radii of the minimax steps, × span
 MAX_STEP = 0.02                             # largest change of a rest length per step, × span
 
 
@@ -66,6 +69,46 @@ def _irls_weights(e, eps, group_size: int, near: float) -> np.ndarray:
         return np.ones((T, D))
     c = 0.5 / T + 0.5 * worst / worst.sum()
     return np.repeat(c[:, None] / norm, group_size, axis=1).reshape(T, D)
+
+
+def _minimax_steps(e, J, eps, group_size: int, rest, span, lo, hi, lam) -> list:
+    """Steps of sequential linear programming on ε itself (kinks included).
+
+    With ε_p linearised, ε_p(r + δ) ≈ ε_p + g_p · δ (g_p = Σ_g r_pgᵀ J_pg / ‖r_pg‖),
+    minimise ½ mean_p (ε_p + g_p·δ) + ½ t subject to ε_p + g_p·δ ≤ t and |δ_l| ≤
+    ρ span_l, for trust radii ρ = ``LP_RADII`` scaled by the damping's λ
+    (scipy's HiGHS; a few ms for 72 links).  The max term is a kink that least
+    squares cannot see; this step sees it."""
+    from scipy.optimize import linprog
+
+    T, D = e.shape
+    L = len(rest)
+    g = e.reshape(T, -1, group_size)
+    norm = np.maximum(np.linalg.norm(g, axis=2), REACTION_FLOOR)          # (T, G)
+    unit = (g / norm[..., None]).reshape(T, D)
+    grad = np.einsum("td,tdl->tl", unit, J)                               # (T, L) dε_p/dr
+    active = np.abs(grad).max(axis=0) > 0
+    if not active.any():
+        return []
+    ga = grad[:, active]
+    n = int(active.sum())
+    c = np.concatenate([ga.mean(axis=0) * 0.5, [0.5]])                    # δ, t
+    A = np.concatenate([ga, -np.ones((T, 1))], axis=1)                    # ε_p + g δ − t ≤ 0
+    b = -np.asarray(eps, float)
+    out = []
+    scale = min(1.0, 1.0 / max(lam, 1e-12) ** 0.5) if lam > 1 else 1.0
+    for rho in LP_RADII:
+        cap = rho * scale * span[active]
+        dlo = np.maximum(-cap, lo[active] - rest[active])
+        dhi = np.minimum(cap, hi[active] - rest[active])
+        bounds = list(zip(dlo, dhi)) + [(None, None)]
+        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+        if res.status != 0:
+            continue
+        d = np.zeros(L)
+        d[active] = res.x[:n]
+        out.append(np.clip(rest + d, lo, hi))
+    return out
 
 
 def refine(lattice: Lattice, rest, positions, tests, objective, config, *, iterations: int,
@@ -109,6 +152,8 @@ def refine(lattice: Lattice, rest, positions, tests, objective, config, *, itera
                 d[active] = -np.linalg.lstsq(M, g[active], rcond=None)[0]
                 cap = max_step * lattice.span
                 steps.append(np.clip(rest + np.clip(d, -cap, cap), lo, hi))
+        steps += _minimax_steps(e0, J0, eps - penalty(sv), objective.group_size, rest,
+                                lattice.span, lo, hi, lam)
         if not steps:
             break
         cand = np.array(steps)                                     # (S, L)
