@@ -129,7 +129,7 @@ Rest lengths (`Variant.rest`):
   needs negative tensions, so 0.03–4 N stay unbalanced (only the C1 → I band
   in flexion adds enough unknowns).  So the form-finding ends with one batched
   relaxation under the tone alone (`_form_found`): the junctions settle by
-  0.6–10 mm (``extras['_form']['settle_move']``), and that settled network,
+  0.4–10 mm (``extras["_form"]["settle_move"]``), and that settled network,
   with the rest lengths above, is the variant's drawn network — an exact
   equilibrium under the tone, and the start of every loaded case.
 * ``reference`` — tendons do not change length with posture: the ``tone``
