@@ -15,12 +15,16 @@ from ti_tendon import finger  # noqa: E402
 from ti_tendon.studies import robustness  # noqa: E402
 
 SEED = 7
+# the default variant (its band goes slack) and the first version (its band carries
+# load) exercise every claim; the study runs all five by default
+VARIANTS = [finger.DEFAULT_VARIANT, "transverse_c1_i"]
 
 
 @pytest.fixture(scope="module")
 def run2(tmp_path_factory):
     out = tmp_path_factory.mktemp("robustness")
-    summary = robustness.run(out, samples=2, seed=SEED, chunk=2, progress=False)
+    summary = robustness.run(out, samples=2, seed=SEED, chunk=2, progress=False,
+                             variants=VARIANTS)
     return out, summary
 
 
@@ -28,7 +32,7 @@ def test_summary_layout_and_ranges(run2):
     out, summary = run2
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["complete"] and on_disk["n_done"] == 2
-    assert set(on_disk["converged_fraction"]) == set(finger.VARIANTS)
+    assert set(on_disk["converged_fraction"]) == set(VARIANTS)
     assert set(on_disk["ranges"]) == set(robustness.RANGES)
     for name, r in on_disk["ranges"].items():
         assert r["low"] < r["high"] and r["source"]
@@ -36,7 +40,7 @@ def test_summary_layout_and_ranges(run2):
         for name, value in s["parameters"].items():
             r = on_disk["ranges"][name]
             assert r["low"] <= value <= r["high"], name
-        assert set(s["variants"]) == set(finger.VARIANTS)
+        assert set(s["variants"]) == set(VARIANTS)
     # the sampled geometry differs from the schematic one and between samples
     g0, g1 = (robustness.sample_geometry(SEED, i) for i in range(2))
     assert g0.segment_length["proximal"] != g1.segment_length["proximal"]
@@ -93,7 +97,7 @@ def _by_hand(stats: list) -> dict:
 
 def test_fractions_by_hand(run2):
     _, summary = run2
-    for v in finger.VARIANTS:
+    for v in VARIANTS:
         stats = [s["variants"][v] for s in summary["samples"] if s["variants"][v]["all_converged"]]
         assert summary["converged_fraction"][v] == len(stats) / 2
         hand = _by_hand(stats)
