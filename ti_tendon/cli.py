@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("name", choices=["sensitivity", "robustness"], help="which study")
     st.add_argument("--out", default=None, help="output folder (default results/NAME)")
     st.add_argument("--postures", nargs="+", default=["extended", "flexed"],
-                    choices=["extended", "flexed"], help="finger postures to solve")
+                    choices=["extended", "flexed"],
+                    help="sensitivity: finger postures to solve (robustness solves both)")
     st.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
     st.add_argument("--samples", type=_positive_int, default=10,
                     help="robustness: sampled fingers (default 10)")
