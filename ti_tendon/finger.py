@@ -115,12 +115,16 @@ Rest lengths (`Variant.rest`):
   with the same T), a contact force ≥ 0 along the outward normal at every free
   user node that lies on a bone, and a free reaction along the plane normal at
   C1 and C2.  Equations: force balance of every free user node under the tone
-  (particles are not balanced individually: they slide along the bone, which
-  changes the path length only to second order).  We solve the bounded least
-  squares problem ``min |A x + b|² + μ |T|²`` (SciPy's ``lsq_linear``, BVLS,
-  μ = 1e-9 N⁻²·N²): where balance is possible it is met to ~1e-8 N, and among
-  the tensions that balance the tone (the set is underdetermined once a
-  transverse band is added) it picks the least-norm one (smallest Σ T²).  The
+  (particles are not balanced individually: they slide along the bone; but
+  relaxing them shortens the drawn chords over the bones by 0.1–0.5 mm, as
+  much as the tone stretches a string, 10 N / 785 N ≈ 1.3 % — one more reason
+  for the settling step below).  We solve the bounded least squares problem
+  ``min |A x + b|² + μ |T|²`` (SciPy's ``lsq_linear``, BVLS, μ = 1e-9, a
+  weight on Σ T² against the squared residual): where balance is possible it
+  is met to ~1e-8 N, and among the tensions that balance the tone (a set with
+  more than one member only where the unknowns outnumber the equations, here
+  with the C1 → I band in flexion) it picks the least-norm one (smallest
+  Σ T²).  The
   largest unbalanced force left is reported (`form_find`'s ``residual``).  Then
   L0 = L / (1 + T / EA) per string, L its drawn path length, EA = E·π r².
   The schematic drawing is *not* an equilibrium under the tone for any T ≥ 0:
