@@ -382,7 +382,7 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
               for k, (lo, hi, w, src) in RANGES.items()}
     rec = None
     if rerun:
-        from ..recording import new_recording
+        from ..recording import new_recording, tension_views
         rec = new_recording("ti-tendon robustness", out / "robustness.rrd", blueprint=False)
         import rerun.blueprint as rrb
         rec.send_blueprint(rrb.Blueprint(
@@ -390,7 +390,11 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
                                              name="finger"),
                            rrb.Vertical(rrb.TextDocumentView(origin="/sample", name="sample"),
                                         rrb.TimeSeriesView(origin="/stats",
-                                                           name="relative mean change (%)")),
+                                                           name="relative mean change (%)"),
+                                        # per-element tension of the with-band, proximal
+                                        # network across samples, and the colour legend
+                                        *tension_views("network/with_transverse/proximal",
+                                                       "tension, with band, proximal (N)")),
                            column_shares=[3, 1]),
             rrb.TimePanel(timeline="sample"), collapse_panels=True))
     done: list = []
