@@ -41,7 +41,8 @@ def scale_bar(ax, positions, length: float | None = None, color="k") -> float:
     pos = np.asarray(positions, float)[:, :2]
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     span = hi - lo
-    length = length or _nice_length(span[0] if span[0] > 0 else span.max())
+    # a network hanging in a vertical line has no width (Fig. 11's side panel): use its height
+    length = length or _nice_length(span[0] if span[0] > 1e-3 * span.max() else span.max())
     pad = 0.12 * max(span.max(), 1e-9)         # the margin `_frame` leaves
     x0, y = lo[0] - 0.6 * pad, hi[1] + 0.55 * pad
     ax.plot([x0, x0 + length], [y, y], "-", color=color, lw=2.0, solid_capstyle="butt",
