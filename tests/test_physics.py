@@ -221,3 +221,74 @@ def test_derived_arrays_follow_rest_lengths():
     assert sorted(m.incidence_sign[lo:hi]) == [-1.0, 1.0]
     with pytest.raises(Exception):
         m.step_cap[0] = 1.0    # read-only
+
+
+@ti.kernel
+def _wraps(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
+           b: ti.types.ndarray(), r: ti.types.ndarray(), out: ti.types.ndarray()):
+    for i in range(p.shape[0]):
+        pi = ti.Vector([p[i, 0], p[i, 1], p[i, 2]])
+        qi = ti.Vector([q[i, 0], q[i, 1], q[i, 2]])
+        ai = ti.Vector([a[i, 0], a[i, 1], a[i, 2]])
+        bi = ti.Vector([b[i, 0], b[i, 1], b[i, 2]])
+        length, dp, dq, lever, w = tp.wrapped_segment(pi, qi, ai, bi, r[i])
+        out[i, 0] = length
+        for c in ti.static(range(3)):
+            out[i, 1 + c] = dp[c]
+            out[i, 4 + c] = dq[c]
+        out[i, 7] = lever
+        out[i, 8] = 1.0 if w else 0.0
+
+
+def test_wrapped_segment_twins_and_geometry():
+    """The ti.func twin against NumPy on random segments near random capsules, and
+    the NumPy one against geometry: never shorter than the chord, longer only
+    where the chord cuts the capsule; the path's ends at the radius; its length
+    the unrolled tangent–arc–tangent; the exact derivative of the length."""
+    rng = np.random.default_rng(7)
+    n = 400
+    a = rng.normal(size=(n, 3)) * 10
+    b = a + rng.normal(size=(n, 3)) * 30
+    r = rng.uniform(2, 8, n)
+    mid = a + rng.uniform(-0.2, 1.2, (n, 1)) * (b - a)
+    p = mid + rng.normal(size=(n, 3)) * 12
+    q = mid + rng.normal(size=(n, 3)) * 12
+    # keep the ends outside the capsule
+    for x in (p, q):
+        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
+        inside = dist < r
+        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+    out = np.zeros((n, 9))
+    _wraps(p, q, a, b, r, out)
+    n_wrapped = 0
+    for i in range(n):
+        L, dp, dq, lev, tp_, tq_, w = physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
+        assert out[i, 8] == float(w)
+        assert np.allclose(out[i, :8], [L, *dp, *dq, lev], rtol=1e-9, atol=1e-9)
+        chord = np.linalg.norm(q[i] - p[i])
+        assert L >= chord * (1 - 1e-12)
+        if not w:
+            assert L == pytest.approx(chord)
+            continue
+        n_wrapped += 1
+        # tangent points at the radius from the axis line (cylinder) or an end
+        # centre (sphere; the cylinder's formula is kept where its arc runs past
+        # an end), reached along dir_p / dir_q
+        u = (b[i] - a[i]) / np.linalg.norm(b[i] - a[i])
+        for t_pt in (tp_, tq_):
+            v = t_pt - a[i]
+            to_line = np.linalg.norm(v - (v @ u) * u)
+            to_end = min(np.linalg.norm(t_pt - a[i]), np.linalg.norm(t_pt - b[i]))
+            assert min(abs(to_line - r[i]), abs(to_end - r[i])) <= 1e-9 * r[i]
+        for x, t_pt, d in ((p[i], tp_, dp), (q[i], tq_, dq)):
+            if np.linalg.norm(t_pt - x) > 1e-6:
+                assert np.allclose((t_pt - x) / np.linalg.norm(t_pt - x), d, atol=1e-7)
+        # the length's gradient in p is −dir_p (moving p along dir_p shortens it)
+        h = 1e-6
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            Lp = physics.wrapped_segment(p[i] + e, q[i], a[i], b[i], r[i])[0]
+            Lm = physics.wrapped_segment(p[i] - e, q[i], a[i], b[i], r[i])[0]
+            assert (Lp - Lm) / (2 * h) == pytest.approx(-dp[k], abs=1e-4)
+    assert n_wrapped > 40

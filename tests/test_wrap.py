@@ -157,3 +157,138 @@ def test_crease_warm_start_keeps_contact():
     assert {int(w.state.contact_bone[0, hub]), int(w.state.contact_bone_second[0, hub])} == {0, 1}
     np.testing.assert_allclose(w.bone_contact_force, r.bone_contact_force, atol=1e-9)
     np.testing.assert_allclose(w.positions, r.positions, atol=1e-12)
+
+
+# --- the frictionless wrap (string_model="path") ------------------------------------------
+EA = 1000.0 * np.pi * 0.25          # N: E = 1000 MPa, r = 0.5 mm
+
+
+def solve_path(model, max_iter=50_000):
+    """The relaxation with one tension per string and segments on the bones."""
+    from ti_tendon import runtime
+    from ti_tendon.solver import make_params, make_state
+    from ti_tendon.solvers import Relaxation, SolverOptions
+    runtime.ensure("cpu", "f64")
+    params, start = make_params(model)
+    state = make_state(model, params, start)
+    r = Relaxation(SolverOptions(max_iter=max_iter), string_model="path").solve(model, params,
+                                                                                 state)
+    assert bool(r.converged[0]), r.to_dict().get("diagnostics")
+    return r
+
+
+def wrap_model(segments, load=50.0, rest=80.0, anchor=(-40.0, 4.0), name="wrap"):
+    """A string from a fixed anchor over a fixed capsule (r = 8 mm, axis z through
+    the origin) to a free end pulled down by ``load`` N; it starts straight
+    through the bone at y = 4."""
+    b = ModelBuilder(name)
+    b.add_node("anchor", [anchor[0], anchor[1], 0.0], fixed=True)
+    b.add_node("end", [40.0, 4.0, 0.0])
+    b.add_node("bone_a", [0.0, 0.0, -20.0], fixed=True)
+    b.add_node("bone_b", [0.0, 0.0, 20.0], fixed=True)
+    b.add_bone("cylinder", "bone_a", "bone_b", radius=8.0)
+    b.add_string("tendon", "anchor", "end", modulus=1000.0, radius=0.5, rest_length=rest,
+                 segments=segments)
+    b.add_load("end", [0.0, -load, 0.0])
+    return b.finalize()
+
+
+def wrap_closed_form(load=50.0, rest=80.0, anchor=(-40.0, 4.0), r=8.0):
+    """The free end's position: tangent from the anchor, arc over the top, straight
+    drop at x = r; the path length is L0 (1 + F/EA)."""
+    A = np.asarray(anchor)
+    dA = np.linalg.norm(A)
+    tangent = np.sqrt(dA ** 2 - r ** 2)
+    phi_t = np.arctan2(A[1], A[0]) - np.arccos(r / dA)   # the upper tangent point
+    arc = r * phi_t                                       # over the top to (r, 0)
+    drop = rest * (1.0 + load / EA) - tangent - arc
+    return np.array([r, -drop, 0.0])
+
+
+@pytest.mark.parametrize("segments, end_tol", [(8, 1.0), (24, 0.25), (80, 0.25)])
+def test_frictionless_wrap_carries_one_tension(segments, end_tol):
+    """Tension equal along the wrap (one number), the anchor's reaction equal to
+    the load, the free end at the closed form (targets of issue 10: 1 mm at 8
+    segments, 0.25 mm at 24; measured ~1e-4 mm: the wrapped path is exact)."""
+    model = wrap_model(segments)
+    r = solve_path(model)
+    k = model.element_index("tendon")
+    seg_t = r.tension_internal[0][model.owner == k]
+    assert (seg_t.max() - seg_t.min()) <= 1e-6 * seg_t.max()
+    assert r.tension[0, k] == pytest.approx(50.0, rel=1e-6)
+    d = r.to_dict()["strings"]["tendon"]
+    assert d["tension_min"] == pytest.approx(d["tension_max"], rel=1e-12)
+    R = r.reaction[0, model.node_index("anchor")]
+    assert np.linalg.norm(R) == pytest.approx(50.0, rel=1e-6)
+    end = r.positions[0, model.node_index("end")]
+    assert np.linalg.norm(end - wrap_closed_form()) <= min(end_tol, 1e-3)
+    assert r.length[0, k] == pytest.approx(80.0 * (1 + 50.0 / EA), rel=1e-6)
+    # the bone takes the rest, frictionless (no axial part), through its end nodes
+    C = r.bone_contact_force[0, 0]
+    np.testing.assert_allclose(C, R + r.loads[0].sum(axis=0), atol=1e-6 * 50 * segments)
+    assert abs(C[2]) <= 1e-9
+    ends = [model.node_index("bone_a"), model.node_index("bone_b")]
+    np.testing.assert_allclose(r.reaction[0, ends].sum(axis=0), -C, atol=1e-6 * 50 * segments)
+    # the reported path leaves every node along its own line (tangent points added)
+    path = np.asarray(d["path"])
+    assert len(path) > segments + 1
+    radial = np.hypot(path[:, 0], path[:, 1])
+    assert radial.min() >= 8.0 * (1 - 1e-9)
+
+
+def test_wrap_over_two_bones_in_series():
+    """Over two parallel cylinders (r = 8 and 5, axes z through (0, 0) and (30, −12)):
+    one tension, and the end where the closed form (tangent, arc, common
+    tangent, arc, drop) puts it."""
+    b = ModelBuilder("two bones")
+    b.add_node("anchor", [-40.0, 4.0, 0.0], fixed=True)
+    b.add_node("end", [60.0, 0.0, 0.0])
+    for name, (cx, cy, rad) in {"one": (0.0, 0.0, 8.0), "two": (30.0, -12.0, 5.0)}.items():
+        b.add_node(f"{name}_a", [cx, cy, -20.0], fixed=True)
+        b.add_node(f"{name}_b", [cx, cy, 20.0], fixed=True)
+        b.add_bone(name, f"{name}_a", f"{name}_b", radius=rad)
+    b.add_string("tendon", "anchor", "end", modulus=1000.0, radius=0.5, rest_length=100.0,
+                 segments=24)
+    b.add_load("end", [0.0, -50.0, 0.0])
+    model = b.finalize()
+    r = solve_path(model)
+    k = model.element_index("tendon")
+    seg_t = r.tension_internal[0][model.owner == k]
+    assert (seg_t.max() - seg_t.min()) <= 1e-6 * seg_t.max()
+    assert r.tension[0, k] == pytest.approx(50.0, rel=1e-6)
+    # closed form: over the top of 'one', down round the outside of 'two', drop at x = 35
+    A, c1, r1, c2, r2 = np.array([-40.0, 4.0]), np.zeros(2), 8.0, np.array([30.0, -12.0]), 5.0
+    dA = np.linalg.norm(A - c1)
+    phi_a = np.arctan2(A[1], A[0]) - np.arccos(r1 / dA)      # tangent point from the anchor
+    dc = c2 - c1                                              # outer common tangent (same side)
+    ang = np.arctan2(dc[1], dc[0]) + np.arccos((r1 - r2) / np.linalg.norm(dc))
+    gap = np.sqrt(dc @ dc - (r1 - r2) ** 2)
+    path = (np.sqrt(dA ** 2 - r1 ** 2) + r1 * (phi_a - ang) + gap + r2 * (ang - 0.0))
+    drop = 100.0 * (1 + 50.0 / EA) - path
+    end = r.positions[0, model.node_index("end")]
+    np.testing.assert_allclose(end, [35.0, -12.0 - drop, 0.0], atol=1e-3)
+    C = r.bone_contact_force[0]
+    assert np.linalg.norm(C[0]) > 10 and np.linalg.norm(C[1]) > 10
+
+
+def test_branching_junction_on_a_bone_matches_the_oracle():
+    """A junction of three strings resting on a bone (free in 3-D, pressed onto it
+    by a load): positions, reactions and the bone's contact force against the
+    oracle."""
+    b = ModelBuilder("junction on a bone")
+    b.add_node("a", [0.0, 0.0, -30.0], fixed=True)
+    b.add_node("z", [0.0, 0.0, 30.0], fixed=True)
+    b.add_bone("bone", "a", "z", radius=6.0)
+    b.add_node("J", [0.0, 10.0, 0.0])
+    for name, p in {"A1": [-30.0, 20.0, -10.0], "A2": [30.0, 18.0, 5.0],
+                    "A3": [2.0, 25.0, 35.0]}.items():
+        b.add_node(name, p, fixed=True)
+        b.add_string(f"s{name}", name, "J", modulus=1000.0, radius=0.5,
+                     rest_length=0.95 * float(np.linalg.norm(np.asarray(p) - [0.0, 10.0, 0.0])))
+    b.add_load("J", [3.0, -400.0, 2.0])
+    model = b.finalize()
+    r = tt.solve(model, method="relax", max_iter=20_000)
+    ref = check_against_contact_oracle(model, r, atol_x=1e-3, atol_f=1e-3)
+    J = model.node_index("J")
+    assert (J, 0) in ref["contact"] and int(r.contact_bone[0, J]) == 0
+    assert check_contact_from_output(model, r) <= r.tolerance[0] * 1.001

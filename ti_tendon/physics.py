@@ -198,3 +198,101 @@ def lever_rule(force, t):
     parameter t, for its first and second end node."""
     force, t = np.asarray(force), np.asarray(t)[..., None]
     return (1.0 - t) * force, t * force
+
+
+# --- a string segment wrapped around a capsule (issue 10) -----------------------------
+def segment_axis_parameters(p, q, a, b):
+    """(s, t): parameters of the closest points of segments p–q and a–b (each in
+    [0, 1]; parallel segments: s = 0).  One pair of segments (3-vectors)."""
+    d1, d2, r = q - p, b - a, p - a
+    aa, e, f = d1 @ d1, d2 @ d2, d2 @ r
+    if aa <= 1e-30:
+        return 0.0, float(np.clip(f / e, 0.0, 1.0))
+    c, bb = d1 @ r, d1 @ d2
+    denom = aa * e - bb * bb
+    s = float(np.clip((bb * f - c * e) / denom, 0.0, 1.0)) if denom > 1e-12 * aa * e else 0.0
+    t = (bb * s + f) / e
+    if t < 0.0:
+        t, s = 0.0, float(np.clip(-c / aa, 0.0, 1.0))
+    elif t > 1.0:
+        t, s = 1.0, float(np.clip((bb - c) / aa, 0.0, 1.0))
+    return s, float(t)
+
+
+def wrapped_segment(p, q, a, b, radius):
+    """The shortest path of a string segment p → q around a capsule (axis a–b,
+    ``radius``) that its chord cuts; the chord itself when it does not.
+
+    The frictionless string model (issue 10): where the chord of a segment
+    enters a capsule, the segment lies on the capsule's surface instead — on the
+    cylinder, the unrolled straight line (tangent, helix, tangent: length
+    √(H² + Δz²) with H = √(ρp² − r²) + r θ + √(ρq² − r²) the unrolled horizontal
+    length around the axis and Δz the axial rise); around an end sphere (the
+    closest axis point is an end), the great circle in the plane of its centre,
+    p and q; the shorter way round.  Exact for any length of segment, so the
+    discretisation does not change a wrapped string's length.
+
+    Returns ``(length, dir_p, dir_q, lever_t, tangent_p, tangent_q, wraps)``:
+    length (mm); the unit directions in which the path leaves p and q (a
+    tension T pulls p by T·dir_p and q by T·dir_q, and presses the bone with
+    −T (dir_p + dir_q), applied at axis parameter ``lever_t``: the middle of the
+    contact arc); the tangent points where the path meets the surface; and
+    whether it wraps.  One segment (3-vectors); an end inside the capsule counts
+    as on its surface.
+    """
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    r = float(radius)
+    d = q - p
+    chord = float(np.linalg.norm(d))
+    s, t = segment_axis_parameters(p, q, a, b)
+    ax = b - a
+    axl = float(np.linalg.norm(ax))
+    if np.linalg.norm(p + s * d - (a + t * ax)) >= r:
+        u = d / chord
+        return chord, u, -u, t, p, q, False
+    if 0.0 < t < 1.0:                     # the cylinder: around its axis
+        u = ax / axl
+        zp, zq = (p - a) @ u, (q - a) @ u
+        pp, qp = p - a - zp * u, q - a - zq * u
+        origin, dz = a, zq - zp
+    else:                                  # an end sphere: in the plane of its centre, p, q
+        origin = a if t <= 0.0 else b
+        pp, qp = p - origin, q - origin
+        u = np.cross(pp, qp)
+        if np.linalg.norm(u) <= 1e-12 * np.linalg.norm(pp) * np.linalg.norm(qp):
+            u = np.cross(pp, [1.0, 0.0, 0.0])
+            if np.linalg.norm(u) < 1e-6 * np.linalg.norm(pp):
+                u = np.cross(pp, [0.0, 1.0, 0.0])
+        u = u / np.linalg.norm(u)
+        zp, dz = 0.0, 0.0
+    e1 = pp / max(float(np.linalg.norm(pp)), 1e-300)
+    e2 = np.cross(u, e1)
+    P = np.array([pp @ e1, pp @ e2])
+    Q = np.array([qp @ e1, qp @ e2])
+    rp, rq = max(float(np.linalg.norm(P)), r), max(float(np.linalg.norm(Q)), r)
+    lp, lq = np.sqrt(rp * rp - r * r), np.sqrt(rq * rq - r * r)
+    gp, gq = np.arccos(r / rp), np.arccos(r / rq)
+    # round the axis the short way, from P's angle by Δ to Q's; the chord cuts
+    # the circle when |Δ| exceeds the two tangent half-angles (else straight)
+    delta = float(np.arctan2(P[0] * Q[1] - P[1] * Q[0], P @ Q))
+    theta = abs(delta) - gp - gq
+    if theta <= 0.0:
+        u = d / chord
+        return chord, u, -u, t, p, q, False
+    side = 1.0 if delta >= 0.0 else -1.0
+    phip = float(np.arctan2(P[1], P[0]))
+    tp, tq = phip + side * gp, phip + delta - side * gq
+    H = lp + r * theta + lq
+    length = float(np.hypot(H, dz))
+    Tp2, Tq2 = r * np.array([np.cos(tp), np.sin(tp)]), r * np.array([np.cos(tq), np.sin(tq)])
+    hp = (Tp2 - P) / lp if lp > 1e-12 else side * np.array([-P[1], P[0]]) / rp
+    hq = (Tq2 - Q) / lq if lq > 1e-12 else -side * np.array([-Q[1], Q[0]]) / rq
+    hp3, hq3 = hp[0] * e1 + hp[1] * e2, hq[0] * e1 + hq[1] * e2
+    dir_p = (H * hp3 + dz * u) / length
+    dir_q = (H * hq3 - dz * u) / length
+    zt_p = zp + dz * lp / H if H > 0 else zp
+    zt_q = zp + dz * (lp + r * theta) / H if H > 0 else zp
+    tangent_p = origin + Tp2[0] * e1 + Tp2[1] * e2 + zt_p * u
+    tangent_q = origin + Tq2[0] * e1 + Tq2[1] * e2 + zt_q * u
+    lever = float(np.clip(0.5 * (zt_p + zt_q) / axl, 0.0, 1.0)) if 0.0 < t < 1.0 else t
+    return length, dir_p, dir_q, lever, tangent_p, tangent_q, True

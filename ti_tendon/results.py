@@ -38,6 +38,10 @@ class Result:
     # a node in a crease touches two bones: the second one and its part of contact_force
     contact_bone_second: np.ndarray | None = None    # (B, N), -1 if none
     contact_force_second: np.ndarray | None = None   # (B, N, 3) N
+    # a segment of a segmented string whose chord cuts a bone lies on it: which
+    # bone (-1: straight) and the force that bone exerts on the segment, N
+    wrap_bone: np.ndarray | None = None    # (B, E_internal)
+    wrap_force: np.ndarray | None = None   # (B, E_internal, 3)
 
     def take(self, index) -> "Result":
         """The networks ``index`` (index array or mask) as their own Result."""
@@ -63,11 +67,41 @@ class Result:
             out[..., k] = how(values[..., owner == k], axis=-1)
         return out
 
+    def _wrap(self, b: int, e: int):
+        """`physics.wrapped_segment` of internal element e of network b around the
+        bone the solver wrapped it on (None when straight)."""
+        if self.wrap_bone is None or self.wrap_bone[b, e] < 0:
+            return None
+        from .physics import wrapped_segment
+        c = int(self.wrap_bone[b, e])
+        x, (i0, i1), (a, z) = self.positions[b], self.model.ends[e], self.model.bone_nodes[c]
+        return wrapped_segment(x[i0], x[i1], x[a], x[z], self.model.bone_radius[c])
+
     @cached_property
     def segment_length(self) -> np.ndarray:
-        """(B, E_internal) current length of each internal element, mm."""
+        """(B, E_internal) current length of each internal element, mm: the chord,
+        or the path on the bone for a segment wrapped on one."""
         e = self.model.ends
-        return np.linalg.norm(self.positions[:, e[:, 1]] - self.positions[:, e[:, 0]], axis=2)
+        out = np.linalg.norm(self.positions[:, e[:, 1]] - self.positions[:, e[:, 0]], axis=2)
+        if self.wrap_bone is not None:
+            for b, k in zip(*np.nonzero(self.wrap_bone >= 0)):
+                out[b, k] = self._wrap(b, k)[0]
+        return out
+
+    def path(self, b: int, k: int) -> np.ndarray:
+        """(P, 3) the points of named element k's path in network b, mm: its nodes
+        and, around each segment wrapped on a bone, the two tangent points where it
+        meets the surface (so the path leaves every node along its own line)."""
+        pos, pts = self.positions[b], []
+        path = self.model.paths[k]
+        segs = np.nonzero(self.model.owner == k)[0]
+        for j, e in enumerate(segs):
+            pts.append(pos[path[j]])
+            w = self._wrap(b, e)
+            if w is not None:
+                pts += [w[4], w[5]]
+        pts.append(pos[path[-1]])
+        return np.array(pts)
 
     @cached_property
     def tension(self) -> np.ndarray:
@@ -125,6 +159,9 @@ class Result:
                           -self.contact_force_second[b][second])
             touching = self.contact_bone[b] >= 0
             np.add.at(out[b], self.contact_bone[b][touching], -first[touching])
+            if self.wrap_bone is not None:
+                wrapped = self.wrap_bone[b] >= 0
+                np.add.at(out[b], self.wrap_bone[b][wrapped], -self.wrap_force[b][wrapped])
         return out
 
     @cached_property
@@ -209,7 +246,7 @@ class Result:
             if e.segments > 1:
                 entry["tension_min"] = float(self.tension_min[b, k])
                 entry["tension_max"] = float(self.tension_max[b, k])
-            entry["path"] = pos[path].tolist()
+            entry["path"] = self.path(b, k).tolist()
             groups[e.kind][e.name] = entry
         out = {"name": m.name, "converged": bool(self.converged[b]),
                "iterations": int(self.iterations[b]), "residual": float(self.residual[b]),

@@ -140,3 +140,110 @@ def capsule_surface_point(p, a, b, radius):
 def lever_weights(t):
     """Shares (1 − t, t) of a force on a bone's axis at parameter t for its end nodes."""
     return vec2(1.0 - t, t)
+
+
+@ti.func
+def segment_axis_parameters(p, q, a, b):
+    """(s, t) of the closest points of segments p–q and a–b (parallel: s = 0)."""
+    d1 = q - p
+    d2 = b - a
+    r = p - a
+    aa = d1.dot(d1)
+    e = d2.dot(d2)
+    f = d2.dot(r)
+    s = 0.0
+    t = 0.0
+    if aa <= 1e-30:
+        t = ti.math.clamp(f / e, 0.0, 1.0)
+    else:
+        c = d1.dot(r)
+        bb = d1.dot(d2)
+        denom = aa * e - bb * bb
+        if denom > 1e-12 * aa * e:
+            s = ti.math.clamp((bb * f - c * e) / denom, 0.0, 1.0)
+        t = (bb * s + f) / e
+        if t < 0.0:
+            t = 0.0
+            s = ti.math.clamp(-c / aa, 0.0, 1.0)
+        elif t > 1.0:
+            t = 1.0
+            s = ti.math.clamp((bb - c) / aa, 0.0, 1.0)
+    return s, t
+
+
+@ti.func
+def wrapped_segment(p, q, a, b, radius):
+    """(length, dir_p, dir_q, lever_t, wraps) of the shortest path of segment
+    p → q around capsule a–b (`ti_tendon.physics.wrapped_segment`)."""
+    r = radius
+    d = q - p
+    chord = d.norm()
+    s, t = segment_axis_parameters(p, q, a, b)
+    ax = b - a
+    axl = ax.norm()
+    length = chord
+    dir_p = d / chord
+    dir_q = -d / chord
+    lever = t
+    wraps = False
+    if (p + s * d - (a + t * ax)).norm() < r:
+        wraps = True
+        u = ax / axl
+        origin = a
+        pp = vec3(0.0)
+        qp = vec3(0.0)
+        zp = 0.0
+        dz = 0.0
+        on_cylinder = t > 0.0 and t < 1.0
+        if on_cylinder:
+            zp = (p - a).dot(u)
+            zq = (q - a).dot(u)
+            pp = p - a - zp * u
+            qp = q - a - zq * u
+            dz = zq - zp
+        else:
+            if t >= 1.0:
+                origin = b
+            pp = p - origin
+            qp = q - origin
+            u = pp.cross(qp)
+            if u.norm() <= 1e-12 * pp.norm() * qp.norm():
+                u = pp.cross(vec3(1.0, 0.0, 0.0))
+                if u.norm() < 1e-6 * pp.norm():
+                    u = pp.cross(vec3(0.0, 1.0, 0.0))
+            u = u.normalized()
+        e1 = pp / ti.max(pp.norm(), 1e-300)
+        e2 = u.cross(e1)
+        P = vec2(pp.dot(e1), pp.dot(e2))
+        Q = vec2(qp.dot(e1), qp.dot(e2))
+        rp = ti.max(P.norm(), r)
+        rq = ti.max(Q.norm(), r)
+        lp = ti.sqrt(rp * rp - r * r)
+        lq = ti.sqrt(rq * rq - r * r)
+        gp = ti.acos(ti.min(r / rp, 1.0))
+        gq = ti.acos(ti.min(r / rq, 1.0))
+        delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
+        theta = ti.abs(delta) - gp - gq
+        side = 1.0
+        if delta < 0.0:
+            side = -1.0
+        phip = ti.atan2(P[1], P[0])
+        tp = phip + side * gp
+        tq = phip + delta - side * gq
+        H = lp + r * theta + lq
+        if theta <= 0.0:  # the chord misses the circle after all (rounding): straight
+            wraps = False
+        else:
+            length = ti.sqrt(H * H + dz * dz)
+            hp = vec2(-P[1], P[0]) * (side / rp)
+            if lp > 1e-12:
+                hp = (vec2(r * ti.cos(tp), r * ti.sin(tp)) - P) / lp
+            hq = vec2(-Q[1], Q[0]) * (-side / rq)
+            if lq > 1e-12:
+                hq = (vec2(r * ti.cos(tq), r * ti.sin(tq)) - Q) / lq
+            dir_p = (H * (hp[0] * e1 + hp[1] * e2) + dz * u) / length
+            dir_q = (H * (hq[0] * e1 + hq[1] * e2) - dz * u) / length
+            if on_cylinder:
+                zmid = zp + dz * (lp + 0.5 * r * theta) / H
+                lever = ti.math.clamp(zmid / axl, 0.0, 1.0)
+    return length, dir_p, dir_q, lever, wraps

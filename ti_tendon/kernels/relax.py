@@ -49,7 +49,7 @@ from .node import (capped, capped_step, converged, nesterov_beta, project_to_pla
                    restrict_to_plane, tangential)
 from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
                       capsule_surface_point, element_stiffness, element_tension,
-                      element_tension_and_stiffness, lever_weights,
+                      element_tension_and_stiffness, lever_weights, wrapped_segment,
                       solve_sym3, unpack_sym3, vec3)
 
 mat3 = ti.math.mat3
@@ -236,6 +236,10 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           knode: ti.types.ndarray(), contact_force: ti.types.ndarray(),
           contact_bone: ti.types.ndarray(), contact_t: ti.types.ndarray(),
           contact_n: ti.types.ndarray(), contact_lam: ti.types.ndarray(),
+          owner: ti.types.ndarray(), own_rest: ti.types.ndarray(), own_len: ti.types.ndarray(),
+          wraps: ti.types.ndarray(), fe_end: ti.types.ndarray(), wrap_bone: ti.types.ndarray(),
+          wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
+          ke_end: ti.types.ndarray(), one_tension: ti.i32,
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
@@ -296,40 +300,114 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                        contact_bone, contact_t, contact_n, contact_eps)
                             _set3(y, b, i, p)
                 # ---- element pass ------------------------------------------
+                # lengths: a segment of a segmented string whose chord cuts a
+                # bone lies on it (`wrapped_segment`), and a string's length is
+                # its path's; fe / fe_end hold the unit directions the path
+                # leaves its two ends in, until the tension scales them
+                n_own = own_len.shape[1]
+                for k in range(n_own):
+                    own_len[b, k] = 0.0
+                for e in range(n_elem):
+                    pa = _get3(y, b, ends[e, 0])
+                    pb = _get3(y, b, ends[e, 1])
+                    d = pb - pa
+                    length = d.norm()
+                    n = d / ti.max(length, 1e-30)
+                    dir_a = n
+                    dir_b = -n
+                    wrap_bone[b, e] = -1
+                    if ti.static(has_bones):
+                        if wraps[e] != 0:
+                            for c in range(n_bones):
+                                ia = bones[c, 0]
+                                ib = bones[c, 1]
+                                if (ends[e, 0] != ia and ends[e, 0] != ib and ends[e, 1] != ia
+                                        and ends[e, 1] != ib):
+                                    lw, da, db, lev, w = wrapped_segment(
+                                        pa, pb, _get3(y, b, ia), _get3(y, b, ib), bone_r[c])
+                                    if w and lw > length:  # the bone it bends most around
+                                        length = lw
+                                        dir_a = da
+                                        dir_b = db
+                                        wrap_bone[b, e] = c
+                                        wrap_lever[b, e] = lev
+                    _set3(fe, b, e, dir_a)
+                    _set3(fe_end, b, e, dir_b)
+                    seg_len[b, e] = length
+                    own_len[b, owner[e]] += length
                 for e in range(n_elem):
                     d = _get3(y, b, ends[e, 1]) - _get3(y, b, ends[e, 0])
                     length = d.norm()
-                    inv = 1.0 / ti.max(length, 1e-30)
-                    n = d * inv
-                    k = k_axial[b, e]
+                    n = d / ti.max(length, 1e-30)
+                    k_own = owner[e]
+                    # one tension per element: a segmented string's from its whole
+                    # path, EA/L0 (L − L0) with L0 its rest length (issue 10)
+                    share = rest[b, e] / own_rest[b, k_own]
+                    path_len = own_len[b, k_own]
+                    path_rest = own_rest[b, k_own]
+                    if one_tension == 0:   # each segment its own (a chain of springs)
+                        share = 1.0
+                        path_len = seg_len[b, e]
+                        path_rest = rest[b, e]
+                    k = k_axial[b, e] * share
                     t = 0.0
                     dt = k
                     if ti.static(has_toe):
-                        t, dt = element_tension_and_stiffness(length, rest[b, e], k,
+                        t, dt = element_tension_and_stiffness(path_len, path_rest, k,
                                                               kind[e] == STRING, toe_strain[e],
                                                               toe_shape[e])
                     else:
-                        t = element_tension(length, rest[b, e], k, kind[e] == STRING)
+                        t = element_tension(path_len, path_rest, k, kind[e] == STRING)
                     tension[b, e] = t
-                    _set3(fe, b, e, t * n)
-                    # a slack string keeps its material stiffness in the step (slack_scale
-                    # 1): no over-shoot when it tightens, no slack↔taut limit cycles
-                    kb = element_stiffness(n, ti.max(length, 1e-30), t, dt, t <= 0.0, 1.0, True)
+                    _set3(fe, b, e, t * _get3(fe, b, e))
+                    _set3(fe_end, b, e, t * _get3(fe_end, b, e))
+                    # the step's stiffness: the segment's own (dT/dL × segments: the
+                    # chain bound on the string's rank-one material term) along its
+                    # chord; a slack string keeps it (slack_scale 1): no over-shoot
+                    # when it tightens, no slack↔taut limit cycles
+                    # (a wrapped segment: along the directions its path leaves its ends)
+                    kb = element_stiffness(n, ti.max(length, 1e-30), t, dt / share, t <= 0.0,
+                                           1.0, True)
+                    kb_end = kb
+                    if ti.static(has_bones):
+                        if wrap_bone[b, e] >= 0:
+                            da = _get3(fe, b, e)
+                            db = _get3(fe_end, b, e)
+                            if t > 0.0:
+                                kb = element_stiffness(da / t, ti.max(length, 1e-30), t, dt / share,
+                                                       False, 1.0, True)
+                                kb_end = element_stiffness(db / t, ti.max(length, 1e-30), t,
+                                                           dt / share, False, 1.0, True)
                     for c in ti.static(range(6)):
                         ke[b, e, c] = kb[c]
+                        ke_end[b, e, c] = kb_end[c]
                 # ---- node pass: gather forces and stiffness ----------------
                 for i in range(n_nodes):
                     f = _get3(load, b, i)
                     kk = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
                     for s in range(inc_ptr[i], inc_ptr[i + 1]):
                         e = inc_elem[s]
-                        f += inc_sign[s] * _get3(fe, b, e)
-                        kk += _get6(ke, b, e)
+                        if inc_sign[s] > 0.0:
+                            f += _get3(fe, b, e)
+                            kk += _get6(ke, b, e)
+                        else:
+                            f += _get3(fe_end, b, e)
+                            kk += _get6(ke_end, b, e)
                     for c in ti.static((XX, YY, ZZ)):  # a node with nothing taut around it
                         kk[c] += k_floor[b, i]
                     _set3(force, b, i, f)
                     for c in ti.static(range(6)):
                         knode[b, i, c] = kk[c]
+                if ti.static(has_bones):  # a wrapped segment presses its bone (lever rule)
+                    for e in range(n_elem):
+                        c = wrap_bone[b, e]
+                        if c >= 0:
+                            push = _get3(fe, b, e) + _get3(fe_end, b, e)
+                            w = lever_weights(wrap_lever[b, e])
+                            ia = bones[c, 0]
+                            ib = bones[c, 1]
+                            _set3(force, b, ia, _get3(force, b, ia) - w[0] * push)
+                            _set3(force, b, ib, _get3(force, b, ib) - w[1] * push)
                 # ---- node pass: frictionless contact -----------------------
                 if ti.static(has_bones):
                     for i in range(n_nodes):

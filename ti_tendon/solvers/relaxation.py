@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import runtime
-from ..model import Model
+from ..model import STRING, Model
 from ..results import Result
 from ..state import Params, State
 from .common import SolverOptions, contiguous, precision
@@ -29,6 +29,7 @@ from .common import SolverOptions, contiguous, precision
 # but diverges on segmented (chain-like) strings.  Jacobi alone is stable to ~1.
 ALPHA = {True: 0.5, False: 0.7}
 BETA_MAX = 0.9995
+STRING_MODELS = ("chain", "path")
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
 KERNELS = ("general", "planar")
@@ -51,12 +52,28 @@ class Relaxation:
     specialised 2-D kernel with the topology baked in; see the module);
     ``callback(sweep, state, residual, internal_tension)`` is called every
     ``callback_every`` sweeps (the kernel is then launched in chunks).
+
+    ``string_model`` (issue 10): 'chain' (default) — a segmented string is a
+    chain of springs, one per segment, its particles held outside the bones;
+    'path' — a segmented string is one element with one tension from its whole
+    path length, ``EA/L0 · max(0, L − L0)``, every segment pulling its ends with
+    it, and a segment whose chord cuts a bone lies on that bone's surface
+    (`ti_tendon.physics.wrapped_segment`: tangent, helix or great circle,
+    tangent — the exact shortest path, so the discretisation does not change a
+    wrapped string's length), pressing the bone by the lever rule.  'path' is
+    exact on wraps over single capsules (tests/test_wrap.py) but does not yet
+    converge on the finger (see the README), so it is opt-in.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
-                 kernel: str = "general", callback=None, callback_every: int = 0):
+                 kernel: str = "general", callback=None, callback_every: int = 0,
+                 string_model: str = "chain"):
         if kernel not in KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}; choose {', '.join(KERNELS)}")
+        if string_model not in STRING_MODELS:
+            raise ValueError(f"unknown string_model {string_model!r}; choose "
+                             f"{' or '.join(STRING_MODELS)}")
+        self.string_model = string_model
         self.options = options
         self.momentum = bool(momentum)
         self.kernel = kernel
@@ -123,6 +140,21 @@ class Relaxation:
         ct = np.zeros((batch, n, 2), x.dtype)
         cn = np.zeros((batch, n, 6), x.dtype)
         clam = np.zeros((batch, n, 2), x.dtype)
+        # one tension per named element: its rest length, and its path length
+        owner = np.ascontiguousarray(model.owner, np.int32)
+        own_rest = np.zeros((batch, model.n_elements))
+        np.add.at(own_rest.T, model.owner, params.rest_length.T)
+        own_rest = c(own_rest)
+        own_len = np.zeros_like(own_rest)
+        # segments that lie on a bone where their chord cuts it: those of segmented strings
+        segs = np.array([el.segments for el in model.elements])
+        wraps = ((model.kind == STRING) & (segs[model.owner] > 1)
+                 & (self.string_model == "path")).astype(np.int32)
+        fe_end = np.zeros((batch, E, 3), x.dtype)
+        wrap_bone = np.full((batch, E), -1, np.int32)
+        wrap_lever = np.zeros((batch, E), x.dtype)
+        seg_len = np.zeros((batch, E), x.dtype)
+        ke_end = np.zeros((batch, E, 6), x.dtype)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -137,7 +169,9 @@ class Relaxation:
                   c(model.toe_shape), ends, kind, model.incidence_ptr,
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
-                  knode, cforce, cbone, ct, cn, clam, this, ALPHA[self.momentum], BETA_MAX,
+                  knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
+                  fe_end, wrap_bone, wrap_lever, seg_len, ke_end,
+                  1 if self.string_model == "path" else 0, this, ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
@@ -160,5 +194,6 @@ class Relaxation:
                       contact_bone=cbone[..., 0].copy(), iterations=iters.astype(int),
                       contact_bone_second=cbone[..., 1].copy(),
                       contact_force_second=(clam[..., 1:2] * cn[..., 3:6]).astype(float),
+                      wrap_bone=wrap_bone.copy(), wrap_force=(fe + fe_end).astype(float),
                       residual=residual.astype(float), tolerance=tol_b,
                       converged=done.astype(bool), method=self.name, precision=prec)
