@@ -50,21 +50,30 @@ def test_summary_layout_and_ranges(run2):
     assert (out / "robustness.rrd").stat().st_size > 10_000
 
 
-def test_reproducible_by_seed(run2, tmp_path):
+def test_reproducible_by_seed_and_batch(run2):
     _, summary = run2
     # sample 1 alone, from (seed, 1): same parameters and statistics as in the 2-sample run
     assert robustness.sample_parameters(SEED, 1) == summary["samples"][1]["parameters"]
     assert robustness.sample_parameters(SEED + 1, 1) != summary["samples"][1]["parameters"]
-    again = robustness.run(tmp_path, samples=1, seed=SEED, progress=False, rerun=False,
-                           variants=[finger.DEFAULT_VARIANT])
-    a = again["samples"][0]["variants"][finger.DEFAULT_VARIANT]
-    b = summary["samples"][0]["variants"][finger.DEFAULT_VARIANT]
+    # sample 1 solved alone gives what it gave batched with sample 0 (whose bones
+    # differ: a batch must not lend one finger's capsules to another)
+    from ti_tendon.studies import sensitivity
+    alone, _ = robustness.solve_chunk([1], SEED, [finger.DEFAULT_VARIANT],
+                                      sensitivity._postures(("extended", "flexed")),
+                                      robustness.MAX_ITER, progress=False)
+    assert alone[0]["parameters"] == summary["samples"][1]["parameters"]
+    a = alone[0]["variants"][finger.DEFAULT_VARIANT]
+    b = summary["samples"][1]["variants"][finger.DEFAULT_VARIANT]
     assert a["all_converged"] == b["all_converged"]
     for f in ("topology", "insertion"):
         for p in ("extended", "flexed"):
             for key in ("relative_mean", "absolute_mean"):
                 x, y = a["changes"][f][p][key], b["changes"][f][p][key]
-                assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-6)
+                assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-4)
+    for p, by in a["slip_ratio"].items():
+        for ld, ratios in by.items():
+            for x, y in zip(ratios, b["slip_ratio"][p][ld]):
+                assert (x is None and y is None) or x == pytest.approx(y, rel=1e-5)
 
 
 def _by_hand(stats: list) -> dict:

@@ -633,19 +633,35 @@ def _tone_loads(model: Model, g: Geometry) -> np.ndarray:
     return full
 
 
+def same_bones(models: list) -> list:
+    """Indices of ``models`` grouped by their bone radii: a batched solve takes
+    the bones' capsules from its first model (radii are not a batched override),
+    so only networks with equal radii may share a batch."""
+    groups: dict = {}
+    for i, m in enumerate(models):
+        groups.setdefault(tuple(np.round(m.bone_radius, 12)), []).append(i)
+    return list(groups.values())
+
+
 def _form_found(drafts: list, geoms: list) -> list:
     """Form-find a list of drafts of one structure: `form_find` at each drawing,
-    then one batched relaxation under the tone (the drawing is in general not
-    exactly balanced; the settled network is the variant's drawn network)."""
+    then a batched relaxation under the tone, one batch per set of bone radii
+    (the drawing is in general not exactly balanced; the settled network is the
+    variant's drawn network)."""
     from .solver import solve
     forms = [form_find(d) for d in drafts]
     rest = np.stack([f["rest_length"] for f in forms])
     tone = np.stack([_tone_loads(d, g) for d, g in zip(drafts, geoms)])
-    r = solve(drafts[0], positions=np.stack([d.positions for d in drafts]),
-              rest_length=rest, loads=tone, max_iter=SETTLE_MAX_ITER)
+    settled = [None] * len(drafts)
+    for idx in same_bones(drafts):
+        r = solve(drafts[idx[0]], positions=np.stack([drafts[i].positions for i in idx]),
+                  rest_length=rest[idx], loads=tone[idx], max_iter=SETTLE_MAX_ITER)
+        for j, i in enumerate(idx):
+            settled[i] = (r, j)
     out = []
     nu = drafts[0].n_user_nodes
-    for b, (d, f) in enumerate(zip(drafts, forms)):
+    for i, (d, f) in enumerate(zip(drafts, forms)):
+        r, b = settled[i]
         moved = np.linalg.norm(r.positions[b, :nu] - d.positions[:nu], axis=1)
         moved[d.fixed[:nu]] = 0.0
         form = {"tension": f["tension"], "residual": f["residual"],
@@ -653,7 +669,7 @@ def _form_found(drafts: list, geoms: list) -> list:
                 "settle_move": float(moved.max()),
                 "settle_move_node": d.node_names[int(np.argmax(moved))],
                 "tone_tension": r.tension[b].copy()}
-        out.append(_remodel(d, rest=rest[b], positions=r.positions[b],
+        out.append(_remodel(d, rest=rest[i], positions=r.positions[b],
                             extras={"_form": form}))
     return out
 

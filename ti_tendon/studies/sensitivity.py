@@ -129,9 +129,39 @@ def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
     return out
 
 
+class _Joined:
+    """Per-network arrays of several Results (one per set of bone radii) in
+    the order of their networks: the parts of `Result` the studies read."""
+
+    FIELDS = ("tension", "tension_internal", "positions", "reaction", "loads", "residual",
+              "converged", "iterations", "tolerance", "node_residual", "strain")
+
+    def __init__(self, parts):
+        self.parts = parts            # [(Result, [network index, ...]), ...]
+        self.model = parts[0][0].model
+        self._where = {}
+        for p, (r, idx) in enumerate(parts):
+            for j, i in enumerate(idx):
+                self._where[i] = (r, j)
+        self._cache = {}
+
+    def locate(self, i: int):
+        """(Result, batch index) of network ``i``."""
+        return self._where[i]
+
+    def __getattr__(self, name):
+        if name not in _Joined.FIELDS:
+            raise AttributeError(name)
+        if name not in self._cache:
+            self._cache[name] = np.stack([getattr(r, name)[j] for r, j in
+                                          (self._where[i] for i in range(len(self._where)))])
+        return self._cache[name]
+
+
 def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
     """Solve every distinct case list of `build_cases`, one `solve` call per
-    structure: {id(case list): (Result, first index)}."""
+    structure and set of bone radii (`finger.same_bones`: a batch takes its
+    capsules from its first model): {id(case list): (joined results, first index)}."""
     groups = {}
     for (vname, topology), cm in built.items():
         g = groups.setdefault(structure_key(vname, topology), {})
@@ -142,10 +172,14 @@ def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
     for key, g in groups.items():
         t0 = time.perf_counter()
         models = [m for cm in g.values() for m in cm[1]]
-        base = models[0]
-        result = solve(base, positions=np.stack([m.positions for m in models]),
-                       rest_length=np.stack([m.named_rest_lengths() for m in models]),
-                       loads=np.stack([m.loads for m in models]), max_iter=max_iter)
+        parts = []
+        for idx in finger.same_bones(models):
+            sub = [models[i] for i in idx]
+            parts.append((solve(sub[0], positions=np.stack([m.positions for m in sub]),
+                                rest_length=np.stack([m.named_rest_lengths() for m in sub]),
+                                loads=np.stack([m.loads for m in sub]), max_iter=max_iter),
+                          idx))
+        result = _Joined(parts)
         start = 0
         for k, cm in g.items():
             out[k] = (result, start)
@@ -153,7 +187,7 @@ def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
         done += len(models)
         _say(progress, f"{done}/{total} networks solved ({key[0]}"
                        f"{', band ' + key[1] if key[1] else ''}: {len(models)} in "
-                       f"{time.perf_counter() - t0:.1f} s, "
+                       f"{len(parts)} call(s), {time.perf_counter() - t0:.1f} s, "
                        f"{int(np.sum(~result.converged))} not converged)")
     return out
 
@@ -166,7 +200,13 @@ class _View:
         self.model = result.model
 
     def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
         return getattr(self.r, name)[self.b0: self.b0 + self.n]
+
+    def result_at(self, b: int):
+        """(`Result`, batch index) of network ``b`` of this slice."""
+        return self.r.locate(self.b0 + b)
 
 
 def changes(table: dict, factor: str, postures, definition: str = "floor_1N",
@@ -530,7 +570,7 @@ def _log_cases(rec, start: int, cases, view, tension_max: float) -> None:
     for b, c in enumerate(cases):
         k = start + b
         rec.set_time("case", sequence=k)
-        log_network(rec, view.r, view.b0 + b, tension_max=tension_max)
+        log_network(rec, *view.result_at(b), tension_max=tension_max)
         ps = view.tension[b, names.index("proximal_slip")]
         ts = view.tension[b, names.index("terminal_slip")]
         rec.log("case", rr.TextDocument(
