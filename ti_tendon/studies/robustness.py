@@ -6,9 +6,12 @@ beyond the paper, whose conclusions rest on one hand-drawn geometry).
 interossei's line of action — each uniform within a stated range, with its
 source or reason), builds every variant of the sensitivity study
 (`finger.VARIANTS`) on each, and solves each variant's 24 cases.  Samples are
-processed in chunks; within a chunk every structure (a topology, and with the
-transverse band the band's ends) is one `ti_tendon.solve` call whose batch
-holds every sample, variant, insertion, posture and loading of that structure.
+processed in chunks.  On each sampled finger every structure (a topology, and
+with the transverse band the band's ends) is one `ti_tendon.solve` call whose
+batch holds every variant, insertion, posture and loading of that structure.
+Fingers cannot share a call: a batch takes its bone capsules from its first
+model (radii are not a batched override of the solver), and the radii are
+sampled (`finger.same_bones`).
 
 Sample ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so
 any sample can be rebuilt from (seed, i) (`sample_geometry`) whatever N is.
