@@ -231,7 +231,9 @@ def _wraps(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
         qi = ti.Vector([q[i, 0], q[i, 1], q[i, 2]])
         ai = ti.Vector([a[i, 0], a[i, 1], a[i, 2]])
         bi = ti.Vector([b[i, 0], b[i, 1], b[i, 2]])
-        length, dp, dq, lever, w = tp.wrapped_segment(pi, qi, ai, bi, r[i])
+        length, dp, dq, lever, w, sp, sq = tp.wrapped_segment(pi, qi, ai, bi, r[i])
+        out[i, 9] = sp
+        out[i, 10] = sq
         out[i, 0] = length
         for c in ti.static(range(3)):
             out[i, 1 + c] = dp[c]
@@ -258,7 +260,7 @@ def test_wrapped_segment_twins_and_geometry():
         s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
         inside = dist < r
         x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
-    out = np.zeros((n, 9))
+    out = np.zeros((n, 11))
     _wraps(p, q, a, b, r, out)
     n_wrapped = 0
     for i in range(n):
@@ -270,6 +272,8 @@ def test_wrapped_segment_twins_and_geometry():
         if not w:
             assert L == pytest.approx(chord)
             continue
+        assert np.allclose(out[i, 9:], [np.linalg.norm(tp_ - p[i]), np.linalg.norm(tq_ - q[i])],
+                           rtol=1e-9, atol=1e-9)
         n_wrapped += 1
         # tangent points at the radius from the axis line (cylinder) or an end
         # centre (sphere; the cylinder's formula is kept where its arc runs past

@@ -173,8 +173,10 @@ def segment_axis_parameters(p, q, a, b):
 
 @ti.func
 def wrapped_segment(p, q, a, b, radius):
-    """(length, dir_p, dir_q, lever_t, wraps) of the shortest path of segment
-    p → q around capsule a–b (`ti_tendon.physics.wrapped_segment`)."""
+    """(length, dir_p, dir_q, lever_t, wraps, straight_p, straight_q) of the
+    shortest path of segment p → q around capsule a–b
+    (`ti_tendon.physics.wrapped_segment`); straight_p, straight_q: the lengths
+    of its straight ends, p and q to their tangent points (mm)."""
     r = radius
     d = q - p
     chord = d.norm()
@@ -186,6 +188,8 @@ def wrapped_segment(p, q, a, b, radius):
     dir_q = -d / chord
     lever = t
     wraps = False
+    straight_p = chord
+    straight_q = chord
     if (p + s * d - (a + t * ax)).norm() < r:
         wraps = True
         u = ax / axl
@@ -243,7 +247,9 @@ def wrapped_segment(p, q, a, b, radius):
                 hq = (vec2(r * ti.cos(tq), r * ti.sin(tq)) - Q) / lq
             dir_p = (H * (hp[0] * e1 + hp[1] * e2) + dz * u) / length
             dir_q = (H * (hq[0] * e1 + hq[1] * e2) - dz * u) / length
+            straight_p = lp * length / H
+            straight_q = lq * length / H
             if on_cylinder:
                 zmid = zp + dz * (lp + 0.5 * r * theta) / H
                 lever = ti.math.clamp(zmid / axl, 0.0, 1.0)
-    return length, dir_p, dir_q, lever, wraps
+    return length, dir_p, dir_q, lever, wraps, straight_p, straight_q

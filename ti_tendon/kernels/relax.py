@@ -239,7 +239,8 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           owner: ti.types.ndarray(), own_rest: ti.types.ndarray(), own_len: ti.types.ndarray(),
           wraps: ti.types.ndarray(), fe_end: ti.types.ndarray(), wrap_bone: ti.types.ndarray(),
           wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
-          ke_end: ti.types.ndarray(), one_tension: ti.i32,
+          ke_end: ti.types.ndarray(), straight_a: ti.types.ndarray(),
+          straight_b: ti.types.ndarray(), one_tension: ti.i32,
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
@@ -323,7 +324,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                 ib = bones[c, 1]
                                 if (ends[e, 0] != ia and ends[e, 0] != ib and ends[e, 1] != ia
                                         and ends[e, 1] != ib):
-                                    lw, da, db, lev, w = wrapped_segment(
+                                    lw, da, db, lev, w, sa, sb = wrapped_segment(
                                         pa, pb, _get3(y, b, ia), _get3(y, b, ib), bone_r[c])
                                     if w and lw > length:  # the bone it bends most around
                                         length = lw
@@ -331,6 +332,10 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                         dir_b = db
                                         wrap_bone[b, e] = c
                                         wrap_lever[b, e] = lev
+                                        # the geometric stiffness of its straight ends:
+                                        # T / their length (capped at 10 T / r)
+                                        straight_a[b, e] = ti.max(sa, 0.1 * bone_r[c])
+                                        straight_b[b, e] = ti.max(sb, 0.1 * bone_r[c])
                     _set3(fe, b, e, dir_a)
                     _set3(fe_end, b, e, dir_b)
                     seg_len[b, e] = length
@@ -374,9 +379,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                             da = _get3(fe, b, e)
                             db = _get3(fe_end, b, e)
                             if t > 0.0:
-                                kb = element_stiffness(da / t, ti.max(length, 1e-30), t, dt / share,
+                                kb = element_stiffness(da / t, straight_a[b, e], t, dt / share,
                                                        False, 1.0, True)
-                                kb_end = element_stiffness(db / t, ti.max(length, 1e-30), t,
+                                kb_end = element_stiffness(db / t, straight_b[b, e], t,
                                                            dt / share, False, 1.0, True)
                     for c in ti.static(range(6)):
                         ke[b, e, c] = kb[c]

@@ -155,6 +155,8 @@ class Relaxation:
         wrap_lever = np.zeros((batch, E), x.dtype)
         seg_len = np.zeros((batch, E), x.dtype)
         ke_end = np.zeros((batch, E, 6), x.dtype)
+        straight_a = np.ones((batch, E), x.dtype)
+        straight_b = np.ones((batch, E), x.dtype)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -170,7 +172,7 @@ class Relaxation:
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
                   knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
-                  fe_end, wrap_bone, wrap_lever, seg_len, ke_end,
+                  fe_end, wrap_bone, wrap_lever, seg_len, ke_end, straight_a, straight_b,
                   1 if self.string_model == "path" else 0, this, ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
