@@ -155,16 +155,14 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
     elif a0 >= 0:
         t, n, dist = _gap(x, b, p, bones, bone_r, a0)
         p += (bone_r[a0] - dist) * n
-    for c in range(n_bones):
-        if c != a0 and c != a1:
-            t, n, dist = _gap(x, b, p, bones, bone_r, c)
-            if dist < bone_r[c]:
-                p += (bone_r[c] - dist) * n
     contact_bone[b, i, 0] = -1
     contact_bone[b, i, 1] = -1
     s = 0
     for c in range(n_bones):
         t, n, dist = _gap(x, b, p, bones, bone_r, c)
+        if dist < bone_r[c] and c != a0 and c != a1:
+            p += (bone_r[c] - dist) * n   # a third capsule: pushed out radially
+            dist = bone_r[c]
         if dist <= bone_r[c] * (1.0 + eps) and s < 2:
             contact_bone[b, i, s] = c
             contact_t[b, i, s] = t
@@ -240,7 +238,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           wraps: ti.types.ndarray(), fe_end: ti.types.ndarray(), wrap_bone: ti.types.ndarray(),
           wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
           ke_end: ti.types.ndarray(), straight_a: ti.types.ndarray(),
-          straight_b: ti.types.ndarray(), one_tension: ti.i32,
+          straight_b: ti.types.ndarray(), path_strings: ti.template(),
           max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
@@ -306,9 +304,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                 # its path's; fe / fe_end hold the unit directions the path
                 # leaves its two ends in, until the tension scales them
                 n_own = own_len.shape[1]
-                for k in range(n_own):
+                for k in range(n_own if ti.static(path_strings) else 0):
                     own_len[b, k] = 0.0
-                for e in range(n_elem):
+                for e in range(n_elem if ti.static(path_strings) else 0):
                     pa = _get3(y, b, ends[e, 0])
                     pb = _get3(y, b, ends[e, 1])
                     d = pb - pa
@@ -350,9 +348,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     share = rest[b, e] / own_rest[b, k_own]
                     path_len = own_len[b, k_own]
                     path_rest = own_rest[b, k_own]
-                    if one_tension == 0:   # each segment its own (a chain of springs)
+                    if ti.static(not path_strings):   # each segment its own (a chain)
                         share = 1.0
-                        path_len = seg_len[b, e]
+                        path_len = length
                         path_rest = rest[b, e]
                     k = k_axial[b, e] * share
                     t = 0.0
@@ -364,8 +362,11 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     else:
                         t = element_tension(path_len, path_rest, k, kind[e] == STRING)
                     tension[b, e] = t
-                    _set3(fe, b, e, t * _get3(fe, b, e))
-                    _set3(fe_end, b, e, t * _get3(fe_end, b, e))
+                    if ti.static(path_strings):
+                        _set3(fe, b, e, t * _get3(fe, b, e))
+                        _set3(fe_end, b, e, t * _get3(fe_end, b, e))
+                    else:
+                        _set3(fe, b, e, t * n)
                     # the step's stiffness: the segment's own (dT/dL × segments: the
                     # chain bound on the string's rank-one material term) along its
                     # chord; a slack string keeps it (slack_scale 1): no over-shoot
@@ -374,7 +375,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     kb = element_stiffness(n, ti.max(length, 1e-30), t, dt / share, t <= 0.0,
                                            1.0, True)
                     kb_end = kb
-                    if ti.static(has_bones):
+                    if ti.static(has_bones and path_strings):
                         if wrap_bone[b, e] >= 0:
                             da = _get3(fe, b, e)
                             db = _get3(fe_end, b, e)
@@ -385,25 +386,30 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                                            dt / share, False, 1.0, True)
                     for c in ti.static(range(6)):
                         ke[b, e, c] = kb[c]
-                        ke_end[b, e, c] = kb_end[c]
+                        if ti.static(path_strings):
+                            ke_end[b, e, c] = kb_end[c]
                 # ---- node pass: gather forces and stiffness ----------------
                 for i in range(n_nodes):
                     f = _get3(load, b, i)
                     kk = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
                     for s in range(inc_ptr[i], inc_ptr[i + 1]):
                         e = inc_elem[s]
-                        if inc_sign[s] > 0.0:
-                            f += _get3(fe, b, e)
-                            kk += _get6(ke, b, e)
+                        if ti.static(path_strings):
+                            if inc_sign[s] > 0.0:
+                                f += _get3(fe, b, e)
+                                kk += _get6(ke, b, e)
+                            else:
+                                f += _get3(fe_end, b, e)
+                                kk += _get6(ke_end, b, e)
                         else:
-                            f += _get3(fe_end, b, e)
-                            kk += _get6(ke_end, b, e)
+                            f += inc_sign[s] * _get3(fe, b, e)
+                            kk += _get6(ke, b, e)
                     for c in ti.static((XX, YY, ZZ)):  # a node with nothing taut around it
                         kk[c] += k_floor[b, i]
                     _set3(force, b, i, f)
                     for c in ti.static(range(6)):
                         knode[b, i, c] = kk[c]
-                if ti.static(has_bones):  # a wrapped segment presses its bone (lever rule)
+                if ti.static(has_bones and path_strings):  # a wrapped segment presses its bone
                     for e in range(n_elem):
                         c = wrap_bone[b, e]
                         if c >= 0:

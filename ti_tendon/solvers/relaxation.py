@@ -173,7 +173,7 @@ class Relaxation:
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
                   knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
                   fe_end, wrap_bone, wrap_lever, seg_len, ke_end, straight_a, straight_b,
-                  1 if self.string_model == "path" else 0, this, ALPHA[self.momentum], BETA_MAX,
+                  self.string_model == "path", this, ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
