@@ -226,19 +226,22 @@ def test_rest_tone_network_is_the_equilibrium_under_the_tone(solved):
     # carry < 1 N, re-drawing the particles lets L_s settle 0.5 mm elsewhere)
     for v in ("rest_tone", "transverse_c2_l"):
         for topo in finger.TOPOLOGIES:
-            for m in finger.networks(v, topo):
-                tone = finger.with_loading(m, finger.TONE)
-                again = load_from_text(model_to_toml(tone))
-                r = solve(again)
-                assert r.converged[0], (v, topo, m.extras["case"])
-                nu = m.n_user_nodes
-                moved = np.linalg.norm(r.positions[0, :nu] - m.positions[:nu], axis=1)
+            ms = finger.networks(v, topo)
+            again = [load_from_text(model_to_toml(finger.with_loading(m, finger.TONE)))
+                     for m in ms]
+            nu = ms[0].n_user_nodes
+            r = solve(again[0], positions=np.stack([a.positions[:nu] for a in again]),
+                      rest_length=np.stack([a.named_rest_lengths() for a in again]),
+                      loads=np.stack([a.loads for a in again]))
+            for b, m in enumerate(ms):
+                assert r.converged[b], (v, topo, m.extras["case"])
+                moved = np.linalg.norm(r.positions[b, :nu] - m.positions[:nu], axis=1)
                 for i in range(nu):
                     at = [k for k, e in enumerate(m.elements) if e.kind == STRING and i in e.nodes]
-                    if at and r.tension[0, at].max() < 1e-3:
+                    if at and r.tension[b, at].max() < 1e-3:
                         moved[i] = 0.0   # every string at the node slack: its place is free
                 assert moved.max() < 0.1, (v, topo, m.extras["case"], moved.max())
-                assert r.tension[0, m.element_index("EE")] == pytest.approx(10.0, abs=0.05)
+                assert r.tension[b, m.element_index("EE")] == pytest.approx(10.0, abs=0.05)
 
 
 def load_from_text(text: str):
