@@ -292,3 +292,34 @@ def test_branching_junction_on_a_bone_matches_the_oracle():
     J = model.node_index("J")
     assert (J, 0) in ref["contact"] and int(r.contact_bone[0, J]) == 0
     assert check_contact_from_output(model, r) <= r.tolerance[0] * 1.001
+
+
+@pytest.mark.parametrize("flex", [20.0, 80.0])
+def test_path_string_over_a_flexed_joint(flex):
+    """Over a joint (capsules r = 8 and 6 meeting at ``flex`` degrees) from a fixed
+    anchor to an end pulled along the distal bone: one tension equal to the
+    load (to 1e-6), where the chain of springs, started through the bones,
+    ends with segments at 20–5,700 N."""
+    a = np.radians(flex)
+    b = ModelBuilder("over a joint")
+    b.add_node("P0", [-40.0, 0.0, 0.0], fixed=True)
+    b.add_node("J", [0.0, 0.0, 0.0], fixed=True)
+    b.add_node("P2", [40.0 * np.cos(a), -40.0 * np.sin(a), 0.0], fixed=True)
+    b.add_bone("A", "P0", "J", radius=8.0)
+    b.add_bone("B", "J", "P2", radius=6.0)
+    b.add_node("anchor", [-35.0, 9.0, 0.0], fixed=True)
+    end = 35.0 * np.array([np.cos(a), -np.sin(a), 0.0]) + 7.0 * np.array([np.sin(a), np.cos(a), 0.0])
+    b.add_node("end", end)
+    b.add_string("t", "anchor", "end", modulus=1000.0, radius=0.5, segments=16,
+                 rest_length=0.97 * float(np.linalg.norm(end - [-35.0, 9.0, 0.0])))
+    b.add_load("end", 30.0 * np.array([np.cos(a), -np.sin(a), 0.0]))
+    model = b.finalize()
+    r = solve_path(model)
+    seg_t = r.tension_internal[0][model.owner == model.element_index("t")]
+    assert seg_t.max() - seg_t.min() <= 1e-6 * 30.0
+    assert r.tension[0, model.element_index("t")] == pytest.approx(30.0, rel=1e-6)
+    assert np.linalg.norm(r.reaction[0, model.node_index("anchor")]) == pytest.approx(30.0, rel=1e-6)
+    # the bones are pressed, and everything balances
+    assert np.linalg.norm(r.bone_contact_force[0]) > 1.0
+    np.testing.assert_allclose(r.reaction[0].sum(axis=0) + r.loads[0].sum(axis=0), 0.0,
+                               atol=20 * r.tolerance[0])
