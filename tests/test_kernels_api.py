@@ -73,6 +73,66 @@ def test_node_blocks_meet_their_contracts():
     assert np.allclose(np.einsum("bij,bjk,bk->bi", P, K, plane), tang, atol=1e-9)
 
 
+@ti.func
+def _v(arr: ti.template(), i):
+    return ti.Vector([arr[i, 0], arr[i, 1], arr[i, 2]])
+
+
+@ti.kernel
+def _contact_blocks(p: ti.types.ndarray(), a0: ti.types.ndarray(), b0: ti.types.ndarray(),
+                    a1: ti.types.ndarray(), b1: ti.types.ndarray(), r: ti.types.ndarray(),
+                    f: ti.types.ndarray(), gap: ti.types.ndarray(), crease: ti.types.ndarray(),
+                    lam: ti.types.ndarray()):
+    for i in range(p.shape[0]):
+        t, n, dist = tk.capsule_gap(_v(p, i), _v(a0, i), _v(b0, i), r[i, 0])
+        gap[i, 0] = t
+        gap[i, 1] = dist
+        for c in ti.static(range(3)):
+            gap[i, 2 + c] = n[c]
+        q = tk.onto_crease(_v(p, i), _v(a0, i), _v(b0, i), r[i, 0], _v(a1, i), _v(b1, i),
+                           r[i, 1])
+        for c in ti.static(range(3)):
+            crease[i, c] = q[c]
+        t0, m0, d0 = tk.capsule_gap(q, _v(a0, i), _v(b0, i), r[i, 0])
+        t1, m1, d1 = tk.capsule_gap(q, _v(a1, i), _v(b1, i), r[i, 1])
+        l0, l1 = tk.contact_forces(_v(f, i), m0, m1, True)
+        lam[i, 0] = l0
+        lam[i, 1] = l1
+
+
+def test_contact_blocks_meet_their_contracts():
+    """The capsule gap against the NumPy capsule geometry; the crease point on
+    both surfaces; the contact forces against SciPy's NNLS."""
+    from scipy.optimize import nnls
+
+    from ti_tendon import physics
+    runtime.ensure()
+    rng = np.random.default_rng(5)
+    m = 200
+    a0 = rng.normal(size=(m, 3)) * 5
+    b0 = a0 + np.array([40.0, 0, 0]) + rng.normal(size=(m, 3))
+    a1 = b0.copy()                                # two capsules meeting at a joint
+    b1 = a1 + np.array([25.0, -25.0, 0]) + rng.normal(size=(m, 3))
+    r = np.stack([rng.uniform(6, 9, m), rng.uniform(4, 6, m)], axis=1)
+    p = b0 + np.array([0.0, -3.0, 0.0]) + rng.normal(size=(m, 3))   # near the inside of the joint
+    f = rng.normal(size=(m, 3)) * 5
+    gap, crease, lam = np.zeros((m, 5)), np.zeros((m, 3)), np.zeros((m, 2))
+    _contact_blocks(p, a0, b0, a1, b1, r, f, gap, crease, lam)
+    s, n, dist = physics.capsule_surface_point(p, a0, b0, r[:, 0])
+    assert np.allclose(gap[:, 0], physics.capsule_parameter(p, a0, b0))
+    assert np.allclose(gap[:, 1], dist) and np.allclose(gap[:, 2:], n)
+    # the crease point lies on both surfaces (where the normals are not parallel)
+    for a, b, k in ((a0, b0, 0), (a1, b1, 1)):
+        _, _, d = physics.capsule_surface_point(crease, a, b, r[:, k])
+        assert np.allclose(d, r[:, k], atol=1e-9)
+    # the contact forces: SciPy's NNLS of min |f + N λ|, λ ≥ 0
+    for i in range(m):
+        _, m0, _ = physics.capsule_surface_point(crease[i], a0[i], b0[i], r[i, 0])
+        _, m1, _ = physics.capsule_surface_point(crease[i], a1[i], b1[i], r[i, 1])
+        want, _ = nnls(np.stack([m0, m1], axis=1), -f[i])
+        assert np.allclose(lam[i], want, atol=1e-9)
+
+
 def _run(script, *args, cwd=None):
     env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
     return subprocess.run([sys.executable, str(ROOT / "examples" / script), *args],

@@ -17,6 +17,10 @@ Bones (capsules) and supports:
   capsule_surface_point(p, a, b, radius) -> closest point on the capsule surface
   lever_weights(t) -> (1 − t, t): shares of a force on the axis for the bone's ends
   tangential(r, n), project_to_plane(p, point, n), restrict_to_plane(K, n, scale)
+Frictionless contact (`ti_tendon.kernels.contact`):
+  capsule_gap(p, a, b, radius) -> (t, n, dist): axis parameter, outward normal, distance
+  onto_crease(p, a0, b0, r0, a1, b1, r1) -> the point near p on both capsule surfaces
+  contact_forces(f, n0, n1, two) -> (λ0, λ1) ≥ 0 leaving the least |f + λ0 n0 + λ1 n1|
 Node step and convergence (`ti_tendon.kernels.node`):
   capped_step(K, r, cap), capped_step2(kxx, kyy, kxy, r, cap): block-Jacobi step, capped
   capped(v, cap);  nesterov_beta(k, beta_max);  converged(residual, tol)
@@ -26,6 +30,7 @@ TOE_SHAPE (toe-law defaults).
 The package's own kernels (`relax`, `planar`, `newton`) are in the modules of the
 same names; examples/custom_kernel.py writes a relaxation of its own from these.
 """
+from .contact import capsule_gap, contact_forces, onto_crease
 from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,
                    project_to_plane, restrict_to_plane, tangential)
 from .physics import (BONE, ROD, STRING, TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ,
@@ -40,6 +45,8 @@ __all__ = [
     # bones and supports
     "capsule_parameter", "capsule_surface_point", "lever_weights",
     "tangential", "project_to_plane", "restrict_to_plane",
+    # frictionless contact, one bone or two (a crease)
+    "capsule_gap", "onto_crease", "contact_forces",
     # node step and convergence
     "capped_step", "capped_step2", "capped", "nesterov_beta", "converged",
     # constants

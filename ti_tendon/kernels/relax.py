@@ -45,6 +45,7 @@ import taichi as ti
 
 CPU_GRAIN = 512  # see `relax`
 
+from .contact import capsule_gap, contact_forces, onto_crease
 from .node import (capped, capped_step, converged, nesterov_beta, project_to_plane,
                    restrict_to_plane, tangential)
 from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
@@ -86,43 +87,16 @@ def _onto_surface(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.templ
 
 @ti.func
 def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
-    """(t, n, dist): axis parameter of the point of capsule c closest to p, the
-    outward unit normal there, and p's distance from the axis (mm)."""
-    xa = _get3(x, b, bones[c, 0])
-    xb = _get3(x, b, bones[c, 1])
-    ab = xb - xa
-    t = capsule_parameter(p, xa, xb)
-    d = p - (xa + t * ab)
-    dist = d.norm()
-    n = vec3(0.0)
-    if dist > 1e-12 * bone_r[c]:
-        n = d / dist
-    else:  # on the axis: leave along any perpendicular
-        perp = ab.cross(vec3(1.0, 0.0, 0.0))
-        if perp.norm() < 1e-6 * ab.norm():
-            perp = ab.cross(vec3(0.0, 1.0, 0.0))
-        n = perp.normalized()
+    """`capsule_gap` of point p and capsule c of network b."""
+    t, n, dist = capsule_gap(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]), bone_r[c])
     return t, n, dist
 
 
 @ti.func
 def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c0, c1):
-    """The point near p on both capsule surfaces c0 and c1 (their crease): Newton
-    steps on the two distance constraints, each the least-norm correction
-    p -= Jᵀ(J Jᵀ)⁻¹ g with J the two normals (quadratic convergence; 4 steps
-    reach rounding from a sweep's step away).  Parallel normals: onto c0."""
-    for _ in range(4):
-        t0, n0, d0 = _gap(x, b, p, bones, bone_r, c0)
-        t1, n1, d1 = _gap(x, b, p, bones, bone_r, c1)
-        g0 = d0 - bone_r[c0]
-        g1 = d1 - bone_r[c1]
-        a = n0.dot(n1)
-        det = 1.0 - a * a
-        if det > 1e-9:
-            p -= ((g0 - a * g1) / det) * n0 + ((g1 - a * g0) / det) * n1
-        else:
-            p -= g0 * n0
-    return p
+    """`onto_crease` of point p and capsules c0, c1 of network b."""
+    return onto_crease(p, _get3(x, b, bones[c0, 0]), _get3(x, b, bones[c0, 1]), bone_r[c0],
+                       _get3(x, b, bones[c1, 0]), _get3(x, b, bones[c1, 1]), bone_r[c1])
 
 
 @ti.func
@@ -170,51 +144,6 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
                 contact_n[b, i, 3 * s + k] = n[k]
             s += 1
     return p
-
-
-@ti.func
-def _contact_nnls(f, n0, n1, two):
-    """Contact forces (λ0, λ1) ≥ 0 that leave the least unbalanced force
-    |f + λ0 n0 + λ1 n1| (a 2-variable NNLS: the KKT point among the active sets
-    {both}, {0}, {1}, {}); ``two`` false: only n0."""
-    l0 = ti.max(0.0, -f.dot(n0) / n0.dot(n0))
-    l1 = 0.0
-    if two:
-        a00 = n0.dot(n0)
-        a11 = n1.dot(n1)
-        a01 = n0.dot(n1)
-        b0 = -f.dot(n0)
-        b1 = -f.dot(n1)
-        det = a00 * a11 - a01 * a01
-        both = False
-        if det > 1e-9 * a00 * a11:
-            x0 = (a11 * b0 - a01 * b1) / det
-            x1 = (a00 * b1 - a01 * b0) / det
-            if x0 > 0.0 and x1 > 0.0:
-                l0 = x0
-                l1 = x1
-                both = True
-        if not both:
-            c0 = ti.max(0.0, b0 / a00)
-            c1 = ti.max(0.0, b1 / a11)
-            r0 = f + c0 * n0
-            r1 = f + c1 * n1
-            ok0 = r0.dot(n1) >= 0.0   # with n0 alone, not pressing into n1
-            ok1 = r1.dot(n0) >= 0.0
-            if ok0 and (not ok1 or r0.dot(r0) <= r1.dot(r1)):
-                l0 = c0
-                l1 = 0.0
-            elif ok1:
-                l0 = 0.0
-                l1 = c1
-            else:  # (rounding) the smaller residual
-                if r0.dot(r0) <= r1.dot(r1):
-                    l0 = c0
-                    l1 = 0.0
-                else:
-                    l0 = 0.0
-                    l1 = c1
-    return l0, l1
 
 
 @ti.kernel
@@ -439,7 +368,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                 m0 -= m0.dot(pn) * pn
                                 m1 -= m1.dot(pn) * pn
                                 fp -= fp.dot(pn) * pn
-                            lam0, lam1 = _contact_nnls(fp, m0, m1, c1 >= 0)
+                            lam0, lam1 = contact_forces(fp, m0, m1, c1 >= 0)
                             contact_lam[b, i, 0] = lam0
                             contact_lam[b, i, 1] = lam1
                             _set3(contact_force, b, i, lam0 * n0 + lam1 * n1)
