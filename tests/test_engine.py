@@ -58,3 +58,17 @@ def test_solver_objects_match_solve(make_random_network):
     # warm start with the solver objects: the Result's state
     again = Newton(SolverOptions()).solve(model, params, direct.state)
     assert np.all(again.iterations == 0) and again.converged.all()
+
+
+def test_callback_chunks_do_not_change_the_relaxation():
+    """A recording's callback splits the relaxation into launches; the answer and the
+    sweep count are the same as one launch (wrap: 1,628 sweeps, bone contact)."""
+    m = tt.load("wrap")
+    whole = tt.solve(m, method="relax")
+    for every in (1, 7, 200):
+        seen = []
+        r = tt.solve(m, method="relax", callback=lambda sweep, *a: seen.append(sweep),
+                     callback_every=every)
+        assert r.iterations[0] == whole.iterations[0]
+        assert np.array_equal(r.positions, whole.positions)
+        assert seen[0] == min(every, whole.iterations[0]) and seen[-1] == whole.iterations[0]

@@ -168,11 +168,15 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
           ke_end: ti.types.ndarray(), straight_a: ti.types.ndarray(),
           straight_b: ti.types.ndarray(), path_strings: ti.template(),
-          max_iter: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
+          max_iter: ti.i32, final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
           grain: ti.template()):
     """Relax networks ``b`` with ``done[b] == 0`` for up to ``max_iter`` sweeps.
+
+    ``final`` = 0 marks a chunk that a callback interrupts: its last sweep (index
+    ``max_iter``) is applied like the others, so chunked and unchunked runs take
+    the same sweeps; the final launch stops at the evaluated point instead.
 
     ``grain`` (compile-time): iterations of the parallel loop per network.
     Taichi 1.7's CPU backend hands a range-for out to its threads in blocks of
@@ -448,6 +452,17 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         _set3(v, b, i, vi)
                         _set3(x, b, i, p)
                 res = ti.sqrt(res)
+                if it == max_iter and final == 0 and not converged(res, tol_b):
+                    # the end of a chunk (a callback follows): keep the step and the
+                    # momentum, so the next launch continues the same trajectory
+                    residual[b] = res
+                    if power < 0.0:
+                        k_count = 0
+                    else:
+                        k_count += 1
+                    kcount[b] = k_count
+                    iters[b] = n_iter + 1
+                    break
                 if converged(res, tol_b) or it == max_iter:
                     # stop at y, where the residual was measured (undo the step)
                     residual[b] = res

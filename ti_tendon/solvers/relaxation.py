@@ -167,13 +167,15 @@ class Relaxation:
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
         while True:
             this = min(chunk, remaining)
+            final = this >= remaining
             relax(x, vel, kcount, load, rest, k_axial, k_floor, c(model.toe_strain),
                   c(model.toe_shape), ends, kind, model.incidence_ptr,
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
                   knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
                   fe_end, wrap_bone, wrap_lever, seg_len, ke_end, straight_a, straight_b,
-                  self.string_model == "path", this, ALPHA[self.momentum], BETA_MAX,
+                  self.string_model == "path", this if final else this - 1, 1 if final else 0,
+                  ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
@@ -185,8 +187,8 @@ class Relaxation:
                          residual.astype(float), tension.astype(float))
             if remaining <= 0 or done.all() or this == 0:
                 break
-            # The kernel ends each chunk after evaluating (not applying) a step;
-            # the next chunk re-evaluates the same state, so nothing is lost.
+            # A chunk that is not the last applies all its `this` sweeps and keeps
+            # the momentum: the next launch continues the same trajectory.
         return Result(model=model,
                       state=State(x.astype(float), vel.astype(float), kcount,
                                   cbone[..., 0].copy(), cbone[..., 1].copy()),
