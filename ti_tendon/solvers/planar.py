@@ -7,6 +7,8 @@ moduli, loads or positions.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .. import runtime
@@ -65,10 +67,12 @@ def relax_planar(solver, model: Model, params: Params, state: State) -> Result:
     tension = np.zeros((batch, E), x.dtype)
     force = np.zeros((batch, n, 3), x.dtype)
     grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
-    kernel_for(model)(x, vel, kcount, c(params.loads), c(params.rest_length), k_axial,
-                      c(k_floor), c(model.step_cap), c(tol_b), iters, residual, done, y, fe, ke,
-                      tension, force, int(opts.max_iter), ALPHA[solver.momentum], BETA_MAX,
-                      1 if solver.momentum else 0, grain)
+    with warnings.catch_warnings():   # unrolling the structure is the point here
+        warnings.filterwarnings("ignore", "You are unrolling", SyntaxWarning)
+        kernel_for(model)(x, vel, kcount, c(params.loads), c(params.rest_length), k_axial,
+                          c(k_floor), c(model.step_cap), c(tol_b), iters, residual, done, y,
+                          fe, ke, tension, force, int(opts.max_iter), ALPHA[solver.momentum],
+                          BETA_MAX, 1 if solver.momentum else 0, grain)
     return Result(model=model,
                   state=State(x.astype(float), vel.astype(float), kcount,
                               np.full((batch, n), -1, np.int32)),
