@@ -304,6 +304,10 @@ def bench_study_throughput(kind: str) -> dict:
                 with open(summary) as fh:
                     data = json.load(fh)
                 evals = data.get("evaluations")
+                if isinstance(evals, list):      # per test, cumulative
+                    evals = evals[-1] if evals else None
+                if isinstance(evals, dict):
+                    evals = None
                 if evals:
                     row["evaluations"] = evals
                     row["evaluations_per_s"] = evals / wall
@@ -362,7 +366,7 @@ def main(args) -> int:
         if "error" in f:
             print(f"  finger study: failed: {f['error']}")
         else:
-            print(f"  finger sensitivity study (24 cases): cold {f['cold_s']:.1f} s "
+            print(f"  finger sensitivity study (every variant): cold {f['cold_s']:.1f} s "
                   f"(JIT included; {f['cold_s_incl_python_start']:.1f} s with Python start), "
                   f"warm {f['warm_s']:.1f} s", flush=True)
     if not quick and arch == "cpu":
