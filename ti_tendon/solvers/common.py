@@ -34,23 +34,22 @@ class SolverOptions:
         return np.where(peak > 0, rel * peak, absolute)
 
 
+def stiffness_floor(model: Model, k_axial: np.ndarray) -> np.ndarray:
+    """(B, N) N/mm added to every node's stiffness diagonal in the relaxation: 1e-6
+    of its elements' axial stiffness (so a node with nothing taut around it still
+    has an invertible block), and 1e-12 where a node has none."""
+    floor = np.full((k_axial.shape[0], model.n_nodes), 1e-12)
+    np.add.at(floor.T, model.ends[:, 0], 1e-6 * k_axial.T)
+    np.add.at(floor.T, model.ends[:, 1], 1e-6 * k_axial.T)
+    return floor
+
+
 def precision() -> str:
     return "f64" if runtime.float_dtype() == np.float64 else "f32"
 
 
 def contiguous(a, dtype=None):
     return np.ascontiguousarray(a, dtype=runtime.float_dtype() if dtype is None else dtype)
-
-
-def empty_result(model: Model, params: Params, state: State, method: str, tol_b) -> dict:
-    """Scratch arrays every solver fills (as the kwargs of `Result`)."""
-    b, n, e = params.batch, model.n_nodes, model.n_internal
-    return dict(model=model, state=state, rest_length=params.rest_length,
-                stiffness=params.stiffness, loads=params.loads,
-                tension_internal=np.zeros((b, e)), node_force=np.zeros((b, n, 3)),
-                contact_force=np.zeros((b, n, 3)), contact_bone=np.full((b, n), -1, np.int32),
-                iterations=np.zeros(b, int), residual=np.zeros(b), tolerance=tol_b,
-                converged=np.zeros(b, bool), method=method, precision=precision())
 
 
 def merge(results: list[tuple[np.ndarray, Result]], model: Model, params: Params, method: str,

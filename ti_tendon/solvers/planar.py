@@ -16,7 +16,7 @@ from ..model import Model
 from ..physics import tension_only
 from ..results import Result
 from ..state import Params, State
-from .common import contiguous, precision
+from .common import contiguous, precision, stiffness_floor
 
 _KERNELS: dict = {}
 
@@ -54,10 +54,7 @@ def relax_planar(solver, model: Model, params: Params, state: State) -> Result:
     x, vel = c(state.positions).copy(), c(state.velocity).copy()
     kcount = np.ascontiguousarray(state.momentum_count, np.int32).copy()
     k_axial = c(params.k_axial)
-    # the general kernel's stiffness floor: 1e-6 of the node's elements' axial stiffness
-    k_floor = np.full((batch, n), 1e-12)
-    np.add.at(k_floor.T, model.ends[:, 0], 1e-6 * k_axial.T)
-    np.add.at(k_floor.T, model.ends[:, 1], 1e-6 * k_axial.T)
+    k_floor = stiffness_floor(model, k_axial)
     iters = np.zeros(batch, np.int32)
     residual = np.zeros(batch, x.dtype)
     done = np.zeros(batch, np.int32)

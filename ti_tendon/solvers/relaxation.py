@@ -21,7 +21,7 @@ from .. import runtime
 from ..model import STRING, Model
 from ..results import Result
 from ..state import Params, State
-from .common import SolverOptions, contiguous, precision
+from .common import SolverOptions, contiguous, precision, stiffness_floor
 
 # Step factor and momentum cap of the block-Jacobi relaxation.  The node
 # stiffness includes every element's k n nᵀ, so λmax(D⁻¹K) ≤ 2 and a step of
@@ -111,11 +111,7 @@ class Relaxation:
         plane_n, plane_p = c(model.plane_normal), c(model.plane_point)
         tol_arr = c(tol_b)
         k_axial = c(params.k_axial)
-        # Stiffness floor at each node (N/mm): 1e-6 of its elements' axial stiffness.
-        k_floor = np.full((batch, n), 1e-12)
-        np.add.at(k_floor.T, model.ends[:, 0], 1e-6 * k_axial.T)
-        np.add.at(k_floor.T, model.ends[:, 1], 1e-6 * k_axial.T)
-        k_floor = c(k_floor)
+        k_floor = c(stiffness_floor(model, k_axial))
         bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
         bone_r = c(model.bone_radius)
         if not model.has_bones:   # Taichi needs non-empty arrays
