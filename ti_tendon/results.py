@@ -230,7 +230,6 @@ class Result:
         groups = {STRING: {}, ROD: {}, BONE: {}}
         bone_k = {name: k for k, name in enumerate(m.bone_names)}
         for k, e in enumerate(m.elements):
-            path = m.paths[k]
             if e.kind == BONE:
                 groups[BONE][e.name] = {
                     "contact_force": self.bone_contact_force[b, bone_k[e.name]].tolist(),

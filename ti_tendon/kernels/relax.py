@@ -46,9 +46,8 @@ import taichi as ti
 CPU_GRAIN = 512  # see `relax`
 
 from .contact import capsule_gap, contact_forces, onto_crease
-from .node import (capped, capped_step, converged, nesterov_beta, project_to_plane,
-                   restrict_to_plane, tangential)
-from .physics import (STRING, XX, YY, ZZ, capsule_parameter,
+from .node import capped, converged, nesterov_beta, project_to_plane, restrict_to_plane, tangential
+from .physics import (STRING, XX, YY, ZZ,
                       capsule_surface_point, element_stiffness, element_tension,
                       element_tension_and_stiffness, lever_weights, wrapped_segment,
                       solve_sym3, unpack_sym3, vec3)
@@ -369,9 +368,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                             fp = f
                             if ti.static(has_planes):  # the plane takes its normal part
                                 pn = _get3s(plane_n, i)
-                                m0 -= m0.dot(pn) * pn
-                                m1 -= m1.dot(pn) * pn
-                                fp -= fp.dot(pn) * pn
+                                m0 = tangential(m0, pn)
+                                m1 = tangential(m1, pn)
+                                fp = tangential(fp, pn)
                             lam0, lam1 = contact_forces(fp, m0, m1, c1 >= 0)
                             contact_lam[b, i, 0] = lam0
                             contact_lam[b, i, 1] = lam1
@@ -421,7 +420,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         if ti.static(has_planes):
                             pn = _get3s(plane_n, i)
                             if pn.dot(pn) > 0.0:
-                                r -= r.dot(pn) * pn
+                                r = tangential(r, pn)
                                 K = restrict_to_plane(K, pn, trace)
                         res = ti.max(res, r.dot(r))  # squared until the end
                         step = vec3(0.0)
@@ -433,14 +432,11 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                     step = vec3(0.0)
                         else:
                             step = solve_sym3(K, r)
-                        sn2 = step.dot(step)
-                        if sn2 > step_cap[i] * step_cap[i]:
-                            step *= step_cap[i] / ti.sqrt(sn2)
-                        p = _get3(y, b, i) + alpha * step
+                        p = _get3(y, b, i) + alpha * capped(step, step_cap[i])
                         if ti.static(has_planes):
                             pn = _get3s(plane_n, i)
                             if pn.dot(pn) > 0.0:
-                                p -= (p - _get3s(plane_p, i)).dot(pn) * pn
+                                p = project_to_plane(p, _get3s(plane_p, i), pn)
                         if ti.static(has_bones):
                             if can_contact[i] != 0:
                                 # slide on the bones it presses on; a bone the trial

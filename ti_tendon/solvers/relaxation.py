@@ -107,7 +107,7 @@ class Relaxation:
         c = contiguous
         x, vel = c(state.positions).copy(), c(state.velocity).copy()   # never the caller's
         kcount = np.ascontiguousarray(state.momentum_count, np.int32).copy()
-        load, rest, stiff = c(params.loads), c(params.rest_length), c(params.stiffness)
+        load, rest = c(params.loads), c(params.rest_length)
         plane_n, plane_p = c(model.plane_normal), c(model.plane_point)
         tol_arr = c(tol_b)
         k_axial = c(params.k_axial)
