@@ -295,6 +295,9 @@ def welch_less(a, b) -> float | None:
     a, b = np.asarray(a, float), np.asarray(b, float)
     if len(a) < 2 or len(b) < 2:
         return None
+    scale = max(np.abs(a).max(), np.abs(b).max(), 1e-300)
+    if np.ptp(a) <= 1e-12 * scale and np.ptp(b) <= 1e-12 * scale:
+        return None   # no spread in either arm: the t statistic is undefined
     with np.errstate(all="ignore"):
         p = stats.ttest_ind(a, b, equal_var=False, alternative="less").pvalue
     p = float(p)
