@@ -360,3 +360,23 @@ def test_series_guard_refuses_an_unbalanced_pair():
     other = dict(taut=np.array([False]), tension=np.array([0.0]))
     assert "different tests" in _series_refusal(s, other, 0, 2, 1, pos, allowed)
 
+
+
+def test_infer_summary_reports_similarity_per_test(tmp_path, target_a):
+    """``infer`` records, per test, the best model's similarity to the target on
+    the held-out tests: the same as `canonical_form` + `similarity` on the
+    best model file it wrote."""
+    from ti_tendon.studies import planar_ga
+    from ti_tendon.inference.config import GAConfig
+    summary = planar_ga.run(target_a, "systematic", 2, out=tmp_path, progress=False,
+                            n_heldout=20, figures=False, recording=False,
+                            config=GAConfig(population=8, stagnation=10))
+    sims = summary["similarity"]
+    assert len(sims) == 2 and all(0.0 <= s["score"] <= 1.0 for s in sims)
+    held = planar_ga.heldout_tests(target_a, 0, 20)
+    best = ti_tendon.load(tmp_path / "best_after_test_02.toml")
+    canon, _ = canonical_form(best, target_a, held, check=False)
+    tcanon, _ = canonical_form(target_a.model, target_a, held, check=False)
+    s = similarity(canon, tcanon)
+    assert (s["score"], s["matched"], s["missing"], s["extra"]) == (
+        sims[1]["score"], sims[1]["matched"], sims[1]["missing"], sims[1]["extra"])

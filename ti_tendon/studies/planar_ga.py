@@ -20,7 +20,10 @@ with an ``[inference]`` section, see `ti_tendon.inference.targets`).  The run:
    (ε = ½ mean ε_p + ½ max ε_p, i.e. 1 − its fitness on them; and the mean
    ε_p), updates ``summary.json`` (``target``, ``seed``, ``tests``, and per test
    ``best_fitness``, ``evaluations`` (cumulative), ``heldout_error``,
-   ``heldout_mean_error``, ``generations``; plus timings and the GA settings)
+   ``heldout_mean_error``, ``similarity`` (the best model's canonical form vs
+   the target's on the held-out tests: score, matched, missing and extra
+   strings, see docs/canonical.md), ``generations``; plus timings and the GA
+   settings)
    and writes the checkpoint (``checkpoint.npz``), all atomically;
 4. at the end writes ``fig_networks.png``, ``fig_fitness.png`` and
    ``evolution.rrd`` (Rerun: the best network of every generation on the
@@ -167,7 +170,7 @@ class GARun:
         st["marks"].append([ga.evaluations, ga.best()[1]])
         ga.evolve(callback=tick)
         rest, fit = ga.best()
-        herr = hmean = None
+        herr = hmean = sim = None
         if self.held is not None:
             start = np.broadcast_to(ga.evaluation.positions[ga.best_index(), -1],
                                     (1, len(self.held)) + lattice.model.positions.shape)
@@ -175,11 +178,14 @@ class GARun:
                            **HELDOUT_SOLVE)
             herr = float(total_error(hev.eps)[0])
             hmean = float(hev.eps[0].mean())
+            from ..inference.canonical import lattice_similarity   # docs/canonical.md
+            sim = lattice_similarity(lattice, rest, self.target, self.held)
         st["done"] = k + 1
         st["best_fitness"].append(fit)
         st["evaluations"].append(ga.evaluations)
         st["heldout_error"].append(herr)
         st.setdefault("heldout_mean_error", []).append(hmean)
+        st.setdefault("similarity", [None] * k).append(sim)
         st["generations"].append(ga.generation)
         st["wall_seconds"] += time.perf_counter() - t0
         st["solver_seconds"] = ga.solve_seconds
@@ -402,6 +408,7 @@ def _write_summary(out, target, seed, kind, tests, st, config, done) -> dict:
         "evaluations": st["evaluations"],
         "heldout_error": st["heldout_error"],
         "heldout_mean_error": st.get("heldout_mean_error", []),
+        "similarity": st.get("similarity", []),
         "tests_kind": kind,
         "inputs": list(target.inputs),
         "grounded": list(target.grounded),
