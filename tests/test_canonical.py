@@ -380,3 +380,18 @@ def test_infer_summary_reports_similarity_per_test(tmp_path, target_a):
     s = similarity(canon, tcanon)
     assert (s["score"], s["matched"], s["missing"], s["extra"]) == (
         sims[1]["score"], sims[1]["matched"], sims[1]["missing"], sims[1]["extra"])
+
+
+def test_explore_summary_reports_similarity_per_test(tmp_path):
+    """``explore`` records the best model's similarity to the target on the
+    held-out tests per test, beside the error, in every run's records and the
+    summary."""
+    from ti_tendon.inference.eea import EEAConfig
+    from ti_tendon.studies import eea as study
+    cfg = EEAConfig(population=6, stagnation=2, max_generations=4, candidates=40, heldout=12,
+                    max_iter=400, candidate_max_iter=400)
+    s = study.run("winslow", runs=1, n_tests=2, config=cfg, progress=False, figures=False,
+                  seed=4, workers=1, out=tmp_path)
+    for arm in ("intelligent", "random"):
+        sim = s["arms"][arm]["similarity"]
+        assert len(sim[0]) == 2 and all(0.0 <= v <= 1.0 for v in sim[0])

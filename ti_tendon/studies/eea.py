@@ -32,7 +32,9 @@ atomically:
   checkpoint and ends exactly where the uninterrupted study ends;
 * ``runs/<arm>_<kk>.json`` — the run's records so far (human-readable);
 * ``summary.json`` — ``{"target", "runs", "arms": {"intelligent": {"error":
-  [[per run, after each test]], ..., "test_spread": [per run]}, "random":
+  [[per run, after each test]], "similarity": [[the best model's topological
+  similarity to the target on the held-out tests, docs/canonical.md]], ...,
+  "test_spread": [per run]}, "random":
   {...}}, "p_values": [per test count]}`` plus means, standard errors, timings
   and the configuration; ``p_values[k]`` is Welch's t-test (one-sided:
   intelligent < random) on the errors after k + 1 tests (null where undefined);
@@ -128,6 +130,8 @@ def cycle_task(spec: dict, state):
             report(("gen", arm, k, r.n_tests, gens, [p.stagnant for p in r.pops]))
 
     rec = run.cycle(on_generation=tick)
+    from ..inference.canonical import lattice_similarity   # docs/canonical.md
+    rec["similarity"] = lattice_similarity(lattice, rec["best_rest"], target, heldout.tests)
     meta, arrays = run.state_dict()
     return meta, arrays, rec
 
@@ -337,6 +341,8 @@ def _write_summary(out, target, chains, runs, n_tests, seed, config, arms, wall,
         arms_out[arm] = {
             "error": [[r["error"] for r in rr] for rr in recs],
             "heldout_mean": [[r.get("heldout_mean") for r in rr] for rr in recs],
+            "similarity": [[(r.get("similarity") or {}).get("score") for r in rr]
+                           for rr in recs],
             "reaction_rms": [[r["reaction_rms"] for r in rr] for rr in recs],
             "location_rms": [[r["location_rms"] for r in rr] for rr in recs],
             "generations": [[r["generations"] for r in rr] for rr in recs],
