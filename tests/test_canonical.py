@@ -17,8 +17,14 @@ import pytest
 import ti_tendon
 from ti_tendon import ModelBuilder
 from ti_tendon.errors import StudyError
-from ti_tendon.inference.canonical import (canonical_form, choose_tests, equivalence_classes,
-                                           reduce_network, roles, similarity)
+from ti_tendon.inference.canonical import (
+    canonical_form,
+    choose_tests,
+    equivalence_classes,
+    reduce_network,
+    roles,
+    similarity,
+)
 from ti_tendon.inference.lattice import build_lattice
 from ti_tendon.inference.targets import load_target
 from ti_tendon.io import model_to_toml
@@ -330,7 +336,7 @@ def test_lattice_embedding_the_target_exactly_is_similar_1(tmp_path):
     s = lattice_similarity(lattice, rest, target, held)
     assert s["score"] == 1.0 and (s["matched"], s["missing"], s["extra"]) == (3, 0, 0)
     model = embed(lattice, Y1)
-    canon, rep = canonical_form(model, target, "systematic")
+    canon, _ = canonical_form(model, target, "systematic")
     tcanon, _ = canonical_form(target.model, target, "systematic")
     sim = similarity(canon, tcanon)
     assert sim["junctions"]["matched"][0][:2] == ["r2c2", "j"]
@@ -366,8 +372,8 @@ def test_infer_summary_reports_similarity_per_test(tmp_path, target_a):
     """``infer`` records, per test, the best model's similarity to the target on
     the held-out tests: the same as `canonical_form` + `similarity` on the
     best model file it wrote."""
-    from ti_tendon.studies import planar_ga
     from ti_tendon.inference.config import GAConfig
+    from ti_tendon.studies import planar_ga
     summary = planar_ga.run(target_a, "systematic", 2, out=tmp_path, progress=False,
                             n_heldout=20, figures=False, recording=False,
                             config=GAConfig(population=8, stagnation=10))

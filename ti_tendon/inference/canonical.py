@@ -631,7 +631,7 @@ def equivalence_classes(models, target, tests, heldout, *, agree: float = AGREE,
                          "network_classes": nets,
                          "equivalent_topologies": len(nets) > 1})
     return {"target": target.name, "n_tests": int(np.asarray(tests).shape[0]),
-            "n_heldout": int(len(heldout)), "agree": agree,
+            "n_heldout": len(heldout), "agree": agree,
             "models": per, "function_classes": fclasses,
             "network_classes": [{"network_class": c + 1,
                                  "models": [labels[k] for k in range(n) if net[k] == c]}
