@@ -330,6 +330,13 @@ def test_study_is_reproducible_by_seed_and_across_processes(tmp_path):
     assert set(disk) >= {"target", "runs", "arms", "p_values"}
     assert disk["target"] == "winslow" and disk["runs"] == 1
     assert len(disk["p_values"]) == 2 and disk["finished"]
+    # a resumed study counts the wall time of the legs before it, and says how each ran
+    disk["wall_seconds"] += 1000.0
+    (tmp_path / "a" / "summary.json").write_text(json.dumps(disk))
+    again = study.run("winslow", seed=4, workers=2, out=tmp_path / "a", resume=True, **kw)
+    assert again["wall_seconds"] >= disk["wall_seconds"]
+    assert again["ran_on"] == "1 worker(s), then 2 worker(s)"
+    assert again["arms"] == s1["arms"]
 
 
 def test_resume_equals_uninterrupted(tmp_path, winslow, monkeypatch):

@@ -236,7 +236,19 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     chains = {(s["arm"], s["run"]): _Chain(target, s) for s in specs}
     where = f"scheduler {scheduler}" if scheduler else f"{workers} worker(s)"
 
-    t0 = time.perf_counter()
+    # a resumed study adds the wall time of the legs before it (summary.json)
+    wall_before, where_before = 0.0, None
+    if resume and (out / "summary.json").exists():
+        import json
+        try:
+            prev = json.loads((out / "summary.json").read_text())
+            wall_before = float(prev.get("wall_seconds", 0.0))
+            where_before = prev.get("ran_on")
+        except (ValueError, TypeError):
+            pass
+    if where_before and where_before != where:
+        where = f"{where_before}, then {where}"
+    t0 = time.perf_counter() - wall_before
     done0 = sum(min(c.done, n_tests) for c in chains.values())
     from ..progress import progress as progress_bar   # a bar on a terminal, else a line per test
 
