@@ -155,7 +155,8 @@ def _cmd_solve(args) -> int:
     else:
         print(_summary_table(data))
     status = "converged" if data["converged"] else "NOT converged"
-    print(f"{model.name}: {status} in {data['iterations']} sweeps, residual "
+    unit = "Newton iterations" if data["method"] == "newton" else "sweeps"
+    print(f"{model.name}: {status} in {data['iterations']} {unit}, residual "
           f"{data['residual']:.3g} N (tolerance {data['tolerance']:.3g} N)", file=sys.stderr)
     if not data["converged"]:
         why = data.get("diagnostics", {}).get("why", "")

@@ -43,6 +43,13 @@ class Result:
     wrap_bone: np.ndarray | None = None    # (B, E_internal)
     wrap_force: np.ndarray | None = None   # (B, E_internal, 3)
 
+    def method_of(self, b: int = 0) -> str:
+        """The solver that produced network ``b``: 'relax', 'jacobi', 'newton', or
+        'relax' for a network Newton handed to the relaxation."""
+        if self.fallback is not None and bool(self.fallback[b]):
+            return "relax"
+        return self.method
+
     def take(self, index) -> "Result":
         """The networks ``index`` (index array or mask) as their own Result."""
         import dataclasses
@@ -248,6 +255,7 @@ class Result:
             entry["path"] = self.path(b, k).tolist()
             groups[e.kind][e.name] = entry
         out = {"name": m.name, "converged": bool(self.converged[b]),
+               "method": self.method_of(b),
                "iterations": int(self.iterations[b]), "residual": float(self.residual[b]),
                "tolerance": float(self.tolerance[b]),
                "nodes": nodes, "strings": groups[STRING], "rods": groups[ROD],
