@@ -133,3 +133,26 @@ def v_closed_form(half_span=40.0, rest=50.0, load=10.0, ea=EA):
     y = brentq(balance, np.sqrt(rest ** 2 - half_span ** 2) + 1e-9, 200.0, xtol=1e-14)
     L = np.hypot(half_span, y)
     return y, L, ea / rest * (L - rest)
+
+
+# --- inference targets (module scope: each test module gets its own) ---------------
+EEA_TINY = dict(population=6, stagnation=2, max_generations=4, candidates=40, heldout=12,
+                max_iter=400, candidate_max_iter=400)   # a tiny estimation–exploration run
+
+
+@pytest.fixture(scope="module")
+def target_a():
+    from ti_tendon.inference.targets import load_target
+    return load_target("a")
+
+
+@pytest.fixture(scope="module")
+def lattice_a(target_a):
+    from ti_tendon.inference.lattice import build_lattice
+    return build_lattice(target_a)
+
+
+@pytest.fixture(scope="module")
+def winslow():
+    from ti_tendon.inference.targets import load_target
+    return load_target("winslow")

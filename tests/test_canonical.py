@@ -32,16 +32,6 @@ from ti_tendon.io import model_to_toml
 TOL = 1e-9
 
 
-@pytest.fixture(scope="module")
-def target_a():
-    return load_target("a")
-
-
-@pytest.fixture(scope="module")
-def lattice_a(target_a):
-    return build_lattice(target_a)
-
-
 def embed(lattice, chains, scale=None, slack_factor=3.0):
     """A lattice model whose links in ``chains`` (lists of link names, one list
     per chain) are present and all others 3x their span (slack).  A chain's

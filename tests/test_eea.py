@@ -23,13 +23,9 @@ from ti_tendon.inference.eea import (ARMS, EEAConfig, EEARun, Heldout, Observati
                                      restart, solve_pairs, stage_bounds, tangent_response)
 from ti_tendon.studies import eea as study
 
-TINY = dict(population=6, stagnation=2, max_generations=4, candidates=40, heldout=12,
-            max_iter=400, candidate_max_iter=400)
+from conftest import EEA_TINY
 
-
-@pytest.fixture(scope="module")
-def winslow():
-    return load_target("winslow")
+TINY = EEA_TINY
 
 
 @pytest.fixture(scope="module")

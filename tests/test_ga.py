@@ -24,16 +24,6 @@ TINY = dict(population=6, stagnation=3, max_generations=6, max_iter=300, tol=1e-
             stagnation_tol=1e-4)
 
 
-@pytest.fixture(scope="module")
-def target_a():
-    return load_target("a")
-
-
-@pytest.fixture(scope="module")
-def lattice_a(target_a):
-    return build_lattice(target_a)
-
-
 # ---- fitness ------------------------------------------------------------------
 def test_fitness_formula_by_hand():
     observed = np.array([[[1.0, 0, 0], [0, 2.0, 0]],        # test 1: two grounded nodes

@@ -34,19 +34,9 @@ from ti_tendon.inference.operators import (crossover, crowding_pairing, crowding
                                            init_population, mutate)
 from ti_tendon.inference.refine import refine
 
+from conftest import EEA_TINY
+
 GA_TINY = dict(population=8, stagnation=3, max_generations=6, max_iter=300, tol=1e-4)
-EEA_TINY = dict(population=6, stagnation=2, max_generations=4, candidates=40, heldout=12,
-                max_iter=400, candidate_max_iter=400)
-
-
-@pytest.fixture(scope="module")
-def target_a():
-    return load_target("a")
-
-
-@pytest.fixture(scope="module")
-def winslow():
-    return load_target("winslow")
 
 
 # ---- v1 reference implementations ------------------------------------------------

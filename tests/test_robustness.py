@@ -6,7 +6,6 @@ import json
 import math
 import os
 
-import numpy as np
 import pytest
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")

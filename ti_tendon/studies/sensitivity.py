@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import sys
 import time
 from pathlib import Path
@@ -414,6 +413,18 @@ def _ratio_axis(ax, lo: float, hi: float) -> None:
     ax.yaxis.set_minor_locator(NullLocator())
 
 
+
+def _slip_axes(ax, loadings, title, first: bool) -> None:
+    """The loading axis, title and grid of a slip-ratio panel (Fig. 7 and the
+    variants' figure); the y label on the first panel of a row."""
+    ax.set_xticks(range(len(loadings)))
+    ax.set_xticklabels(loadings)
+    ax.set_xlabel("loading")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if first:
+        ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
+
 def fig7(summary_cases: list, postures, path, title: str = "") -> None:
     """Proximal/terminal slip tension ratio per loading and posture, four networks."""
     plt = _plt()
@@ -445,13 +456,7 @@ def fig7(summary_cases: list, postures, path, title: str = "") -> None:
                                 ms=8, mec="k", label="terminal slip slack (ratio ∞)"
                                 if "∞" not in " ".join(ax.get_legend_handles_labels()[1])
                                 else None)
-        ax.set_xticks(range(len(loadings)))
-        ax.set_xticklabels(loadings)
-        ax.set_xlabel("loading")
-        ax.set_title(posture)
-        ax.grid(alpha=0.3)
-        if i == 0:
-            ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
+        _slip_axes(ax, loadings, posture, first=i == 0)
     axes[0, -1].legend(fontsize=8)
     fig.suptitle(f"Fig. 7 — slip tension ratio (1 = equal){title}", fontsize=11)
     fig.tight_layout()
@@ -528,13 +533,7 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
                     ax.plot(x, top, "^", color=colors[k], ms=7, mec="k", mew=0.5)
                     ax.annotate(f"{n_slack}×∞", (x, top), xytext=(0, -13),
                                 textcoords="offset points", ha="center", fontsize=7)
-        ax.set_xticks(range(len(loadings)))
-        ax.set_xticklabels(loadings)
-        ax.set_xlabel("loading")
-        ax.set_title(p)
-        ax.grid(alpha=0.3)
-        if i == 0:
-            ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
+        _slip_axes(ax, loadings, p, first=i == 0)
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks; "
                  "▲ n×∞: n networks with a slack terminal slip)",
