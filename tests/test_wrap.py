@@ -323,3 +323,27 @@ def test_path_string_over_a_flexed_joint(flex):
     assert np.linalg.norm(r.bone_contact_force[0]) > 1.0
     np.testing.assert_allclose(r.reaction[0].sum(axis=0) + r.loads[0].sum(axis=0), 0.0,
                                atol=20 * r.tolerance[0])
+
+
+def test_path_string_round_a_capsule_is_independent_of_its_segments():
+    """Round a capsule's side, out of any symmetry plane (r = 6, anchor above it,
+    load sideways and down): the wrapped path is exact, so the free end lands on
+    the same point with 8, 16 and 24 segments, and the tension is the load's."""
+    ends = []
+    load = np.array([10.0, 15.0, -50.0])
+    for segments in (8, 16, 24):
+        b = ModelBuilder("round a capsule")
+        b.add_node("anchor", [-15.0, 3.0, 6.5], fixed=True)
+        b.add_node("end", [8.0, 0.0, -25.0])
+        b.add_node("a", [-40.0, 0.0, 0.0], fixed=True)
+        b.add_node("b", [0.0, 0.0, 0.0], fixed=True)
+        b.add_bone("bone", "a", "b", radius=6.0)
+        b.add_string("t", "anchor", "end", modulus=1000.0, radius=0.5, rest_length=60.0,
+                     segments=segments)
+        b.add_load("end", load)
+        model = b.finalize()
+        r = solve_path(model)
+        assert r.tension[0, 0] == pytest.approx(np.linalg.norm(load), rel=1e-6)
+        assert np.linalg.norm(r.bone_contact_force[0]) > 1.0
+        ends.append(r.positions[0, model.node_index("end")])
+    assert np.abs(np.array(ends) - ends[-1]).max() <= 1e-3

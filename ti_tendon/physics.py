@@ -219,44 +219,20 @@ def segment_axis_parameters(p, q, a, b):
     return s, float(t)
 
 
-def wrapped_segment(p, q, a, b, radius):
-    """The shortest path of a string segment p → q around a capsule (axis a–b,
-    ``radius``) that its chord cuts; the chord itself when it does not.
-
-    The frictionless string model (issue 10): where the chord of a segment
-    enters a capsule, the segment lies on the capsule's surface instead — on the
-    cylinder, the unrolled straight line (tangent, helix, tangent: length
-    √(H² + Δz²) with H = √(ρp² − r²) + r θ + √(ρq² − r²) the unrolled horizontal
-    length around the axis and Δz the axial rise); around an end sphere (the
-    closest axis point is an end), the great circle in the plane of its centre,
-    p and q; the shorter way round.  Exact for any length of segment, so the
-    discretisation does not change a wrapped string's length.
-
-    Returns ``(length, dir_p, dir_q, lever_t, tangent_p, tangent_q, wraps)``:
-    length (mm); the unit directions in which the path leaves p and q (a
-    tension T pulls p by T·dir_p and q by T·dir_q, and presses the bone with
-    −T (dir_p + dir_q), applied at axis parameter ``lever_t``: the middle of the
-    contact arc); the tangent points where the path meets the surface; and
-    whether it wraps.  One segment (3-vectors); an end inside the capsule counts
-    as on its surface.
-    """
-    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
-    r = float(radius)
+def _wrap_around(p, q, origin, u, r, cylinder):
+    """The shortest path p → q around one primitive of radius r: the infinite
+    cylinder with axis through ``origin`` along unit ``u`` (``cylinder`` true) or
+    the sphere centred at ``origin``.  Both ends outside (an end inside counts as
+    on the surface).  Returns ``(length, dir_p, dir_q, tangent_p, tangent_q,
+    wraps)``; a chord that misses the primitive is the path (wraps False)."""
     d = q - p
     chord = float(np.linalg.norm(d))
-    s, t = segment_axis_parameters(p, q, a, b)
-    ax = b - a
-    axl = float(np.linalg.norm(ax))
-    if np.linalg.norm(p + s * d - (a + t * ax)) >= r:
-        u = d / chord
-        return chord, u, -u, t, p, q, False
-    if 0.0 < t < 1.0:                     # the cylinder: around its axis
-        u = ax / axl
-        zp, zq = (p - a) @ u, (q - a) @ u
-        pp, qp = p - a - zp * u, q - a - zq * u
-        origin, dz = a, zq - zp
-    else:                                  # an end sphere: in the plane of its centre, p, q
-        origin = a if t <= 0.0 else b
+    straight = (chord, d / max(chord, 1e-300), -d / max(chord, 1e-300), p, q, False)
+    if cylinder:
+        zp, zq = (p - origin) @ u, (q - origin) @ u
+        pp, qp = p - origin - zp * u, q - origin - zq * u
+        dz = zq - zp
+    else:
         pp, qp = p - origin, q - origin
         u = np.cross(pp, qp)
         if np.linalg.norm(u) <= 1e-12 * np.linalg.norm(pp) * np.linalg.norm(qp):
@@ -271,14 +247,13 @@ def wrapped_segment(p, q, a, b, radius):
     Q = np.array([qp @ e1, qp @ e2])
     rp, rq = max(float(np.linalg.norm(P)), r), max(float(np.linalg.norm(Q)), r)
     lp, lq = np.sqrt(rp * rp - r * r), np.sqrt(rq * rq - r * r)
-    gp, gq = np.arccos(r / rp), np.arccos(r / rq)
+    gp, gq = np.arccos(min(r / rp, 1.0)), np.arccos(min(r / rq, 1.0))
     # round the axis the short way, from P's angle by Δ to Q's; the chord cuts
     # the circle when |Δ| exceeds the two tangent half-angles (else straight)
     delta = float(np.arctan2(P[0] * Q[1] - P[1] * Q[0], P @ Q))
     theta = abs(delta) - gp - gq
     if theta <= 0.0:
-        u = d / chord
-        return chord, u, -u, t, p, q, False
+        return straight
     side = 1.0 if delta >= 0.0 else -1.0
     phip = float(np.arctan2(P[1], P[0]))
     tp, tq = phip + side * gp, phip + delta - side * gq
@@ -290,9 +265,175 @@ def wrapped_segment(p, q, a, b, radius):
     hp3, hq3 = hp[0] * e1 + hp[1] * e2, hq[0] * e1 + hq[1] * e2
     dir_p = (H * hp3 + dz * u) / length
     dir_q = (H * hq3 - dz * u) / length
-    zt_p = zp + dz * lp / H if H > 0 else zp
-    zt_q = zp + dz * (lp + r * theta) / H if H > 0 else zp
-    tangent_p = origin + Tp2[0] * e1 + Tp2[1] * e2 + zt_p * u
-    tangent_q = origin + Tq2[0] * e1 + Tq2[1] * e2 + zt_q * u
-    lever = float(np.clip(0.5 * (zt_p + zt_q) / axl, 0.0, 1.0)) if 0.0 < t < 1.0 else t
-    return length, dir_p, dir_q, lever, tangent_p, tangent_q, True
+    tangent_p = origin + Tp2[0] * e1 + Tp2[1] * e2 + (zp + dz * lp / H) * u
+    tangent_q = origin + Tq2[0] * e1 + Tq2[1] * e2 + (zp + dz * (lp + r * theta) / H) * u
+    return length, dir_p, dir_q, tangent_p, tangent_q, True
+
+
+# The point where a path crosses from a capsule's cylinder onto its end sphere:
+# searched between the two ends' angles round the axis widened by
+# CROSSING_MARGIN rad on each side, by CROSSING_SCAN evaluations, then
+# CROSSING_STEPS golden-section steps (the bracket shrinks to ~1e-10 rad).
+# Golden section alone on a ±0.25 rad margin missed the shortest crossing by up
+# to 2e-5 mm in 600 random cases (tests/test_physics.py).
+CROSSING_MARGIN = 0.5
+CROSSING_SCAN = 17
+CROSSING_STEPS = 40
+
+
+def _capsule_wrap(p, q, a, b, r):
+    """The pieces of the shortest path p → q around capsule a–b: a list of
+    (start, end, origin, u, cylinder) primitives it runs on in turn (empty: the
+    chord), and the lever parameter of its push.  See `wrapped_segment`."""
+    s, t = segment_axis_parameters(p, q, a, b)
+    ax = b - a
+    axl = float(np.linalg.norm(ax))
+    u = ax / axl
+    if np.linalg.norm(p + s * (q - p) - (a + t * ax)) >= r:
+        return [], t
+    cyl = _wrap_around(p, q, a, u, r, True)
+    z = [(cyl[3] - a) @ u, (cyl[4] - a) @ u] if cyl[5] else [(p - a) @ u, (q - a) @ u]
+    if cyl[5] and 0.0 <= min(z) and max(z) <= axl:          # on the cylinder
+        return [(p, q, a, u, True)], float(np.clip(0.5 * (z[0] + z[1]) / axl, 0.0, 1.0))
+    end, out, lever = (b, u, 1.0) if max(z) - axl >= -min(z) else (a, -u, 0.0)
+    sph = _wrap_around(p, q, end, None, r, False)
+    if sph[5] and (sph[3] - end) @ out >= 0.0 and (sph[4] - end) @ out >= 0.0:
+        return [(p, q, end, None, False)], lever             # on the end sphere
+    if not cyl[5] and not sph[5]:
+        return [], t
+    # across the rim: from the cylinder (the end nearer the bone) onto the sphere
+    # at the crossing point c on the rim circle that makes the path shortest
+    swap = (p - end) @ out > (q - end) @ out
+    pc, ps = (q, p) if swap else (p, q)
+    e1 = np.cross(u, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.5:
+        e1 = np.cross(u, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+
+    def rim(phi):
+        return end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
+
+    def through(phi):
+        c = rim(phi)
+        return (_wrap_around(pc, c, a, u, r, True)[0]
+                + _wrap_around(c, ps, end, None, r, False)[0])
+
+    ang = [float(np.arctan2(v @ e2, v @ e1)) for v in (pc - end, ps - end)]
+    lo = ang[0]
+    span = float(np.arctan2(np.sin(ang[1] - ang[0]), np.cos(ang[1] - ang[0])))
+    if np.linalg.norm(ps - end - ((ps - end) @ u) * u) < 1e-6 * r:
+        span = 0.0                                # over the tip: bracket round pc's angle
+    lo, hi = lo + min(span, 0.0) - CROSSING_MARGIN, lo + max(span, 0.0) + CROSSING_MARGIN
+    # a coarse scan first (the length is not unimodal over so wide a bracket),
+    # then golden section between the best scan point's neighbours
+    step = (hi - lo) / (CROSSING_SCAN - 1)
+    k = int(np.argmin([through(lo + j * step) for j in range(CROSSING_SCAN)]))
+    lo, hi = lo + max(k - 1, 0) * step, lo + min(k + 1, CROSSING_SCAN - 1) * step
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = through(x1), through(x2)
+    for _ in range(CROSSING_STEPS):
+        if f1 <= f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - g * (hi - lo)
+            f1 = through(x1)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + g * (hi - lo)
+            f2 = through(x2)
+    c = rim(0.5 * (lo + hi))
+    pieces = [(pc, c, a, u, True), (c, ps, end, None, False)]
+    if swap:
+        pieces = [(ps, c, end, None, False), (c, pc, a, u, True)]
+    return pieces, lever
+
+
+def wrapped_segment(p, q, a, b, radius):
+    """The shortest path of a string segment p → q around a capsule (axis a–b,
+    ``radius``) that its chord cuts; the chord itself when it does not.
+
+    The frictionless string model (issue 10): where the chord of a segment
+    enters a capsule, the segment lies on the capsule's surface instead — on the
+    cylinder, the unrolled straight line (tangent, helix, tangent: length
+    √(H² + Δz²) with H = √(ρp² − r²) + r θ + √(ρq² − r²) the unrolled horizontal
+    length around the axis and Δz the axial rise); on an end sphere, the great
+    circle in the plane of its centre, p and q; the shorter way round.  A path
+    whose contact would run past the rim where the cylinder meets an end sphere
+    crosses the rim: cylinder to the crossing point c, sphere from c, with c on
+    the rim circle where the whole is shortest (golden section; at c the two
+    pieces meet at an angle of ~1e-10 rad — the geodesic of the C¹ surface).  So
+    the length is continuous and exact for any length of segment, and the
+    discretisation does not change a wrapped string's length.  (Choosing the
+    cylinder or the sphere by the chord alone, as first written, gave a point
+    on the sphere a direction tangent to the cylinder: the finger's particles
+    over a joint never balanced.)
+
+    Known limits: across a rim the length as a function of the crossing point
+    can have two near-equal minima; the search takes the lower, so the path may
+    switch between them (a kink of ~1e-4 in the length's gradient in 1 of 400
+    random cases; the directions agree with the kernel's to 1e-4 there, to 1e-9
+    elsewhere).  A segment reaching past both ends of a bone is wrapped round
+    one end only.
+
+    Returns ``(length, dir_p, dir_q, lever_t, tangent_p, tangent_q, wraps)``:
+    length (mm); the unit directions in which the path leaves p and q (a
+    tension T pulls p by T·dir_p and q by T·dir_q, and presses the bone with
+    −T (dir_p + dir_q), applied at axis parameter ``lever_t``: the middle of the
+    contact on the cylinder, the end for a sphere); the tangent points where the
+    path meets the surface; and whether it wraps.  One segment (3-vectors); an
+    end inside the capsule counts as on its surface.
+    """
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    r = float(radius)
+    pieces, lever = _capsule_wrap(p, q, a, b, r)
+    if not pieces:
+        d = q - p
+        chord = float(np.linalg.norm(d))
+        return chord, d / chord, -d / chord, lever, p, q, False
+    first = _wrap_around(*pieces[0][:4], r, pieces[0][4])
+    last = _wrap_around(*pieces[-1][:4], r, pieces[-1][4]) if len(pieces) > 1 else first
+    length = first[0] + (last[0] if len(pieces) > 1 else 0.0)
+    return length, first[1], last[2], lever, first[3], last[4], True
+
+
+def _point_around(p, q, origin, u, r, cylinder, s):
+    """The point at length s along `_wrap_around`'s path from p to q."""
+    length, dir_p, dir_q, tangent_p, tangent_q, wraps = _wrap_around(p, q, origin, u, r,
+                                                                      cylinder)
+    straight_p = float(np.linalg.norm(tangent_p - p))
+    straight_q = float(np.linalg.norm(tangent_q - q))
+    if not wraps or s <= straight_p:
+        return p + s * dir_p
+    if s >= length - straight_q:
+        return q + (length - s) * dir_q
+    if cylinder:
+        rho = tangent_p - origin - ((tangent_p - origin) @ u) * u
+    else:
+        rho = tangent_p - origin
+        u = np.cross(rho, dir_p)
+        u = u / np.linalg.norm(u)
+    rad = float(np.linalg.norm(rho))
+    w = np.cross(u, rho) / rad
+    arc = s - straight_p
+    psi = (dir_p @ w) * arc / rad
+    return tangent_p - rho + (dir_p @ u) * arc * u + np.cos(psi) * rho + np.sin(psi) * rad * w
+
+
+def wrapped_segment_point(p, q, a, b, radius, frac):
+    """The point a fraction ``frac`` ∈ [0, 1] of the way along `wrapped_segment`'s
+    path from p to q (by length): on its straight ends, or on the arc between
+    its tangent points — a helix about the axis on the cylinder (rising by the
+    path's constant slope), a great circle on an end sphere.  The frictionless
+    string's re-spacing puts particles there (issue 10): a point of the path
+    splits it into two paths whose lengths add up to the whole."""
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    r = float(radius)
+    pieces, _ = _capsule_wrap(p, q, a, b, r)
+    if not pieces:
+        return p + float(frac) * (q - p)
+    lengths = [_wrap_around(*pc[:4], r, pc[4])[0] for pc in pieces]
+    s = float(frac) * sum(lengths)
+    if len(pieces) > 1 and s > lengths[0]:
+        return _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0])
+    return _point_around(*pieces[0][:4], r, pieces[0][4], s)

@@ -6,7 +6,8 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,  # noqa: F401
+from ..physics import (BONE, CROSSING_MARGIN, CROSSING_SCAN, CROSSING_STEPS,  # noqa: F401
+                       LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,
                        XX, XY, XZ, YY, YZ, ZZ)  # named constants
 
 vec2 = ti.math.vec2
@@ -172,62 +173,50 @@ def segment_axis_parameters(p, q, a, b):
 
 
 @ti.func
-def wrapped_segment(p, q, a, b, radius):
-    """(length, dir_p, dir_q, lever_t, wraps, straight_p, straight_q) of the
-    shortest path of segment p → q around capsule a–b
-    (`ti_tendon.physics.wrapped_segment`); straight_p, straight_q: the lengths
-    of its straight ends, p and q to their tangent points (mm)."""
-    r = radius
+def _wrap_around(p, q, origin, u, r, cylinder):
+    """(length, dir_p, dir_q, wraps, straight_p, straight_q) of the shortest
+    path p → q around the infinite cylinder through ``origin`` along ``u`` or
+    the sphere centred at ``origin`` (`ti_tendon.physics._wrap_around`);
+    straight_p, straight_q: the lengths of its straight ends (mm)."""
     d = q - p
     chord = d.norm()
-    s, t = segment_axis_parameters(p, q, a, b)
-    ax = b - a
-    axl = ax.norm()
     length = chord
-    dir_p = d / chord
-    dir_q = -d / chord
-    lever = t
+    dir_p = d / ti.max(chord, 1e-300)
+    dir_q = -dir_p
     wraps = False
     straight_p = chord
     straight_q = chord
-    if (p + s * d - (a + t * ax)).norm() < r:
+    pp = p - origin
+    qp = q - origin
+    zp = 0.0
+    dz = 0.0
+    ax = u
+    if cylinder:
+        zp = pp.dot(ax)
+        dz = qp.dot(ax) - zp
+        pp = pp - zp * ax
+        qp = qp - (zp + dz) * ax
+    else:
+        ax = pp.cross(qp)
+        if ax.norm() <= 1e-12 * pp.norm() * qp.norm():
+            ax = pp.cross(vec3(1.0, 0.0, 0.0))
+            if ax.norm() < 1e-6 * pp.norm():
+                ax = pp.cross(vec3(0.0, 1.0, 0.0))
+        ax = ax.normalized()
+    e1 = pp / ti.max(pp.norm(), 1e-300)
+    e2 = ax.cross(e1)
+    P = vec2(pp.dot(e1), pp.dot(e2))
+    Q = vec2(qp.dot(e1), qp.dot(e2))
+    rp = ti.max(P.norm(), r)
+    rq = ti.max(Q.norm(), r)
+    lp = ti.sqrt(rp * rp - r * r)
+    lq = ti.sqrt(rq * rq - r * r)
+    gp = ti.acos(ti.min(r / rp, 1.0))
+    gq = ti.acos(ti.min(r / rq, 1.0))
+    delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
+    theta = ti.abs(delta) - gp - gq
+    if theta > 0.0:
         wraps = True
-        u = ax / axl
-        origin = a
-        pp = vec3(0.0)
-        qp = vec3(0.0)
-        zp = 0.0
-        dz = 0.0
-        on_cylinder = t > 0.0 and t < 1.0
-        if on_cylinder:
-            zp = (p - a).dot(u)
-            zq = (q - a).dot(u)
-            pp = p - a - zp * u
-            qp = q - a - zq * u
-            dz = zq - zp
-        else:
-            if t >= 1.0:
-                origin = b
-            pp = p - origin
-            qp = q - origin
-            u = pp.cross(qp)
-            if u.norm() <= 1e-12 * pp.norm() * qp.norm():
-                u = pp.cross(vec3(1.0, 0.0, 0.0))
-                if u.norm() < 1e-6 * pp.norm():
-                    u = pp.cross(vec3(0.0, 1.0, 0.0))
-            u = u.normalized()
-        e1 = pp / ti.max(pp.norm(), 1e-300)
-        e2 = u.cross(e1)
-        P = vec2(pp.dot(e1), pp.dot(e2))
-        Q = vec2(qp.dot(e1), qp.dot(e2))
-        rp = ti.max(P.norm(), r)
-        rq = ti.max(Q.norm(), r)
-        lp = ti.sqrt(rp * rp - r * r)
-        lq = ti.sqrt(rq * rq - r * r)
-        gp = ti.acos(ti.min(r / rp, 1.0))
-        gq = ti.acos(ti.min(r / rq, 1.0))
-        delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
-        theta = ti.abs(delta) - gp - gq
         side = 1.0
         if delta < 0.0:
             side = -1.0
@@ -235,21 +224,232 @@ def wrapped_segment(p, q, a, b, radius):
         tp = phip + side * gp
         tq = phip + delta - side * gq
         H = lp + r * theta + lq
-        if theta <= 0.0:  # the chord misses the circle after all (rounding): straight
-            wraps = False
+        length = ti.sqrt(H * H + dz * dz)
+        hp = vec2(-P[1], P[0]) * (side / rp)
+        if lp > 1e-12:
+            hp = (vec2(r * ti.cos(tp), r * ti.sin(tp)) - P) / lp
+        hq = vec2(-Q[1], Q[0]) * (-side / rq)
+        if lq > 1e-12:
+            hq = (vec2(r * ti.cos(tq), r * ti.sin(tq)) - Q) / lq
+        dir_p = (H * (hp[0] * e1 + hp[1] * e2) + dz * ax) / length
+        dir_q = (H * (hq[0] * e1 + hq[1] * e2) - dz * ax) / length
+        straight_p = lp * length / H
+        straight_q = lq * length / H
+    return length, dir_p, dir_q, wraps, straight_p, straight_q
+
+
+@ti.func
+def _rim(end, u, r, phi):
+    e1 = u.cross(vec3(1.0, 0.0, 0.0))
+    if e1.norm() < 0.5:
+        e1 = u.cross(vec3(0.0, 1.0, 0.0))
+    e1 = e1.normalized()
+    e2 = u.cross(e1)
+    return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2), e1, e2
+
+
+@ti.func
+def _capsule_wrap(p, q, a, b, r):
+    """(kind, end, c, lever) of the shortest path p → q around capsule a–b
+    (`ti_tendon.physics._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
+    2 on the end sphere at ``end``, 3 across the rim at c (p → c on the
+    cylinder, c → q on the sphere), 4 the other way (p → c on the sphere)."""
+    s, t = segment_axis_parameters(p, q, a, b)
+    ax = b - a
+    axl = ax.norm()
+    u = ax / axl
+    kind = 0
+    end = a
+    c = vec3(0.0)
+    lever = t
+    if (p + s * (q - p) - (a + t * ax)).norm() < r:
+        lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True)
+        z0 = (p - a).dot(u)
+        z1 = (q - a).dot(u)
+        if wc:
+            z0 = (p + spc * dpc - a).dot(u)
+            z1 = (q + sqc * dqc - a).dot(u)
+        if wc and ti.min(z0, z1) >= 0.0 and ti.max(z0, z1) <= axl:
+            kind = 1
+            lever = ti.math.clamp(0.5 * (z0 + z1) / axl, 0.0, 1.0)
         else:
-            length = ti.sqrt(H * H + dz * dz)
-            hp = vec2(-P[1], P[0]) * (side / rp)
-            if lp > 1e-12:
-                hp = (vec2(r * ti.cos(tp), r * ti.sin(tp)) - P) / lp
-            hq = vec2(-Q[1], Q[0]) * (-side / rq)
-            if lq > 1e-12:
-                hq = (vec2(r * ti.cos(tq), r * ti.sin(tq)) - Q) / lq
-            dir_p = (H * (hp[0] * e1 + hp[1] * e2) + dz * u) / length
-            dir_q = (H * (hq[0] * e1 + hq[1] * e2) - dz * u) / length
-            straight_p = lp * length / H
-            straight_q = lq * length / H
-            if on_cylinder:
-                zmid = zp + dz * (lp + 0.5 * r * theta) / H
-                lever = ti.math.clamp(zmid / axl, 0.0, 1.0)
+            out = -u
+            lever = 0.0
+            if ti.max(z0, z1) - axl >= -ti.min(z0, z1):
+                end = b
+                out = u
+                lever = 1.0
+            ls, dps, dqs, ws, sps, sqs = _wrap_around(p, q, end, u, r, False)
+            if ws and (p + sps * dps - end).dot(out) >= 0.0 and (
+                    q + sqs * dqs - end).dot(out) >= 0.0:
+                kind = 2
+            elif wc or ws:
+                swap = (p - end).dot(out) > (q - end).dot(out)
+                pc = p
+                ps = q
+                kind = 3
+                if swap:
+                    pc = q
+                    ps = p
+                    kind = 4
+                c0, e1, e2 = _rim(end, u, r, 0.0)
+                vc = pc - end
+                vs = ps - end
+                ang0 = ti.atan2(vc.dot(e2), vc.dot(e1))
+                ang1 = ti.atan2(vs.dot(e2), vs.dot(e1))
+                span = ti.atan2(ti.sin(ang1 - ang0), ti.cos(ang1 - ang0))
+                if (vs - vs.dot(u) * u).norm() < 1e-6 * r:
+                    span = 0.0
+                lo = ang0 + ti.min(span, 0.0) - CROSSING_MARGIN
+                hi = ang0 + ti.max(span, 0.0) + CROSSING_MARGIN
+                step = (hi - lo) / (CROSSING_SCAN - 1)
+                best = 0
+                f_best = 0.0
+                g = 0.5 * (ti.sqrt(5.0) - 1.0)
+                x1 = 0.0
+                x2 = 0.0
+                f1 = 0.0
+                f2 = 0.0
+                # a coarse scan, then golden section between the best point's
+                # neighbours; one evaluation per step (one call site: Taichi
+                # inlines every call, and each costs compile time)
+                for k in range(CROSSING_SCAN + 2 + CROSSING_STEPS):
+                    at = lo + k * step
+                    j = k - CROSSING_SCAN
+                    if j == 0:   # the scan is done: bracket its best point
+                        lo0 = lo
+                        lo = lo0 + ti.max(best - 1, 0) * step
+                        hi = lo0 + ti.min(best + 1, CROSSING_SCAN - 1) * step
+                        x1 = hi - g * (hi - lo)
+                        x2 = lo + g * (hi - lo)
+                        at = x1
+                    elif j == 1:
+                        at = x2
+                    elif j >= 2:
+                        if f1 <= f2:
+                            hi = x2
+                            x2 = x1
+                            f2 = f1
+                            x1 = hi - g * (hi - lo)
+                            at = x1
+                        else:
+                            lo = x1
+                            x1 = x2
+                            f1 = f2
+                            x2 = lo + g * (hi - lo)
+                            at = x2
+                    f = _through(pc, ps, a, u, end, r, at)
+                    if j < 0:
+                        if k == 0 or f < f_best:
+                            best = k
+                            f_best = f
+                    elif at == x1:
+                        f1 = f
+                    else:
+                        f2 = f
+                c, e1, e2 = _rim(end, u, r, 0.5 * (lo + hi))
+    return kind, end, c, lever
+
+
+@ti.func
+def _through(pc, ps, a, u, end, r, phi):
+    """Length of the path pc → rim point at angle phi (cylinder) → ps (sphere)."""
+    c, e1, e2 = _rim(end, u, r, phi)
+    l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True)
+    l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False)
+    return l1 + l2
+
+
+@ti.func
+def _pieces(p, q, a, b, radius):
+    """The (up to two) primitives of `wrapped_segment`'s path: (kind, c, first
+    origin, first is cylinder, second origin, second is cylinder, lever), the
+    first from p to c (to q unless kind ≥ 3), the second from c to q."""
+    kind, end, c, lever = _capsule_wrap(p, q, a, b, radius)
+    o1 = a
+    o2 = end
+    cyl1 = kind == 1 or kind == 3
+    if kind == 2 or kind == 4:
+        o1 = end
+        o2 = a
+    if kind <= 2:
+        c = q
+    return kind, c, o1, cyl1, o2, kind == 4, lever
+
+
+@ti.func
+def wrapped_segment(p, q, a, b, radius):
+    """(length, dir_p, dir_q, lever_t, wraps, straight_p, straight_q) of the
+    shortest path of segment p → q around capsule a–b
+    (`ti_tendon.physics.wrapped_segment`); straight_p, straight_q: the lengths
+    of its straight ends, p and q to their tangent points (mm)."""
+    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius)
+    u = (b - a).normalized()
+    length, dir_p, dir_q, wraps, straight_p, straight_q = _wrap_around(p, c, o1, u, radius,
+                                                                       cyl1)
+    if kind == 0:   # the chord: _wrap_around(p, q) around the cylinder may still bend
+        d = q - p
+        length = d.norm()
+        dir_p = d / length
+        dir_q = -dir_p
+        straight_p = length
+        straight_q = length
+    wraps = kind > 0
+    if kind >= 3:
+        l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2)
+        length += l2
+        dir_q = d4
+        straight_q = s4
     return length, dir_p, dir_q, lever, wraps, straight_p, straight_q
+
+
+@ti.func
+def _point_around(p, q, origin, u, r, cylinder, s):
+    """The point at length s along `_wrap_around`'s path from p to q."""
+    length, dir_p, dir_q, wraps, straight_p, straight_q = _wrap_around(p, q, origin, u, r,
+                                                                        cylinder)
+    point = p + s * dir_p
+    if wraps and s > straight_p:
+        if s >= length - straight_q:
+            point = q + (length - s) * dir_q
+        else:
+            tangent_p = p + straight_p * dir_p
+            ax = u
+            rho = tangent_p - origin - (tangent_p - origin).dot(ax) * ax
+            if not cylinder:
+                rho = tangent_p - origin
+                ax = rho.cross(dir_p).normalized()
+            rad = rho.norm()
+            w = ax.cross(rho) / rad
+            arc = s - straight_p
+            psi = dir_p.dot(w) * arc / rad
+            point = (tangent_p - rho + dir_p.dot(ax) * arc * ax + ti.cos(psi) * rho
+                     + ti.sin(psi) * rad * w)
+    return point
+
+
+@ti.func
+def wrapped_segment_point(p, q, a, b, radius, frac):
+    """The point ``frac`` of the way (by length) along `wrapped_segment`'s path
+    from p to q (`ti_tendon.physics.wrapped_segment_point`)."""
+    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius)
+    u = (b - a).normalized()
+    point = p + frac * (q - p)
+    if kind > 0:
+        l1, d1, d2, w1, s1, s2 = _wrap_around(p, c, o1, u, radius, cyl1)
+        l2 = 0.0
+        if kind >= 3:
+            l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2)
+        s = frac * (l1 + l2)
+        start = p
+        stop = c
+        origin = o1
+        cyl = cyl1
+        if s > l1:   # on the second piece
+            start = c
+            stop = q
+            origin = o2
+            cyl = cyl2
+            s -= l1
+        point = _point_around(start, stop, origin, u, radius, cyl, s)
+    return point

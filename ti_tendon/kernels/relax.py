@@ -50,6 +50,7 @@ from .node import capped, converged, nesterov_beta, project_to_plane, restrict_t
 from .physics import (STRING, XX, YY, ZZ,
                       capsule_surface_point, element_stiffness, element_tension,
                       element_tension_and_stiffness, lever_weights, wrapped_segment,
+                      wrapped_segment_point,
                       solve_sym3, unpack_sym3, vec3)
 
 mat3 = ti.math.mat3
@@ -145,6 +146,107 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
     return p
 
 
+@ti.func
+def _segment_path(x: ti.template(), b, e, ends: ti.template(), wraps: ti.template(),
+                  bones: ti.template(), bone_r: ti.template(), n_bones,
+                  has_bones: ti.template()):
+    """(length, dir_a, dir_b, bone, lever_t, straight_a, straight_b) of segment e
+    of network b at positions x: its chord, or — a segment of a frictionless
+    string (``wraps[e]``) whose chord cuts a bone — its `wrapped_segment` path
+    round the bone it bends most around (``bone`` -1: the chord)."""
+    pa = _get3(x, b, ends[e, 0])
+    pb = _get3(x, b, ends[e, 1])
+    d = pb - pa
+    length = d.norm()
+    dir_a = d / ti.max(length, 1e-30)
+    dir_b = -dir_a
+    bone = -1
+    lever = 0.0
+    sa = length
+    sb = length
+    if ti.static(has_bones):
+        if wraps[e] != 0:
+            for c in range(n_bones):
+                ia = bones[c, 0]
+                ib = bones[c, 1]
+                if (ends[e, 0] != ia and ends[e, 0] != ib and ends[e, 1] != ia
+                        and ends[e, 1] != ib):
+                    lw, da, db, lev, w, s_a, s_b = wrapped_segment(
+                        pa, pb, _get3(x, b, ia), _get3(x, b, ib), bone_r[c])
+                    if w and lw > length:
+                        length = lw
+                        dir_a = da
+                        dir_b = db
+                        bone = c
+                        lever = lev
+                        sa = s_a
+                        sb = s_b
+    return length, dir_a, dir_b, bone, lever, sa, sb
+
+
+@ti.func
+def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.template(),
+             wraps: ti.template(), seg_first: ti.template(), seg_count: ti.template(),
+             seg_len: ti.template(), seg_bone: ti.template(), bones: ti.template(),
+             bone_r: ti.template(), n_bones, contact_bone: ti.template(),
+             contact_t: ti.template(), contact_n: ti.template(), eps,
+             has_bones: ti.template()):
+    """Re-space the particles of every frictionless string evenly (by length)
+    along its current path (issue 10).
+
+    With one tension per string nothing holds a particle's place along the
+    string (its energy depends on the path only), so particles drifted along
+    wraps and bunched until one segment had to span two bones.  Moving a
+    particle to another point of the same path does no work: each new segment
+    is the shortest path between its ends, never longer than the piece of the
+    old path it replaces (so the string's length never grows), and at an
+    equilibrium — a taut path of straight lines, helices and great circles —
+    it changes nothing.  The move is added to the particle's momentum, and its
+    contact set is taken afresh."""
+    for k in range(seg_first.shape[0]):
+        n_seg = seg_count[k]
+        e0 = seg_first[k]
+        if n_seg > 1 and wraps[e0] != 0:
+            total = 0.0
+            for j in range(n_seg):
+                length, da, db, c, lev, sa, sb = _segment_path(x, b, e0 + j, ends, wraps, bones,
+                                                               bone_r, n_bones, has_bones)
+                seg_len[b, e0 + j] = length
+                seg_bone[b, e0 + j] = c
+                total += length
+            j = 0
+            before = 0.0   # path length up to segment j
+            for i in range(1, n_seg):
+                s = total * i / n_seg
+                while j < n_seg - 1 and before + seg_len[b, e0 + j] < s:
+                    before += seg_len[b, e0 + j]
+                    j += 1
+                e = e0 + j
+                frac = ti.math.clamp((s - before) / ti.max(seg_len[b, e], 1e-30), 0.0, 1.0)
+                pa = _get3(x, b, ends[e, 0])
+                pb = _get3(x, b, ends[e, 1])
+                point = pa + frac * (pb - pa)
+                c = seg_bone[b, e]
+                if c >= 0:
+                    point = wrapped_segment_point(pa, pb, _get3(x, b, bones[c, 0]),
+                                                  _get3(x, b, bones[c, 1]), bone_r[c], frac)
+                on = -1   # a point of the arc stays on (and in contact with) its bone
+                if c >= 0:
+                    t, nrm, dist = _gap(x, b, point, bones, bone_r, c)
+                    if dist <= bone_r[c] * (1.0 + 1e-6):
+                        on = c
+                contact_bone[b, ends[e0 + i - 1, 1], 0] = on   # until `_place` below
+                _set3(y, b, ends[e0 + i - 1, 1], point)
+            for i in range(1, n_seg):
+                node = ends[e0 + i - 1, 1]
+                p = _get3(y, b, node)
+                if ti.static(has_bones):
+                    p = _place(x, b, node, p, contact_bone[b, node, 0], -1, bones, bone_r,
+                               n_bones, contact_bone, contact_t, contact_n, eps)
+                _set3(v, b, node, _get3(v, b, node) + p - _get3(x, b, node))
+                _set3(x, b, node, p)
+
+
 @ti.kernel
 def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray(),
           load: ti.types.ndarray(), rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
@@ -166,7 +268,9 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
           wraps: ti.types.ndarray(), fe_end: ti.types.ndarray(), wrap_bone: ti.types.ndarray(),
           wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
           ke_end: ti.types.ndarray(), straight_a: ti.types.ndarray(),
-          straight_b: ti.types.ndarray(), path_strings: ti.template(),
+          straight_b: ti.types.ndarray(), seg_first: ti.types.ndarray(),
+          seg_count: ti.types.ndarray(), seg_bone: ti.types.ndarray(),
+          straight_floor: float, path_strings: ti.template(),
           max_iter: ti.i32, final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
           init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
@@ -239,33 +343,15 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                 for k in range(n_own if ti.static(path_strings) else 0):
                     own_len[b, k] = 0.0
                 for e in range(n_elem if ti.static(path_strings) else 0):
-                    pa = _get3(y, b, ends[e, 0])
-                    pb = _get3(y, b, ends[e, 1])
-                    d = pb - pa
-                    length = d.norm()
-                    n = d / ti.max(length, 1e-30)
-                    dir_a = n
-                    dir_b = -n
-                    wrap_bone[b, e] = -1
-                    if ti.static(has_bones):
-                        if wraps[e] != 0:
-                            for c in range(n_bones):
-                                ia = bones[c, 0]
-                                ib = bones[c, 1]
-                                if (ends[e, 0] != ia and ends[e, 0] != ib and ends[e, 1] != ia
-                                        and ends[e, 1] != ib):
-                                    lw, da, db, lev, w, sa, sb = wrapped_segment(
-                                        pa, pb, _get3(y, b, ia), _get3(y, b, ib), bone_r[c])
-                                    if w and lw > length:  # the bone it bends most around
-                                        length = lw
-                                        dir_a = da
-                                        dir_b = db
-                                        wrap_bone[b, e] = c
-                                        wrap_lever[b, e] = lev
-                                        # the geometric stiffness of its straight ends:
-                                        # T / their length (capped at 10 T / r)
-                                        straight_a[b, e] = ti.max(sa, 0.1 * bone_r[c])
-                                        straight_b[b, e] = ti.max(sb, 0.1 * bone_r[c])
+                    length, dir_a, dir_b, c, lev, sa, sb = _segment_path(
+                        y, b, e, ends, wraps, bones, bone_r, n_bones, has_bones)
+                    wrap_bone[b, e] = c
+                    if c >= 0:
+                        wrap_lever[b, e] = lev
+                        # the geometric stiffness of its straight ends: T / their
+                        # length, capped at T / (straight_floor · r)
+                        straight_a[b, e] = ti.max(sa, straight_floor * bone_r[c])
+                        straight_b[b, e] = ti.max(sb, straight_floor * bone_r[c])
                     _set3(fe, b, e, dir_a)
                     _set3(fe_end, b, e, dir_b)
                     seg_len[b, e] = length
@@ -448,6 +534,12 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         _set3(v, b, i, vi)
                         _set3(x, b, i, p)
                 res = ti.sqrt(res)
+                if ti.static(path_strings):
+                    # the step is kept unless the network stops here (at y)
+                    if not (converged(res, tol_b) or (it == max_iter and final != 0)):
+                        _respace(x, v, y, b, ends, wraps, seg_first, seg_count, seg_len,
+                                 seg_bone, bones, bone_r, n_bones, contact_bone, contact_t,
+                                 contact_n, contact_eps, has_bones)
                 if it == max_iter and final == 0 and not converged(res, tol_b):
                     # the end of a chunk (a callback follows): keep the step and the
                     # momentum, so the next launch continues the same trajectory

@@ -32,6 +32,13 @@ BETA_MAX = 0.9995
 STRING_MODELS = ("chain", "path")
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
+# A wrapped segment's straight end of length s adds the geometric stiffness T/s
+# to its node's step; s → 0 where a node reaches the tangent point, so s is
+# floored at STRAIGHT_FLOOR × the bone's radius.  0.1 (10 T/r) under-estimated
+# the stiffness near tangent points ~3× and the step over-shot: a wrap of 80
+# segments did not converge in 50,000 sweeps; 0.01 converges it in 542 (0.0001
+# made the finger worse: 0 of 12 cases against 2 of 12, both with particle contact).
+STRAIGHT_FLOOR = 0.01
 KERNELS = ("general", "planar")
 
 
@@ -60,9 +67,13 @@ class Relaxation:
     it, and a segment whose chord cuts a bone lies on that bone's surface
     (`ti_tendon.physics.wrapped_segment`: tangent, helix or great circle,
     tangent — the exact shortest path, so the discretisation does not change a
-    wrapped string's length), pressing the bone by the lever rule.  'path' is
-    exact on wraps over single capsules (tests/test_wrap.py) but does not yet
-    converge on the finger (see the README), so it is opt-in.
+    wrapped string's length; across the rim between a capsule's cylinder and
+    an end sphere at the shortest crossing), pressing the bone by the lever
+    rule; after every sweep its particles are re-spaced evenly along the path
+    (kernels/relax.py `_respace`), which also holds them on it in place of
+    contact.  'path' is exact on wraps over single capsules (tests/test_wrap.py)
+    but does not yet converge on most of the finger's cases (see the README),
+    so it is opt-in.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
@@ -153,6 +164,24 @@ class Relaxation:
         ke_end = np.zeros((batch, E, 6), x.dtype)
         straight_a = np.ones((batch, E), x.dtype)
         straight_b = np.ones((batch, E), x.dtype)
+        # each named element's internal elements are consecutive (Model): first, count
+        seg_count = np.ascontiguousarray(segs, np.int32)
+        seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(model.n_elements)),
+                                         np.int32)
+        seg_bone = np.full((batch, E), -1, np.int32)
+        if self.string_model == "path":
+            # a frictionless string's particles are not held by contact but put
+            # back on the string's path by the re-spacing after every sweep
+            # (kernels/relax.py `_respace`): held on the surface by contact, a
+            # particle where a chord meets a wrapped segment was pushed back and
+            # forth between the two (a string over a capsule's end: 1 of 6 cases
+            # converged with particle contact, 5 of 6 without; a wrap of 80
+            # segments: 50,000 sweeps unconverged → 548)
+            part = np.zeros(n, bool)
+            for k, el in enumerate(model.elements):
+                if el.kind == STRING and el.segments > 1:
+                    part[model.paths[k][1:-1]] = True
+            can_contact = (model.contact & ~part).astype(np.int32)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -170,6 +199,7 @@ class Relaxation:
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
                   knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
                   fe_end, wrap_bone, wrap_lever, seg_len, ke_end, straight_a, straight_b,
+                  seg_first, seg_count, seg_bone, STRAIGHT_FLOOR,
                   self.string_model == "path", this if final else this - 1, 1 if final else 0,
                   ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
