@@ -63,13 +63,16 @@ and strings (all E = 1000 MPa, radius 0.5 mm, segmented so they wrap)
 The offshoot and the diagonal band of a side cross each other (they pass
 without touching).
 
-C1 and I_s sit at 37 % of the proximal phalanx (schematic layout) so that,
-under load, no string is pulled into the concave crease where the
-metacarpal's r = 10 mm end sphere meets the r = 8 mm proximal phalanx (the
-phalanx's surface leaves the sphere 6 mm from the MCP, 15 % of its length):
-the solver keeps one contact normal per node, and a particle held by two
-capsules at once does not converge (with C1 and I_s at 25 % the
-flexed/with-transverse/proximal/full case stalls at a 6 N residual).  The
+C1 and I_s sit at 37 % of the proximal phalanx (schematic layout).  That
+was chosen when the solver kept one contact normal per node, so that no
+junction was pulled into the concave crease where the metacarpal's r = 10 mm
+end sphere meets the r = 8 mm proximal phalanx (the phalanx's surface leaves
+the sphere 6 mm from the MCP, 15 % of its length): with C1 and I_s at 25 % the
+flexed/with-transverse/proximal/full case stalled at a 6 N residual.  The
+crease contact (issue 10) removed that limit — junctions at 12–25 % converge —
+and the anatomical layout below puts C1 at 15 % and I_s at 25 %, where
+Zancolli puts them; the schematic layout keeps 37 % so that the default
+variant stays the network the study's first results were computed on.  The
 *insertion* of the cross strings (on the lateral band at L_s and on the
 central band at C2) is ``proximal`` (55 % of the proximal phalanx) or
 ``distal`` (80 %); that moves nodes, not connections, so every posture and

@@ -271,12 +271,12 @@ def _wrap_around(p, q, origin, u, r, cylinder):
 
 
 # The point where a path crosses from a capsule's cylinder onto its end sphere:
-# searched between the two ends' angles round the axis widened by
-# CROSSING_MARGIN rad on each side, by CROSSING_SCAN evaluations, then
+# searched over the rim within (chord / r + CROSSING_MARGIN) rad of the chord's
+# middle, by CROSSING_SCAN evaluations, then
 # CROSSING_STEPS golden-section steps (the bracket shrinks to ~1e-10 rad).
 # Golden section alone on a ±0.25 rad margin missed the shortest crossing by up
 # to 2e-5 mm in 600 random cases (tests/test_physics.py).
-CROSSING_MARGIN = 0.5
+CROSSING_MARGIN = 0.25
 CROSSING_SCAN = 17
 CROSSING_STEPS = 40
 
@@ -319,12 +319,14 @@ def _capsule_wrap(p, q, a, b, r):
         return (_wrap_around(pc, c, a, u, r, True)[0]
                 + _wrap_around(c, ps, end, None, r, False)[0])
 
-    ang = [float(np.arctan2(v @ e2, v @ e1)) for v in (pc - end, ps - end)]
-    lo = ang[0]
-    span = float(np.arctan2(np.sin(ang[1] - ang[0]), np.cos(ang[1] - ang[0])))
-    if np.linalg.norm(ps - end - ((ps - end) @ u) * u) < 1e-6 * r:
-        span = 0.0                                # over the tip: bracket round pc's angle
-    lo, hi = lo + min(span, 0.0) - CROSSING_MARGIN, lo + max(span, 0.0) + CROSSING_MARGIN
+    # the crossing lies within a chord's length of the segment: bracket the rim
+    # round the angle of the chord's middle (at the two ends' angles, as first
+    # written, a segment near the tip could be sent the long way round: 7.7 mm
+    # for a 2.4 mm segment of the finger's lateral band)
+    mid = 0.5 * (pc + ps) - end
+    half = min(np.pi, float(np.linalg.norm(ps - pc)) / r + CROSSING_MARGIN)
+    centre = float(np.arctan2(mid @ e2, mid @ e1))
+    lo, hi = centre - half, centre + half
     # a coarse scan first (the length is not unimodal over so wide a bracket),
     # then golden section between the best scan point's neighbours
     step = (hi - lo) / (CROSSING_SCAN - 1)

@@ -293,15 +293,11 @@ def _capsule_wrap(p, q, a, b, r):
                     ps = p
                     kind = 4
                 c0, e1, e2 = _rim(end, u, r, 0.0)
-                vc = pc - end
-                vs = ps - end
-                ang0 = ti.atan2(vc.dot(e2), vc.dot(e1))
-                ang1 = ti.atan2(vs.dot(e2), vs.dot(e1))
-                span = ti.atan2(ti.sin(ang1 - ang0), ti.cos(ang1 - ang0))
-                if (vs - vs.dot(u) * u).norm() < 1e-6 * r:
-                    span = 0.0
-                lo = ang0 + ti.min(span, 0.0) - CROSSING_MARGIN
-                hi = ang0 + ti.max(span, 0.0) + CROSSING_MARGIN
+                mid = 0.5 * (pc + ps) - end
+                half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
+                centre = ti.atan2(mid.dot(e2), mid.dot(e1))
+                lo = centre - half
+                hi = centre + half
                 step = (hi - lo) / (CROSSING_SCAN - 1)
                 best = 0
                 f_best = 0.0

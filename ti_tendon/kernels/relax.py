@@ -188,9 +188,7 @@ def _segment_path(x: ti.template(), b, e, ends: ti.template(), wraps: ti.templat
 def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.template(),
              wraps: ti.template(), seg_first: ti.template(), seg_count: ti.template(),
              seg_len: ti.template(), seg_bone: ti.template(), bones: ti.template(),
-             bone_r: ti.template(), n_bones, contact_bone: ti.template(),
-             contact_t: ti.template(), contact_n: ti.template(), eps,
-             has_bones: ti.template()):
+             bone_r: ti.template(), n_bones, has_bones: ti.template()):
     """Re-space the particles of every frictionless string evenly (by length)
     along its current path (issue 10).
 
@@ -201,8 +199,11 @@ def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.t
     is the shortest path between its ends, never longer than the piece of the
     old path it replaces (so the string's length never grows), and at an
     equilibrium — a taut path of straight lines, helices and great circles —
-    it changes nothing.  The move is added to the particle's momentum, and its
-    contact set is taken afresh."""
+    it changes nothing.  The move is added to the particle's momentum.  The
+    particles are not contact nodes: the re-spacing is what keeps them on the
+    path (pushed out of a neighbouring capsule as contact nodes, they were
+    spaced 0.9–3 mm apart on a lateral band and its tension jumped by 100 N
+    from sweep to sweep)."""
     for k in range(seg_first.shape[0]):
         n_seg = seg_count[k]
         e0 = seg_first[k]
@@ -230,19 +231,15 @@ def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.t
                 if c >= 0:
                     point = wrapped_segment_point(pa, pb, _get3(x, b, bones[c, 0]),
                                                   _get3(x, b, bones[c, 1]), bone_r[c], frac)
-                on = -1   # a point of the arc stays on (and in contact with) its bone
-                if c >= 0:
+                    # a path from a particle inside its bone (the length counts it
+                    # on the surface) starts inside: put the point on the surface
                     t, nrm, dist = _gap(x, b, point, bones, bone_r, c)
-                    if dist <= bone_r[c] * (1.0 + 1e-6):
-                        on = c
-                contact_bone[b, ends[e0 + i - 1, 1], 0] = on   # until `_place` below
+                    if dist < bone_r[c]:
+                        point += (bone_r[c] - dist) * nrm
                 _set3(y, b, ends[e0 + i - 1, 1], point)
             for i in range(1, n_seg):
                 node = ends[e0 + i - 1, 1]
                 p = _get3(y, b, node)
-                if ti.static(has_bones):
-                    p = _place(x, b, node, p, contact_bone[b, node, 0], -1, bones, bone_r,
-                               n_bones, contact_bone, contact_t, contact_n, eps)
                 _set3(v, b, node, _get3(v, b, node) + p - _get3(x, b, node))
                 _set3(x, b, node, p)
 
@@ -538,8 +535,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     # the step is kept unless the network stops here (at y)
                     if not (converged(res, tol_b) or (it == max_iter and final != 0)):
                         _respace(x, v, y, b, ends, wraps, seg_first, seg_count, seg_len,
-                                 seg_bone, bones, bone_r, n_bones, contact_bone, contact_t,
-                                 contact_n, contact_eps, has_bones)
+                                 seg_bone, bones, bone_r, n_bones, has_bones)
                 if it == max_iter and final == 0 and not converged(res, tol_b):
                     # the end of a chunk (a callback follows): keep the step and the
                     # momentum, so the next launch continues the same trajectory
