@@ -322,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     _inference_options(ex)                     # --force, --refine (issue 12)
     ex.add_argument("--scheduler", default=None, metavar="HOST:PORT",
                     help="run the cycles on this Dask scheduler instead of local workers "
-                         "(pip install 'ti-tendon[distributed]'; see the README)")
+                         "(Dask, installed with ti-tendon; see the README)")
     ex.add_argument("--test-space", choices=["declared", "vertical"], default=None,
                     help="candidate, random and held-out tests: the target's declared random "
                          "ranges, or the paper's vertical tension at the input nodes "

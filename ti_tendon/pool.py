@@ -18,7 +18,7 @@ on a cluster resumes exactly like a local one).
   computing; on an exception or Ctrl-C / SIGTERM (`sigterm_as_interrupt`) the
   pool is shut down and its processes terminated by handle.
 * ``scheduler="HOST:PORT"`` (`DaskPool`): ``distributed.Client(address)
-  .get_executor()`` — the optional extra ``pip install ti-tendon[distributed]``.
+  .get_executor()`` (Dask is a dependency of ti-tendon).
   Tasks must then be self-contained (they receive the target file's text, not
   its path); `report` is a no-op on cluster workers.
 """
@@ -160,7 +160,7 @@ class DaskPool(Pool):
         try:
             from distributed import Client
         except ImportError:
-            raise UsageError("--scheduler needs Dask: pip install 'ti-tendon[distributed]'") \
+            raise UsageError("--scheduler needs Dask: pip install 'dask[distributed]'") \
                 from None
         try:
             self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
