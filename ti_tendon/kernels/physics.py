@@ -239,13 +239,13 @@ def _wrap_around(p, q, origin, u, r, cylinder):
 
 
 @ti.func
-def _rim(end, u, r, phi):
+def _rim_basis(u):
+    """Two unit vectors spanning the plane ⟂ u (the rim circle's plane)."""
     e1 = u.cross(vec3(1.0, 0.0, 0.0))
     if e1.norm() < 0.5:
         e1 = u.cross(vec3(0.0, 1.0, 0.0))
     e1 = e1.normalized()
-    e2 = u.cross(e1)
-    return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2), e1, e2
+    return e1, u.cross(e1)
 
 
 @ti.func
@@ -292,7 +292,7 @@ def _capsule_wrap(p, q, a, b, r):
                     pc = q
                     ps = p
                     kind = 4
-                c0, e1, e2 = _rim(end, u, r, 0.0)
+                e1, e2 = _rim_basis(u)
                 mid = 0.5 * (pc + ps) - end
                 half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
                 centre = ti.atan2(mid.dot(e2), mid.dot(e1))
@@ -334,7 +334,7 @@ def _capsule_wrap(p, q, a, b, r):
                             f1 = f2
                             x2 = lo + g * (hi - lo)
                             at = x2
-                    f = _through(pc, ps, a, u, end, r, at)
+                    f = _through(pc, ps, a, u, end, e1, e2, r, at)
                     if j < 0:
                         if k == 0 or f < f_best:
                             best = k
@@ -343,14 +343,15 @@ def _capsule_wrap(p, q, a, b, r):
                         f1 = f
                     else:
                         f2 = f
-                c, e1, e2 = _rim(end, u, r, 0.5 * (lo + hi))
+                phi = 0.5 * (lo + hi)
+                c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
     return kind, end, c, lever
 
 
 @ti.func
-def _through(pc, ps, a, u, end, r, phi):
+def _through(pc, ps, a, u, end, e1, e2, r, phi):
     """Length of the path pc → rim point at angle phi (cylinder) → ps (sphere)."""
-    c, e1, e2 = _rim(end, u, r, phi)
+    c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
     l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True)
     l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False)
     return l1 + l2
@@ -381,15 +382,15 @@ def wrapped_segment(p, q, a, b, radius):
     of its straight ends, p and q to their tangent points (mm)."""
     kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius)
     u = (b - a).normalized()
-    length, dir_p, dir_q, wraps, straight_p, straight_q = _wrap_around(p, c, o1, u, radius,
-                                                                       cyl1)
-    if kind == 0:   # the chord: _wrap_around(p, q) around the cylinder may still bend
-        d = q - p
-        length = d.norm()
-        dir_p = d / length
-        dir_q = -dir_p
-        straight_p = length
-        straight_q = length
+    d = q - p
+    length = d.norm()   # the chord (most calls: a chord that misses the capsule)
+    dir_p = d / length
+    dir_q = -dir_p
+    straight_p = length
+    straight_q = length
+    if kind > 0:
+        length, dir_p, dir_q, w1, straight_p, straight_q = _wrap_around(p, c, o1, u, radius,
+                                                                        cyl1)
     wraps = kind > 0
     if kind >= 3:
         l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2)
