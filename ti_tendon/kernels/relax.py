@@ -207,7 +207,7 @@ def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.t
     for k in range(seg_first.shape[0]):
         n_seg = seg_count[k]
         e0 = seg_first[k]
-        if n_seg > 1 and wraps[e0] != 0:
+        if n_seg > 1:   # (only strings have segments)
             total = 0.0
             for j in range(n_seg):
                 length, da, db, c, lev, sa, sb = _segment_path(x, b, e0 + j, ends, wraps, bones,
@@ -351,7 +351,6 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         straight_b[b, e] = ti.max(sb, straight_floor * bone_r[c])
                     _set3(fe, b, e, dir_a)
                     _set3(fe_end, b, e, dir_b)
-                    seg_len[b, e] = length
                     own_len[b, owner[e]] += length
                 for e in range(n_elem):
                     d = _get3(y, b, ends[e, 1]) - _get3(y, b, ends[e, 0])
@@ -360,13 +359,13 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     k_own = owner[e]
                     # one tension per element: a segmented string's from its whole
                     # path, EA/L0 (L − L0) with L0 its rest length (issue 10)
-                    share = rest[b, e] / own_rest[b, k_own]
-                    path_len = own_len[b, k_own]
-                    path_rest = own_rest[b, k_own]
-                    if ti.static(not path_strings):   # each segment its own (a chain)
-                        share = 1.0
-                        path_len = length
-                        path_rest = rest[b, e]
+                    share = 1.0   # a chain: each segment its own
+                    path_len = length
+                    path_rest = rest[b, e]
+                    if ti.static(path_strings):
+                        share = rest[b, e] / own_rest[b, k_own]
+                        path_len = own_len[b, k_own]
+                        path_rest = own_rest[b, k_own]
                     k = k_axial[b, e] * share
                     t = 0.0
                     dt = k

@@ -155,8 +155,7 @@ class Relaxation:
         own_len = np.zeros_like(own_rest)
         # segments that lie on a bone where their chord cuts it: those of segmented strings
         segs = np.array([el.segments for el in model.elements])
-        wraps = ((model.kind == STRING) & (segs[model.owner] > 1)
-                 & (self.string_model == "path")).astype(np.int32)
+        wraps = ((model.kind == STRING) & (segs[model.owner] > 1)).astype(np.int32)
         fe_end = np.zeros((batch, E, 3), x.dtype)
         wrap_bone = np.full((batch, E), -1, np.int32)
         wrap_lever = np.zeros((batch, E), x.dtype)
@@ -177,11 +176,10 @@ class Relaxation:
             # forth between the two (a string over a capsule's end: 1 of 6 cases
             # converged with particle contact, 5 of 6 without; a wrap of 80
             # segments: 50,000 sweeps unconverged → 548)
-            part = np.zeros(n, bool)
-            for k, el in enumerate(model.elements):
-                if el.kind == STRING and el.segments > 1:
-                    part[model.paths[k][1:-1]] = True
-            can_contact = (model.contact & ~part).astype(np.int32)
+            # (the builder puts every particle after the user nodes)
+            can_contact = model.contact.copy()
+            can_contact[model.n_user_nodes:] = False
+            can_contact = can_contact.astype(np.int32)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
