@@ -43,6 +43,7 @@ atomically:
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import sys
 import time
@@ -76,6 +77,7 @@ def run_name(arm: str, k: int) -> str:
 
 # ---- one cycle (in a worker, on a cluster or in-process) ---------------------------------
 _CONTEXT = {}            # per process: (target, lattice, held-out) by target text and seed
+_REFERENCE: dict = {}   # the same key → `target_reference` of its held-out tests
 
 
 def target_payload(target: Target) -> dict:
@@ -130,8 +132,12 @@ def cycle_task(spec: dict, state):
             report(("gen", arm, k, r.n_tests, gens, [p.stagnant for p in r.pops]))
 
     rec = run.cycle(on_generation=tick)
-    from ..inference.canonical import lattice_similarity   # docs/canonical.md
-    rec["similarity"] = lattice_similarity(lattice, rec["best_rest"], target, heldout.tests)
+    from ..inference.canonical import lattice_similarity, target_reference  # docs/canonical.md
+    key = (spec["target"]["key"], int(spec["seed"]), config.heldout, config.test_space)
+    if key not in _REFERENCE:   # the target's canonical form: once per held-out set
+        _REFERENCE[key] = target_reference(target, heldout.tests)
+    rec["similarity"] = lattice_similarity(lattice, rec["best_rest"], target, heldout.tests,
+                                           reference=_REFERENCE[key])
     meta, arrays = run.state_dict()
     return meta, arrays, rec
 
@@ -239,7 +245,6 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     # a resumed study adds the wall time of the legs before it (summary.json)
     wall_before, where_before = 0.0, None
     if resume and (out / "summary.json").exists():
-        import json
         try:
             prev = json.loads((out / "summary.json").read_text())
             wall_before = float(prev.get("wall_seconds", 0.0))

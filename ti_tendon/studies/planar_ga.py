@@ -129,6 +129,7 @@ class GARun:
         self.config = config
         self.tests = test_sequence(target, kind, n_tests, seed)
         self.held = heldout_tests(target, seed, n_heldout) if n_heldout else None
+        self._reference = None   # target_reference(target, held), when first needed
         self.lattice = build_lattice(target)
         self.ident = {"target": target.name, "fingerprint": fingerprint(target.model),
                       "tests_kind": kind, "seed": int(seed), "config": config.to_dict()}
@@ -178,8 +179,11 @@ class GARun:
                            **HELDOUT_SOLVE)
             herr = float(total_error(hev.eps)[0])
             hmean = float(hev.eps[0].mean())
-            from ..inference.canonical import lattice_similarity   # docs/canonical.md
-            sim = lattice_similarity(lattice, rest, self.target, self.held)
+            from ..inference.canonical import lattice_similarity, target_reference
+            if self._reference is None:   # the target's canonical form: once per run
+                self._reference = target_reference(self.target, self.held)
+            sim = lattice_similarity(lattice, rest, self.target, self.held,
+                                     reference=self._reference)   # docs/canonical.md
         st["done"] = k + 1
         st["best_fitness"].append(fit)
         st["evaluations"].append(ga.evaluations)
