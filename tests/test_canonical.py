@@ -19,13 +19,13 @@ from ti_tendon import ModelBuilder
 from ti_tendon.errors import StudyError
 from ti_tendon.inference.canonical import (
     canonical_form,
-    choose_tests,
     equivalence_classes,
     reduce_network,
     roles,
     similarity,
 )
 from ti_tendon.inference.lattice import build_lattice
+from ti_tendon.inference.streams import canonical_tests, infer_heldout
 from ti_tendon.inference.targets import load_target
 from ti_tendon.io import model_to_toml
 
@@ -80,7 +80,7 @@ def reactions(model, inputs, grounded, tests):
 
 def test_embedded_structure_reduces_to_it(target_a, lattice_a):
     model = embed(lattice_a, Y1)
-    tests = choose_tests(target_a, "systematic")
+    tests = canonical_tests(target_a, "systematic")
     canon, rep = canonical_form(model, target_a, "systematic")
     # exactly the Y: three strings (each a merged chain), one junction
     assert canon.n_elements == 3 and rep["counts"]["junctions"] == 1
@@ -191,7 +191,7 @@ def test_similarity_and_groups(target_a, lattice_a):
     span = dict(zip(lattice_a.model.element_names, lattice_a.span))
     totals = [sum(span[n] for n in c) for c in Y1]
     y1, y2, v = embed(lattice_a, Y1), embed(lattice_a, Y2, scale=totals), embed(lattice_a, V)
-    tests = choose_tests(target_a, "systematic")
+    tests = canonical_tests(target_a, "systematic")
     c1, _ = canonical_form(y1, target_a, tests)
     c2, _ = canonical_form(y2, target_a, tests)
     cv, _ = canonical_form(v, target_a, tests)
@@ -369,7 +369,7 @@ def test_infer_summary_reports_similarity_per_test(tmp_path, target_a):
                             config=GAConfig(population=8, stagnation=10))
     sims = summary["similarity"]
     assert len(sims) == 2 and all(0.0 <= s["score"] <= 1.0 for s in sims)
-    held = planar_ga.heldout_tests(target_a, 0, 20)
+    held = infer_heldout(target_a, 0, 20)
     best = ti_tendon.load(tmp_path / "best_after_test_02.toml")
     canon, _ = canonical_form(best, target_a, held, check=False)
     tcanon, _ = canonical_form(target_a.model, target_a, held, check=False)

@@ -73,6 +73,8 @@ import numpy as np
 
 from ..errors import ModelError, StudyError
 from ..model import STRING, Model, ModelBuilder
+from .loads import nodal_loads
+from .streams import canonical_heldout, canonical_tests
 
 SOLVE_TOL = 1e-9          # × the largest load: the equilibria the reduction reads
 SOLVE_MAX_ITER = 400_000
@@ -82,8 +84,6 @@ EQUAL_REST_REL = 1e-12    # parallel strings with rest lengths equal to this are
 JUNCTION_DISTANCE = 0.10  # × diagonal of the terminals' box: farthest junction match
 AGREE = 0.05              # function classes: max held-out ‖ΔR‖/‖R_target‖
 CHECK_REL = 1e-5          # reproduction check passes below this × the largest reaction
-DEFAULT_RANDOM_TESTS = 30
-DEFAULT_HELDOUT = 100
 
 
 # ---- roles and tests ---------------------------------------------------------
@@ -150,40 +150,8 @@ def check_matches_target(model: Model, inputs, grounded, target) -> None:
                                  f"{pb.round(6).tolist()}")
 
 
-def choose_tests(target, kind: str | None = None, n_tests: int | None = None,
-                 seed: int = 0) -> np.ndarray:
-    """The tests (T, n_inputs, 3) a canonical form is built on: the target's
-    systematic tests (the first ``n_tests``, default all) or ``n_tests``
-    (default 30) random ones from ``SeedSequence(seed).spawn(2)[0]``."""
-    kind = kind or target.default_tests
-    if kind not in target.test_kinds():
-        raise StudyError(f"{target.source}: [inference] declares no {kind!r} tests "
-                         f"(it has: {', '.join(target.test_kinds())})")
-    if kind == "systematic":
-        tests = target.systematic_tests()
-        if n_tests is not None and n_tests > len(tests):
-            raise StudyError(f"{target.source}: only {len(tests)} systematic tests are "
-                             f"declared, --n-tests {n_tests} asked for")
-        return tests[:n_tests] if n_tests is not None else tests
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
-    return target.random_tests(rng, DEFAULT_RANDOM_TESTS if n_tests is None else n_tests)
-
-
-def heldout_tests(target, n: int = DEFAULT_HELDOUT, seed: int = 0) -> np.ndarray:
-    """Held-out tests for function classes: ``n`` random tests from
-    ``SeedSequence(seed).spawn(2)[1]`` (independent of `choose_tests`), or the
-    systematic tests when the target declares no random ones."""
-    if target.random is None:
-        return target.systematic_tests()
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
-    return target.random_tests(rng, n)
-
-
 def _loads(model: Model, inputs, tests) -> np.ndarray:
-    tests = np.asarray(tests, float).reshape(-1, len(inputs), 3)
-    out = np.zeros((tests.shape[0], model.n_user_nodes, 3))
-    out[:, [model.node_index(n) for n in inputs]] = tests
-    return out
+    return nodal_loads(tests, [model.node_index(n) for n in inputs], model.n_user_nodes)
 
 
 def _solve(model: Model, inputs, tests, tol=SOLVE_TOL):
@@ -424,7 +392,7 @@ def canonical_form(model: Model, target, tests="systematic", *, n_tests: int | N
 
     ``tests``: "systematic" | "random" | None (the target's default kind) or an
     array (T, n_inputs, 3) of force sets (N), described in the report and the
-    file as ``test_kind``; ``n_tests``, ``seed``: see `choose_tests`.  Returns ``(canonical Model, report)`` (see
+    file as ``test_kind``; ``n_tests``, ``seed``: see `ti_tendon.inference.streams.canonical_tests`.  Returns ``(canonical Model, report)`` (see
     `reduce_network`); raises `StudyError` / `ModelError` on bad input, before
     any solve."""
     inputs, grounded = roles(model)
@@ -432,7 +400,7 @@ def canonical_form(model: Model, target, tests="systematic", *, n_tests: int | N
     check_matches_target(model, inputs, grounded, target)
     if tests is None or isinstance(tests, str):
         kind = tests
-        forces = choose_tests(target, kind, n_tests, seed)
+        forces = canonical_tests(target, kind, n_tests, seed)
         kind = kind or target.default_tests
     else:
         forces, kind = np.asarray(tests, float).reshape(-1, target.n_inputs, 3), test_kind
@@ -826,7 +794,7 @@ def main(args) -> int:
     inputs, grounded = roles(model)
     check_network(model, inputs, grounded)
     check_matches_target(model, inputs, grounded, target)
-    tests = choose_tests(target, args.tests, args.n_tests, args.seed)
+    tests = canonical_tests(target, args.tests, args.n_tests, args.seed)
     kind = args.tests or target.default_tests
     canon, report = canonical_form(model, target, tests, seed=args.seed, test_kind=kind)
     tcanon, _ = canonical_form(target.model, target, tests, check=False, test_kind=kind)
@@ -865,8 +833,8 @@ def _main_group(args, target) -> int:
         inputs, grounded = roles(m)
         check_network(m, inputs, grounded)
         check_matches_target(m, inputs, grounded, target)
-    tests = choose_tests(target, args.tests, args.n_tests, args.seed)
-    held = heldout_tests(target, args.held_out, args.seed)
+    tests = canonical_tests(target, args.tests, args.n_tests, args.seed)
+    held = canonical_heldout(target, args.held_out, args.seed)
     labels = _labels(args.group)
     groups = equivalence_classes(models, target, tests, held, agree=args.agree, labels=labels,
                                  progress=lambda msg: print(msg, file=sys.stderr),

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import Model, ModelBuilder
+from .loads import nodal_loads
 from .targets import GRID, Target
 
 
@@ -71,10 +72,7 @@ class Lattice:
 
     def loads(self, tests) -> np.ndarray:
         """Nodal loads (T, N, 3) for tests (T, n_inputs, 3)."""
-        tests = np.asarray(tests, float).reshape(-1, len(self.input_index), 3)
-        out = np.zeros((tests.shape[0], self.n_nodes, 3))
-        out[:, self.input_index] = tests
-        return out
+        return nodal_loads(tests, self.input_index, self.n_nodes)
 
     def relative(self, rest) -> np.ndarray:
         """Rest lengths as multiples of each link's span (..., L)."""

@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model import BONE, STRING, Model, ModelError
+from .loads import nodal_loads
 
 TARGETS_DIR = Path(__file__).resolve().parent.parent / "data" / "targets"
 GRID = 5                      # lattice nodes per side (paper: 5 x 5)
@@ -166,10 +167,7 @@ class Target:
     # ---- the black box -----------------------------------------------------
     def loads(self, tests) -> np.ndarray:
         """Nodal loads (T, n_user_nodes, 3) on the target for tests (T, n_inputs, 3)."""
-        tests = np.asarray(tests, float).reshape(-1, self.n_inputs, 3)
-        out = np.zeros((tests.shape[0], self.model.n_user_nodes, 3))
-        out[:, self.input_index] = tests
-        return out
+        return nodal_loads(tests, self.input_index, self.model.n_user_nodes)
 
     def observe(self, tests, tol: float = 1e-8, max_iter: int = 200_000) -> np.ndarray:
         """Run tests (T, n_inputs, 3) on the hidden network: reactions at the

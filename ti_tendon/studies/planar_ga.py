@@ -40,7 +40,7 @@ every file written by this process into ``DIR/seed_S`` (each exactly what
 `run` writes for that seed) plus ``DIR/seeds.json``.
 
 Random streams: ``SeedSequence(seed).spawn(3)`` → GA, test sequence, held-out
-tests.  Evaluations are network simulations (one lattice under one test).  The
+tests (`ti_tendon.inference.streams`).  Evaluations are network simulations (one lattice under one test).  The
 GA settings are `GAConfig`'s defaults, overridden by the target's
 ``[inference] ga`` table.  Results and figures of the bundled runs:
 docs/inference.md.
@@ -59,41 +59,17 @@ from ..inference.config import GAConfig
 from ..inference.fitness import evaluate, total_error
 from ..inference.ga import PlanarGA
 from ..inference.lattice import build_lattice
+from ..inference.streams import (DEFAULT_HELDOUT, DEFAULT_RANDOM_TESTS, infer_heldout,
+                                 infer_sequence)
 from ..inference.targets import Target, load_target
 from ..io import model_to_toml, write_atomic, write_json
 
 CHECKPOINT = "checkpoint.npz"
-N_HELDOUT = 100
-DEFAULT_RANDOM_TESTS = 30
+N_HELDOUT = DEFAULT_HELDOUT
 HELDOUT_SOLVE = dict(max_iter=5000, tol=1e-5)   # held-out check of the best model
 
-__all__ = ["CHECKPOINT", "GARun", "StudyError", "best_model_text", "heldout_tests", "main",
-           "one_test_task", "run", "run_seeds", "test_sequence", "write_recording"]
-
-
-def test_sequence(target: Target, kind: str, n_tests: int, seed: int) -> np.ndarray:
-    """The run's tests (n_tests, n_inputs, 3), deterministic in ``seed``; a
-    longer run's sequence starts with a shorter one's."""
-    if kind not in target.test_kinds():
-        raise StudyError(f"{target.source}: [inference] declares no {kind!r} tests "
-                         f"(it has: {', '.join(target.test_kinds())})")
-    if kind == "systematic":
-        all_tests = target.systematic_tests()
-        if n_tests > len(all_tests):
-            raise StudyError(f"{target.source}: only {len(all_tests)} systematic tests are "
-                             f"declared, --n-tests {n_tests} asked for")
-        return all_tests[:n_tests]
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[1])
-    return target.random_tests(rng, n_tests)
-
-
-def heldout_tests(target: Target, seed: int, n: int = N_HELDOUT) -> np.ndarray | None:
-    """``n`` random tests from the held-out stream (None if the target declares
-    no random tests)."""
-    if target.random is None:
-        return None
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
-    return target.random_tests(rng, n)
+__all__ = ["CHECKPOINT", "GARun", "StudyError", "best_model_text", "main", "one_test_task", "run",
+           "run_seeds", "write_recording"]
 
 
 def best_model_text(lattice, target: Target, rest, *, n_tests: int, fitness: float,
@@ -127,8 +103,8 @@ class GARun:
                  n_heldout: int):
         self.target, self.kind, self.n_tests, self.seed = target, kind, int(n_tests), int(seed)
         self.config = config
-        self.tests = test_sequence(target, kind, n_tests, seed)
-        self.held = heldout_tests(target, seed, n_heldout) if n_heldout else None
+        self.tests = infer_sequence(target, kind, n_tests, seed)
+        self.held = infer_heldout(target, seed, n_heldout) if n_heldout else None
         self._reference = None   # target_reference(target, held), when first needed
         self.lattice = build_lattice(target)
         self.ident = {"target": target.name, "fingerprint": fingerprint(target.model),
@@ -238,7 +214,7 @@ def _prepare(target, kind, n_tests, seed, config, n_heldout, force) -> tuple[GAC
     n_heldout = N_HELDOUT if n_heldout is None else n_heldout
     if not force:
         from ..inference.identify import check_identifiable
-        check_identifiable(target, test_sequence(target, kind, n_tests, seed))
+        check_identifiable(target, infer_sequence(target, kind, n_tests, seed))
     return config, n_heldout
 
 
