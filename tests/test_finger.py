@@ -261,8 +261,8 @@ def test_form_find_balances_where_the_drawing_allows():
     loaded lateral route goes slack — which is why form-found variants settle.)"""
     inputs = finger.Variant("c1_i", "tone", "schematic", "test")
     assert inputs.inputs_on_line and not finger.VARIANTS["transverse_c1_i"].inputs_on_line
-    m = finger._draft(inputs, "test", finger.POSTURES["flexed"], "with_transverse", "proximal",
-                      finger.SCHEMATIC, 0.05, None, "flexed")
+    m = finger.draft(inputs, "test", finger.POSTURES["flexed"], "with_transverse", "proximal",
+                     finger.SCHEMATIC, 0.05, None, "flexed")
     form = finger.form_find(m)
     assert form["residual"] < 1e-6
     strings = [k for k, e in enumerate(m.elements) if e.kind == STRING]
@@ -281,7 +281,7 @@ def test_form_find_balances_where_the_drawing_allows():
                     f += form["tension"][k] * u / np.linalg.norm(u)
         f[1] += form["plane"].get(name, 0.0)                      # midline plane: along y
         if name in form["contact"]:
-            gap, normal = finger._bone_gap(m, x[i], x)
+            gap, normal = finger.bone_gap(m, x[i], x)
             assert gap < 0.2 and form["contact"][name] >= 0
             f += form["contact"][name] * normal
         assert np.linalg.norm(f) < 1e-6, name

@@ -49,6 +49,7 @@ import numpy as np
 
 from .. import finger
 from ..io import model_to_toml, write_atomic, write_json
+from ..model import STRING
 from ..solver import solve
 
 PAPER = {  # §III: mean ± SD of the change, relative % and absolute N
@@ -281,7 +282,7 @@ def per_network(values: dict, postures) -> dict:
 def variant_summary(vname: str, cases, models, view, postures) -> dict:
     """Cases, table, statistics, slip ratios and validity checks of one variant."""
     names = view.model.element_names
-    strings = [k for k, e in enumerate(view.model.elements) if e.kind == finger.STRING]
+    strings = [k for k, e in enumerate(view.model.elements) if e.kind == STRING]
     table, summary_cases, ratio, tc, angle = {}, [], {}, {}, {}
     for b, (c, m) in enumerate(zip(cases, models)):
         key = (c["topology"], c["insertion"], c["posture"], c["loading"])
@@ -628,7 +629,7 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
             cases.append(vs)
             models.append(cm)
             names = view.model.element_names
-            strings = [k for k, e in enumerate(view.model.elements) if e.kind == finger.STRING]
+            strings = [k for k, e in enumerate(view.model.elements) if e.kind == STRING]
             for b, c in enumerate(cm[0]):
                 for k in strings:
                     rows.append([vname, c["topology"], c["insertion"], c["posture"],
