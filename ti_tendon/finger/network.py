@@ -213,7 +213,12 @@ def _node_positions(f: Finger, insertion: str, lift: float, g: Geometry,
 def drape(model: Model, user_positions=None) -> np.ndarray:
     """All node positions (N, 3) as the solver starts from them: particles on
     the straight line between their string's ends, then every contact node
-    pushed radially out of every bone capsule (two passes, as the kernel does)."""
+    pushed radially out of every bone capsule (two passes, as the kernel does).
+
+    The push is `ti_tendon.physics.capsule_surface_point` written out: that
+    function rounds differently in the last bit (a 4e-15 mm different start),
+    which moves the sensitivity study's tolerance-limited answers by up to
+    6e-4 N.  Switch to it when the study's numbers are next re-baselined."""
     from ..solver import expand_positions
     up = model.positions[: model.n_user_nodes] if user_positions is None else user_positions
     x = expand_positions(model, np.asarray(up, float))
