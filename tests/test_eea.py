@@ -292,10 +292,10 @@ def _run_records(target, lat, arm, n, cfg, seed=7, k=0):
 
 def test_a_run_chooses_tests_and_records_errors(winslow, lat):
     cfg = EEAConfig(**TINY, candidate_audit=True)
-    run = _run_records(winslow, lat, "intelligent", 2, cfg)
+    run = _run_records(winslow, lat, "disagreement", 2, cfg)
     assert run.n_tests == 2 and len(run.errors) == 2
     r2 = run.records[1]
-    assert r2["how"] == "intelligent" and 0 <= r2["candidate_index"] < cfg.candidates
+    assert r2["how"] == "disagreement" and 0 <= r2["candidate_index"] < cfg.candidates
     assert r2["disagreement"] >= r2["disagreement_median"]
     audit = r2["audit"]                          # the linear-mode pick against all solved
     assert audit["chosen_exact"] <= audit["exact_max"] * (1 + 1e-9)
@@ -319,9 +319,9 @@ def test_study_is_reproducible_by_seed_and_across_processes(tmp_path):
         assert s1["arms"][arm]["tests"] == s2["arms"][arm]["tests"]
     assert s1["arms"]["random"]["tests"] != s3["arms"]["random"]["tests"]
     # paired arms: the same first test and first error; the second tests differ
-    ti, tr = s1["arms"]["intelligent"]["tests"][0], s1["arms"]["random"]["tests"][0]
+    ti, tr = s1["arms"]["disagreement"]["tests"][0], s1["arms"]["random"]["tests"][0]
     assert ti[0] == tr[0] and ti[1] != tr[1]
-    assert s1["arms"]["intelligent"]["error"][0][0] == s1["arms"]["random"]["error"][0][0]
+    assert s1["arms"]["disagreement"]["error"][0][0] == s1["arms"]["random"]["error"][0][0]
     disk = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert set(disk) >= {"target", "runs", "arms", "p_values"}
     assert disk["target"] == "winslow" and disk["runs"] == 1
@@ -361,7 +361,8 @@ def test_resume_equals_uninterrupted(tmp_path, winslow, monkeypatch):
     saved = json.loads((tmp_path / "cut" / "runs" / "intelligent_00.json").read_text())
     assert len(saved["records"]) == 2
     resumed = study.run_one({**cut, "resume": True}, winslow, report=lambda m: None)
-    strip = lambda recs: [{k: v for k, v in r.items() if k not in ("seconds", "choice_seconds")}
+    strip = lambda recs: [{k: v for k, v in r.items() if k not in ("seconds", "choice_seconds",
+                                                                   "diagnosis_seconds")}
                           for r in recs]
     assert strip(resumed) == strip(full)
     # a checkpoint of another study is refused
@@ -377,12 +378,12 @@ def test_cli_explore(tmp_path, capsys, monkeypatch):
     no_random.write_text(text.replace("random = {", "# random = {"))
     assert cli.main(["explore", str(no_random)]) == 2
     assert "random" in capsys.readouterr().err
-    monkeypatch.setattr(study, "default_config", lambda: EEAConfig(**TINY))
+    monkeypatch.setattr(study, "default_config", lambda preset="ours": EEAConfig(**TINY))
     out = tmp_path / "ex"
     assert cli.main(["explore", "winslow", "--runs", "1", "--tests", "1", "--workers", "1",
                      "--out", str(out)]) == 0
     assert (out / "summary.json").exists() and (out / "fig11_error.png").exists()
-    assert (out / "runs" / "intelligent_00.npz").exists()
+    assert (out / "runs" / "disagreement_00.npz").exists()
     assert "objective error" in capsys.readouterr().err
 
 
@@ -421,7 +422,7 @@ def test_no_worker_outlives_the_study(tmp_path, sig):
         pytest.skip("needs /proc")
     code = ("import sys; from ti_tendon.studies import eea; from ti_tendon import cli;"
             "from ti_tendon.inference.eea import EEAConfig;"
-            "eea.default_config = lambda: EEAConfig(population=6, stagnation=10**6,"
+            "eea.default_config = lambda preset='ours': EEAConfig(population=6, stagnation=10**6,"
             " max_generations=10**6, candidates=40, heldout=12);"
             f"sys.exit(cli.main(['explore', 'winslow', '--runs', '2', '--tests', '3',"
             f" '--workers', '2', '--out', {str(tmp_path / 'out')!r}]))")

@@ -208,7 +208,7 @@ def _cmd_bench(args) -> int:
     return bench.main(args)
 
 
-# --- canonical forms (issue 13; the work is in ti_tendon.inference.canonical) --------
+# --- canonical forms (issue 13; the study is ti_tendon.studies.canonical) -------------
 def _cmd_canonical(args) -> int:
     from .artifacts import check_output_dir, check_output_file
 
@@ -217,7 +217,7 @@ def _cmd_canonical(args) -> int:
             check_output_file(path, what)
     if args.out is not None:
         (check_output_dir if args.group else check_output_file)(args.out)
-    from .inference import canonical
+    from .studies import canonical
     return canonical.main(args)
 
 
@@ -311,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     inf.set_defaults(func=_cmd_infer)
 
     ex = command("explore", "estimation–exploration: intelligent vs random tests")
-    ex.add_argument("target", help="bundled target name or a target model file")
+    ex.add_argument("target", nargs="?", default=None,
+                    help="bundled target name or a target model file (or --targets N)")
     ex.add_argument("--runs", type=_positive_int, default=10, help="runs per arm")
     ex.add_argument("--tests", type=_positive_int, default=20, help="tests per run")
     ex.add_argument("--seed", type=int, default=0, help="random seed of the study")
@@ -330,6 +331,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--disagreement", choices=["scaled", "relative"], default=None,
                     help="test-choice measure: |d_A - d_B| in units of the target's typical "
                          "response, or v1's relative form (default scaled; docs/eea.md)")
+    ex.add_argument("--preset", choices=["ours", "paper"], default=None,
+                    help="settings: ours (default) or the paper's §II-E (docs/eea.md)")
+    ex.add_argument("--chooser", nargs="+", default=None,
+                    choices=["disagreement", "committee", "coverage", "random"],
+                    help="test choosers, one arm each beside random (default disagreement)")
+    ex.add_argument("--targets", type=_positive_int, default=None, metavar="N",
+                    help="instead of TARGET: N generated planar targets (seeded by --seed)")
     ex.set_defaults(func=_cmd_explore)
 
     b = command("bench", "measure solver speed on this machine")

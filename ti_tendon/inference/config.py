@@ -138,9 +138,24 @@ class EEAConfig(_Config):
     heldout_tol: float = 1e-6
     refine: int = 0                   # Levenberg–Marquardt iterations on each population's
                                       # best model after each cycle's evolution (0: off)
+    restart: str = "own"              # after a cycle: "own" — each population restarts from
+                                      # its own best model; "shared" — every population from
+                                      # the single best model of all (the paper's words)
+    objective: str = "normalised"     # objective error per held-out test: "normalised" —
+                                      # |d_model - d_target| / |d_target| (stacked, scaled);
+                                      # "paper" — |dR| + |dx| (N + mm, unscaled; docs/eea.md)
+    committee: int = 5                # models of the "committee" chooser (k >= 2)
+    diagnose: int = 200               # candidates solved on the target and the best model per
+                                      # choice for the score-error diagnosis (0: off)
 
     def __post_init__(self):
         _check_common(self)
+        if self.restart not in ("own", "shared"):
+            raise ValueError("restart must be 'own' or 'shared'")
+        if self.objective not in ("normalised", "paper"):
+            raise ValueError("objective must be 'normalised' or 'paper'")
+        if self.committee < 2 or self.diagnose < 0:
+            raise ValueError("committee must be >= 2 and diagnose >= 0")
         if self.n_populations < 1:
             raise ValueError("n_populations must be ≥ 1")
         if self.candidate_mode not in ("exact", "linear"):

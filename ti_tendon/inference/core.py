@@ -100,10 +100,14 @@ def solve_pairs(lattice: Lattice, rest, tests, start=None, *, max_iter: int, tol
         kw["state"] = State.at(np.asarray(start, float).reshape(B, N, 3))
     res = solve(lattice.model, **kw)
     pos = res.positions
+    m = lattice.model
+    if len(m.owner) == m.n_elements and np.array_equal(m.owner, np.arange(m.n_elements)):
+        tension = res.tension_internal[:, : lattice.n_links].copy()   # one segment each: the
+    else:                                                               # same numbers, no
+        tension = res.tension.reshape(B, -1)[:, : lattice.n_links].copy()   # per-element loop
     return Solved(res.reaction[:, lattice.grounded_index], pos[:, lattice.input_index], pos,
                   res.converged.copy(), res.residual.copy(), res.iterations.copy(),
-                  np.linalg.norm(tests, axis=2).max(axis=1),
-                  res.tension.reshape(B, -1)[:, : lattice.n_links].copy())
+                  np.linalg.norm(tests, axis=2).max(axis=1), tension)
 
 
 def penalty(solved: Solved) -> np.ndarray:

@@ -91,7 +91,7 @@ from .tangent import nearest as _nearest
 from .tangent import tangent_response, tangent_stiffness
 from .targets import Target
 
-ARMS = ("intelligent", "random")
+ARMS = ("disagreement", "random")   # the default arms: test choosers by name (choosers.py)
 Pairs = Solved                      # v1 name
 
 __all__ = ["ARMS", "EEAConfig", "EEARun", "Heldout", "Observation", "Pairs", "Population",
@@ -362,13 +362,18 @@ def spread_of_tests(target: Target, tests, space: str = "declared") -> dict:
     end only, uniform: 0.1); ``coverage`` — the share of the 3^n_inputs cells of
     the magnitude box (each range cut in thirds) holding at least one test; and
     ``angle_deg`` (per input: mean and spread of the direction, degrees from
-    +x)."""
+    +x); ``nearest_earlier`` (tests 2..T: the distance, N, all input forces
+    stacked, to the nearest earlier test) and ``repeat_fraction`` (the share of
+    those below 0.1 × the range's width)."""
     tests = np.asarray(tests, float).reshape(-1, target.n_inputs, 3)
     lo, hi = target.random["magnitude"]
     w = max(hi - lo, 1e-300)
     mags = np.linalg.norm(tests, axis=2)                       # (T, n)
     u = np.clip((mags - lo) / w, 0.0, 1.0)
     cells = {tuple(c) for c in np.minimum((u * 3).astype(int), 2).tolist()}
+    flat = tests.reshape(len(tests), -1)
+    near = [float(np.linalg.norm(flat[:k] - flat[k], axis=1).min()) for k in range(1, len(flat))]
+    repeats = [d < 0.1 * w for d in near]
     ang = np.degrees(np.arctan2(tests[..., 1], tests[..., 0]))
     return {"n_tests": int(len(tests)),
             "magnitude_mean": mags.mean(axis=0).round(6).tolist(),
@@ -377,6 +382,8 @@ def spread_of_tests(target: Target, tests, space: str = "declared") -> dict:
             "edge_fraction": float(((u < 0.1) | (u > 0.9)).mean()),
             "low_fraction": float((u < 0.1).mean()),
             "coverage": len(cells) / 3 ** target.n_inputs,
+            "repeat_fraction": float(np.mean(repeats)) if repeats else None,
+            "nearest_earlier": [round(d, 6) for d in near],
             "angle_deg": [[round(float(a.mean()), 3), round(float(np.ptp(a)), 3)]
                           for a in ang.T]}
 
@@ -404,20 +411,41 @@ def objective_from(reaction, displacement, heldout: Heldout) -> np.ndarray:
                                                          REACTION_FLOOR)
 
 
+def paper_objective_from(reaction, displacement, heldout: Heldout) -> np.ndarray:
+    """The paper's per-test objective (§II-E: "the Euclidean norm of the
+    differences in measured reaction forces plus differences in location of
+    input nodes"), read as ‖ΔR‖ + ‖Δx‖ (H,): ΔR over all grounded nodes (N),
+    Δx over all input nodes (mm), unscaled (the paper gives no units or
+    scaling; docs/eea.md lists the reading)."""
+    H = len(heldout.tests)
+    dr = np.asarray(reaction, float).reshape(H, -1) - heldout.obs.reaction.reshape(H, -1)
+    dx = np.asarray(displacement, float).reshape(H, -1) - heldout.obs.displacement.reshape(H, -1)
+    return np.linalg.norm(dr, axis=1) + np.linalg.norm(dx, axis=1)
+
+
+OBJECTIVES = ("normalised", "paper")
+
+
 def objective_error(lattice: Lattice, rest, heldout: Heldout, *, max_iter: int = 20000,
-                    tol: float = 1e-6, start=None) -> dict:
+                    tol: float = 1e-6, start=None, kind: str = "normalised") -> dict:
     """Objective error of a model (L,) on held-out tests: max over tests of
     ``‖d_model − d_target‖ / ‖d_target‖`` (see the module docstring).  Returns
     {"error", "mean" (over tests), "per_test" (H,), "converged" (count),
-    "reaction_rms", "location_rms"}
-    (the last two: RMS over tests of the relative reaction and input-location
-    errors alone)."""
+    "reaction_rms", "location_rms", "error_normalised", "error_paper"}
+    (reaction/location_rms: RMS over tests of the relative reaction and
+    input-location errors alone).  ``kind``: which form is "error" / "mean" /
+    "per_test" — ``"normalised"`` (above) or ``"paper"`` (`paper_objective_from`);
+    both maxima are always returned."""
+    if kind not in OBJECTIVES:
+        raise ValueError(f"kind must be one of {OBJECTIVES}")
     H = len(heldout.tests)
     rest = np.asarray(rest, float).reshape(1, -1)
     pr = solve_pairs(lattice, np.repeat(rest, H, axis=0), heldout.tests, start,
                      max_iter=max_iter, tol=tol)
     x0 = _x0(lattice)[None]
-    per = objective_from(pr.reaction, pr.location - x0, heldout)
+    norm = objective_from(pr.reaction, pr.location - x0, heldout)
+    paper = paper_objective_from(pr.reaction, pr.location - x0, heldout)
+    per = norm if kind == "normalised" else paper
     rel = lambda m, t: np.linalg.norm((m - t).reshape(H, -1), axis=1) / np.maximum(
         np.linalg.norm(t.reshape(H, -1), axis=1), REACTION_FLOOR)
     rf = rel(pr.reaction, heldout.obs.reaction)
@@ -425,7 +453,8 @@ def objective_error(lattice: Lattice, rest, heldout: Heldout, *, max_iter: int =
     return {"error": float(per.max()), "mean": float(per.mean()), "per_test": per,
             "converged": int(pr.converged.sum()),
             "reaction_rms": float(np.sqrt(np.mean(rf ** 2))),
-            "location_rms": float(np.sqrt(np.mean(ru ** 2)))}
+            "location_rms": float(np.sqrt(np.mean(ru ** 2))),
+            "error_normalised": float(norm.max()), "error_paper": float(paper.max())}
 
 
 # ---- a run ------------------------------------------------------------------------
@@ -471,8 +500,9 @@ class EEARun:
 
     @classmethod
     def start(cls, target, lattice, config, arm, seed, run_index, heldout) -> "EEARun":
-        if arm not in ARMS:
-            raise ValueError(f"arm must be one of {ARMS}")
+        from .choosers import canonical_name
+
+        canonical_name(arm)                   # ValueError for an unknown chooser
         rngs = {k: np.random.default_rng(s) for k, s in run_seeds(seed, run_index).items()}
         return cls(target, lattice, config, arm, int(seed), int(run_index), heldout, rngs,
                    tests=np.zeros((0, target.n_inputs, 3)),
@@ -496,38 +526,70 @@ class EEARun:
         return objective_for(self.obs, self.config.location_weight, _x0(self.lattice))
 
     def next_test(self) -> tuple[np.ndarray, dict]:
-        """The next test to perform and a record of how it was chosen."""
+        """The next test to perform and a record of how it was chosen: the
+        first test random (shared by every arm of the run), then the arm's
+        chooser (`ti_tendon.inference.choosers`), then — with
+        ``config.diagnose`` — the diagnosis of its scores (`diagnose_pick`)."""
+        from .choosers import ChoiceContext, best_of_first_two, get
+
         t, c = self.target, self.config
-        space = c.test_space
         if self.n_tests == 0:
-            return t.random_test(self.rngs["first"], space), {"how": "random (first)"}
-        if self.arm == "random":
-            return t.random_test(self.rngs["random_tests"], space), {"how": "random"}
-        cand = t.random_tests(self.rngs["candidates"], c.candidates, space)
-        models, anchors = [], []
-        for p in self.pops[:2]:
-            i = p.best_index()
-            models.append(p.rest[i])
-            anchors.append((self.tests, p.positions[i], p.reaction[i]))
-        if len(models) == 1:                  # a single population: nothing to compare
-            return cand[0], {"how": "first candidate (one population)"}
-        kw = dict(anchors=anchors, warm=c.candidate_warm, max_iter=c.candidate_max_iter,
-                  tol=c.candidate_tol, measure=c.disagreement)
-        ch = choose_test(self.lattice, models, cand, self.obs.scales(), mode=c.candidate_mode,
-                         verify=c.candidate_verify, **kw)
-        how = {"how": "intelligent", "choice_seconds": ch.seconds,
-               "disagreement": float(ch.disagreement[ch.index]),
-               "disagreement_median": float(np.median(ch.disagreement)),
-               "candidates_converged": int(ch.converged.sum()),
-               "candidate_sweeps": ch.sweeps, "candidate_index": ch.index}
-        if c.candidate_audit and c.candidate_mode != "exact":
-            ex = choose_test(self.lattice, models, cand, self.obs.scales(), mode="exact", **kw)
+            return t.random_test(self.rngs["first"], c.test_space), {"how": "random (first)"}
+        ctx = ChoiceContext(self.lattice, t, c, self.pops, self.tests, self.obs, self.rngs)
+        pick = get(self.arm).choose(ctx)
+        how = dict(pick.record)
+        if (c.candidate_audit and c.candidate_mode != "exact" and how["how"] == "disagreement"
+                and pick.candidates is not None):
+            members = best_of_first_two(self.pops)
+            models = [self.pops[p].rest[i] for p, i in members]
+            anchors = [(self.tests, self.pops[p].positions[i], self.pops[p].reaction[i])
+                       for p, i in members]
+            ex = choose_test(self.lattice, models, pick.candidates, self.obs.scales(),
+                             mode="exact", anchors=anchors, warm=c.candidate_warm,
+                             max_iter=c.candidate_max_iter, tol=c.candidate_tol,
+                             measure=c.disagreement)
+            k = how["candidate_index"]
             how["audit"] = {"exact_index": ex.index,
                             "exact_max": float(ex.disagreement[ex.index]),
-                            "chosen_exact": float(ex.disagreement[ch.index]),
-                            "chosen_rank": ex.rank_of(ch.index),
-                            "exact_seconds": ex.seconds}
-        return ch.test, how
+                            "chosen_exact": float(ex.disagreement[k]),
+                            "chosen_rank": ex.rank_of(k), "exact_seconds": ex.seconds}
+        if c.diagnose and pick.scores is not None:
+            t0 = time.perf_counter()
+            how["diagnosis"] = self.diagnose_pick(pick)
+            how["diagnosis_seconds"] = time.perf_counter() - t0
+        return pick.test, how
+
+    def diagnose_pick(self, pick) -> dict:
+        """Score against truth (docs/eea.md, *Test choosers*): the first
+        ``config.diagnose`` of the chooser's candidates solved exactly on the
+        target and on the run's best model; the Spearman rank correlation
+        between the chooser's (screened) score and the best model's true error
+        on them (`objective_from`, the objective error's per-test form, with
+        the target's RMS scales over these candidates), and the overlap of
+        their top 10 %.  Reads the target; changes nothing of the run."""
+        from scipy import stats
+
+        c, lat = self.config, self.lattice
+        D = min(int(c.diagnose), len(pick.candidates))
+        cand, score = pick.candidates[:D], np.asarray(pick.scores[:D], float)
+        truth = Heldout(cand, observe(self.target, cand))
+        k, rest, _ = self.best()
+        i = self.pops[k].best_index()
+        start = self.pops[k].positions[i, _nearest(self.tests, cand)]
+        pr = solve_pairs(lat, np.repeat(rest[None], D, axis=0), cand, start,
+                         max_iter=c.heldout_max_iter, tol=c.heldout_tol)
+        err = objective_from(pr.reaction, pr.location - _x0(lat)[None], truth)
+        ok = pr.converged & np.isfinite(score)
+        rho = None
+        if ok.sum() > 2 and np.ptp(score[ok]) > 0 and np.ptp(err[ok]) > 0:
+            rho = float(stats.spearmanr(score[ok], err[ok]).statistic)
+        top = max(1, D // 10)
+        a = set(np.argsort(-score, kind="stable")[:top].tolist())
+        b = set(np.argsort(-err, kind="stable")[:top].tolist())
+        return {"spearman": rho, "n": int(D), "converged": int(ok.sum()),
+                "top10_overlap": len(a & b), "top10_size": top,
+                "error_max": float(err.max()), "error_median": float(np.median(err)),
+                "score": score.round(6).tolist(), "true_error": err.round(6).tolist()}
 
     def cycle(self, on_generation=None) -> dict:
         """Perform the next test on the target, restart, evolve to stagnation
@@ -549,8 +611,10 @@ class EEARun:
                 solved += n
         else:
             new = []
+            kb = self.best()[0]                 # "shared": every population from the best
             for p in self.pops:
-                q, n = restart(ga, lat, p, self.tests, self.obs, c)
+                src = self.pops[kb] if c.restart == "shared" else p
+                q, n = restart(ga, lat, src, self.tests, self.obs, c)
                 new.append(q)
                 solved += n
             self.pops = new
@@ -576,10 +640,12 @@ class EEARun:
         i = self.pops[k].best_index()
         near = _nearest(self.tests, self.heldout.tests)
         oe = objective_error(lat, rest, self.heldout, max_iter=c.heldout_max_iter,
-                             tol=c.heldout_tol, start=self.pops[k].positions[i, near])
+                             tol=c.heldout_tol, start=self.pops[k].positions[i, near],
+                             kind=c.objective)
         self.evaluations += solved
         rec = {"n_tests": self.n_tests, "test": test.round(12).tolist(), **how,
                "error": oe["error"], "heldout_mean": oe["mean"],
+               "error_normalised": oe["error_normalised"], "error_paper": oe["error_paper"],
                "reaction_rms": oe["reaction_rms"],
                "location_rms": oe["location_rms"], "heldout_converged": oe["converged"],
                "best_fitness": [float(p.fitness.max()) for p in self.pops],

@@ -71,6 +71,70 @@ def _runs_label(counts) -> str:
     return f"n = {n} {unit}" + (", ± SE" if lo > 1 else (", ± SE where n > 1" if hi > 1 else ""))
 
 
+_ARM_COLOURS = {"random": "tab:blue", "disagreement": "tab:red", "intelligent": "tab:red",
+                "committee": "tab:green", "coverage": "tab:purple"}
+_ARM_LABELS = {"random": "random tests", "disagreement": "disagreement (EEA, the paper's)",
+               "intelligent": "intelligent tests (EEA)", "committee": "committee (k models)",
+               "coverage": "coverage-discounted disagreement"}
+
+
+def arm_styles(arms) -> dict:
+    """Line style per arm (test chooser): random dashed blue, the others solid."""
+    extra = iter(["tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
+    return {arm: dict(ls="--" if arm == "random" else "-",
+                      color=_ARM_COLOURS.get(arm) or next(extra),
+                      label=_ARM_LABELS.get(arm, arm)) for arm in arms}
+
+
+def fig_score_error(path, summary: dict, records: dict) -> None:
+    """The diagnosis: per chooser (one panel each), every diagnosed candidate's
+    score against the best model's true error on it, both as ranks within its
+    cycle (0 lowest, 1 highest), with the mean Spearman ρ over cycles in the
+    title.  ``records``: {arm: [[cycle records] per run]}."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io import write_atomic
+
+    arms = [a for a in records if any((r.get("diagnosis") or {}).get("score")
+                                      for rr in records[a] for r in rr)]
+    if not arms:
+        return
+    fig, axes = plt.subplots(1, len(arms), figsize=(3.6 * len(arms), 3.6), squeeze=False)
+    styles = arm_styles(arms)
+    for ax, arm in zip(axes[0], arms):
+        xs, ys, rhos = [], [], []
+        for rr in records[arm]:
+            for r in rr:
+                d = r.get("diagnosis") or {}
+                if not d.get("score"):
+                    continue
+                sc, er = np.asarray(d["score"], float), np.asarray(d["true_error"], float)
+                n = max(len(sc) - 1, 1)
+                xs.append(np.argsort(np.argsort(sc, kind="stable"), kind="stable") / n)
+                ys.append(np.argsort(np.argsort(er, kind="stable"), kind="stable") / n)
+                if d.get("spearman") is not None:
+                    rhos.append(d["spearman"])
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        ax.hexbin(x, y, gridsize=20, cmap="Greys", mincnt=1)
+        ax.plot([0, 1], [0, 1], color=styles[arm]["color"], lw=1)
+        rho = np.mean(rhos) if rhos else float("nan")
+        ax.set_title(f"{arm}: mean Spearman ρ = {rho:+.2f}\n({len(rhos)} choices)",
+                     fontsize=9)
+        ax.set_xlabel("chooser's score (rank in its cycle)", fontsize=8)
+        ax.set_ylabel("best model's true error (rank)", fontsize=8)
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+    fig.suptitle(f"{summary['target']}: does the score point at the error?", fontsize=10)
+    import io as _io
+    buf = _io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
 def fig11(path, summary: dict, target: Target | None = None) -> None:
     """Mean ± SE of the objective error vs number of tests, both arms (paper
     Fig. 11); with ``target``, a side panel draws the target and the best
@@ -86,11 +150,8 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     fig = plt.figure(figsize=(10.0 if side else 7.0, 5.6))
     gs = fig.add_gridspec(2, 2 if side else 1, width_ratios=[2.4, 1] if side else [1])
     ax = fig.add_subplot(gs[:, 0])
-    styles = {"intelligent": dict(ls="-", color="tab:red", label="intelligent tests (EEA)"),
-              "random": dict(ls="--", color="tab:blue", label="random tests")}
+    styles = arm_styles(summary["mean"])
     for arm, st in styles.items():
-        if arm not in summary["mean"]:
-            continue
         m = np.array([np.nan if v is None else v for v in summary["mean"][arm]], float)
         s = np.array([np.nan if v is None else v for v in summary["se"][arm]], float)
         x = np.arange(1, len(m) + 1)
@@ -114,7 +175,7 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     ax.set_xlabel("number of tests on the target")
     ax.set_ylabel("objective error (max over held-out tests)")
     most = max((len(r) for a in summary["arms"].values() for r in [a["error"]]), default=0)
-    ax.set_title(f"{summary['target']}: intelligent vs random tests "
+    ax.set_title(f"{summary['target']}: test choosers vs random tests "
                  + ("(mean ± SE over runs)" if most > 1 else "(one run per arm)"), fontsize=10)
     from matplotlib.ticker import MaxNLocator
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))

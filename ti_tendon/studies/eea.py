@@ -66,9 +66,34 @@ __all__ = ["DEFAULT_RUNS", "DEFAULT_TESTS", "StudyError", "cycle_task", "default
            "main", "run", "run_one", "summarize", "welch_less"]
 
 
-def default_config() -> EEAConfig:
-    """The settings of ``ti-tendon explore`` (the paper's; see `EEAConfig`)."""
-    return EEAConfig()
+# Presets (``explore --preset NAME``): overrides of `EEAConfig`'s defaults.
+# "ours" is today's default; "paper" follows §II-E word for word where the paper
+# speaks (docs/eea.md lists every choice it makes where the paper is silent).
+PRESETS = {
+    "ours": {},
+    "paper": {
+        "test_space": "vertical",      # "vertical tension at the input nodes"
+        "population": 60,              # "two populations of models has 60 candidate models"
+        "n_populations": 2,
+        "restart": "shared",           # "the best model from the previous iteration with 59
+                                       # new random models"
+        "candidates": 2000,            # "delivering 2000 random tests to the fittest models"
+        "stagnation": 150,             # "does not change in 150 generations"
+        "crossover": "gaussian", "crossover_rate": 0.95, "mutation_rate": 0.05,
+        "heldout": 100,                # "over 100 random tests"
+        "objective": "paper",          # "maximal Euclidean norm of the differences in
+                                       # measured reaction forces plus differences in
+                                       # location of input nodes"
+    },
+}
+DEFAULT_PRESET = "ours"
+
+
+def default_config(preset: str = DEFAULT_PRESET) -> EEAConfig:
+    """The settings of ``ti-tendon explore --preset PRESET`` (`PRESETS`)."""
+    if preset not in PRESETS:
+        raise StudyError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    return EEAConfig(**PRESETS[preset])
 
 
 def run_name(arm: str, k: int) -> str:
@@ -132,7 +157,7 @@ def cycle_task(spec: dict, state):
             report(("gen", arm, k, r.n_tests, gens, [p.stagnant for p in r.pops]))
 
     rec = run.cycle(on_generation=tick)
-    from ..inference.canonical import lattice_similarity, target_reference  # docs/canonical.md
+    from ..inference.similarity import lattice_similarity, target_reference  # docs/canonical.md
     key = (spec["target"]["key"], int(spec["seed"]), config.heldout, config.test_space)
     if key not in _REFERENCE:   # the target's canonical form: once per held-out set
         _REFERENCE[key] = target_reference(target, heldout.tests)
@@ -203,13 +228,21 @@ def run_one(spec: dict, target: Target | None = None, report=None) -> list:
 def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed: int = 0,
         workers: int | None = None, out=None, resume: bool = False,
         config: EEAConfig | None = None, progress: bool = True, figures: bool = True,
-        arms=ARMS, scheduler: str | None = None, force: bool = False) -> dict:
+        arms=ARMS, scheduler: str | None = None, force: bool = False,
+        preset: str | None = None) -> dict:
     """Run (or resume) the study; returns the summary (also in summary.json).
 
     ``target``: a `Target`, a bundled name or a target file.  ``workers``: the
     number of local processes (default: as many as CPUs, at most one per run;
     1 runs in this process); ``scheduler``: a Dask scheduler address instead.
-    ``force``: skip the identifiability check."""
+    ``force``: skip the identifiability check.  ``arms``: test choosers by
+    registry name (`ti_tendon.inference.choosers`), one arm each; ``preset``:
+    the preset's name, recorded in the summary."""
+    from ..inference.choosers import canonical_name
+
+    arms = tuple(dict.fromkeys(arms))
+    for arm in arms:
+        canonical_name(arm)                        # ValueError for an unknown chooser
     if not isinstance(target, Target):
         target = load_target(target)
     if target.random is None:
@@ -263,7 +296,8 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
 
     def summary_now(finished=False):
         return _write_summary(out, target, chains, runs, n_tests, seed, config, arms,
-                              time.perf_counter() - t0, where, finished=finished)
+                              time.perf_counter() - t0, where, finished=finished,
+                              preset=preset)
 
     def on_msg(msg):
         kind, arm, k = msg[:3]
@@ -304,8 +338,11 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
         bar.close()
     summary = summary_now(finished=True)
     if figures:
-        from ..inference.figures import fig11
+        from ..inference.figures import fig11, fig_score_error
         fig11(out / "fig11_error.png", summary, target=target)
+        fig_score_error(out / "score_vs_error.png", summary,
+                        {arm: [chains[(arm, k)].records[:n_tests] for k in range(runs)]
+                         for arm in arms})
     return summary
 
 
@@ -325,11 +362,16 @@ def welch_less(a, b) -> float | None:
     return p if np.isfinite(p) else None
 
 
-def summarize(errors: dict, n_tests: int) -> dict:
-    """Means, standard errors and per-test-count p-values from {arm: [[per run]]};
-    ``se_separated[k]``: the paper's criterion after k + 1 tests — the
-    intelligent mean + SE lies below the random mean − SE."""
-    out = {"mean": {}, "se": {}, "p_values": [], "se_separated": []}
+def summarize(errors: dict, n_tests: int, baseline: str = "random") -> dict:
+    """Means, standard errors and per-test-count p-values from {arm: [[per run]]}.
+
+    ``p_values_by_arm[arm][k]``: Welch's one-sided test that ``arm``'s mean
+    error after k + 1 tests is below ``baseline``'s; ``se_separated_by_arm``:
+    the paper's criterion (the arm's mean + SE below the baseline's mean − SE).
+    ``p_values`` / ``se_separated``: those of the first arm that is not the
+    baseline (the documented keys)."""
+    out = {"mean": {}, "se": {}, "p_values": [], "se_separated": [], "p_values_by_arm": {},
+           "se_separated_by_arm": {}}
     for arm, runs in errors.items():
         mean, se = [], []
         for k in range(n_tests):
@@ -337,26 +379,60 @@ def summarize(errors: dict, n_tests: int) -> dict:
             mean.append(float(v.mean()) if len(v) else None)
             se.append(float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None)
         out["mean"][arm], out["se"][arm] = mean, se
-    if "intelligent" in errors and "random" in errors:
-        for k in range(n_tests):
-            a = [r[k] for r in errors["intelligent"] if len(r) > k]
-            b = [r[k] for r in errors["random"] if len(r) > k]
-            out["p_values"].append(welch_less(a, b))
-            mi, si = out["mean"]["intelligent"][k], out["se"]["intelligent"][k]
-            mr, sr = out["mean"]["random"][k], out["se"]["random"][k]
-            out["se_separated"].append(None if None in (mi, si, mr, sr)
-                                       else bool(mi + si < mr - sr))
+    others = [a for a in errors if a != baseline]
+    if baseline in errors:
+        for arm in others:
+            pv, sep = [], []
+            for k in range(n_tests):
+                a = [r[k] for r in errors[arm] if len(r) > k]
+                b = [r[k] for r in errors[baseline] if len(r) > k]
+                pv.append(welch_less(a, b))
+                mi, si = out["mean"][arm][k], out["se"][arm][k]
+                mr, sr = out["mean"][baseline][k], out["se"][baseline][k]
+                sep.append(None if None in (mi, si, mr, sr) else bool(mi + si < mr - sr))
+            out["p_values_by_arm"][arm], out["se_separated_by_arm"][arm] = pv, sep
+        if others:
+            out["p_values"] = out["p_values_by_arm"][others[0]]
+            out["se_separated"] = out["se_separated_by_arm"][others[0]]
     return out
 
 
+def stall_fraction(records, stagnation: int) -> float | None:
+    """Share of population-cycles after the first whose best never improved on
+    the model it restarted from (stopped after exactly ``stagnation``
+    generations); None before a second cycle."""
+    g = [n for r in records[1:] for n in r["generations"]]
+    return float(np.mean([n == stagnation for n in g])) if g else None
+
+
+def diagnosis_of(records) -> dict:
+    """Per cycle of one run: the diagnosis's Spearman ρ and top-10 % overlap
+    (None where the cycle has none: the first test, the random chooser)."""
+    d = [r.get("diagnosis") or {} for r in records]
+    return {"spearman": [x.get("spearman") for x in d],
+            "top10_overlap": [x.get("top10_overlap") for x in d],
+            "top10_size": [x.get("top10_size") for x in d]}
+
+
+def _mean_of(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
 def _write_summary(out, target, chains, runs, n_tests, seed, config, arms, wall, where,
-                   finished) -> dict:
+                   finished, preset=None) -> dict:
     arms_out = {}
     recs_of = lambda arm: [chains[(arm, k)].records[:n_tests] for k in range(runs)]
     for arm in arms:
         recs = recs_of(arm)
+        diag = [diagnosis_of(rr) for rr in recs]
+        spread = [spread_of_tests(target, [r["test"] for r in rr], config.test_space)
+                  if rr else None for rr in recs]
+        stalls = [stall_fraction(rr, config.stagnation) for rr in recs]
         arms_out[arm] = {
             "error": [[r["error"] for r in rr] for rr in recs],
+            "error_normalised": [[r.get("error_normalised") for r in rr] for rr in recs],
+            "error_paper": [[r.get("error_paper") for r in rr] for rr in recs],
             "heldout_mean": [[r.get("heldout_mean") for r in rr] for rr in recs],
             "similarity": [[(r.get("similarity") or {}).get("score") for r in rr]
                            for rr in recs],
@@ -367,62 +443,144 @@ def _write_summary(out, target, chains, runs, n_tests, seed, config, arms, wall,
             "networks_solved": [[r["networks_solved"] for r in rr] for rr in recs],
             "choice_seconds": [[r.get("choice_seconds") for r in rr] for rr in recs],
             "tests": [[r["test"] for r in rr] for rr in recs],
-            "test_spread": [spread_of_tests(target, [r["test"] for r in rr],
-                                            config.test_space) if rr else None
-                            for rr in recs],
+            "test_spread": spread,
+            "stall_fraction": stalls,
+            "diagnosis": {"spearman": [d["spearman"] for d in diag],
+                          "top10_overlap": [d["top10_overlap"] for d in diag],
+                          "spearman_mean": _mean_of([x for d in diag for x in d["spearman"]])},
+            "edge_fraction_mean": _mean_of([x["edge_fraction"] for x in spread if x]),
+            "repeat_fraction_mean": _mean_of([x["repeat_fraction"] for x in spread if x]),
+            "stall_fraction_mean": _mean_of(stalls),
         }
     stats = summarize({a: arms_out[a]["error"] for a in arms}, n_tests)
     hm = {a: [[v for v in rr if v is not None] for rr in arms_out[a]["heldout_mean"]]
           for a in arms}
     mean_stats = summarize(hm, n_tests)
-    best = None
-    if "intelligent" in arms_out:
-        finals = [(rr[-1]["error"], k, rr[-1]) for k, rr in enumerate(recs_of("intelligent"))
-                  if rr]
+    best_by_arm = {}
+    for arm in arms:
+        finals = [(rr[-1]["error"], k, rr[-1]) for k, rr in enumerate(recs_of(arm)) if rr]
         if finals:
             e, k, rec = min(finals, key=lambda x: x[0])
-            best = {"run": k, "n_tests": rec["n_tests"], "error": e, "rest": rec["best_rest"]}
+            best_by_arm[arm] = {"run": k, "n_tests": rec["n_tests"], "error": e,
+                                "rest": rec["best_rest"]}
+    choosers = [a for a in arms if a != "random"]
     summary = {
         "target": target.name, "runs": int(runs), "n_tests": int(n_tests), "seed": int(seed),
         "arms": arms_out, "p_values": stats["p_values"],
-        "se_separated": stats["se_separated"], "mean": stats["mean"],
-        "se": stats["se"], "heldout_mean_error": mean_stats, "best_intelligent": best, "ran_on": where,
+        "se_separated": stats["se_separated"], "p_values_by_arm": stats["p_values_by_arm"],
+        "se_separated_by_arm": stats["se_separated_by_arm"], "mean": stats["mean"],
+        "se": stats["se"], "heldout_mean_error": mean_stats,
+        "best_intelligent": best_by_arm.get(choosers[0]) if choosers else None,
+        "best_by_arm": best_by_arm, "ran_on": where,
         "wall_seconds": float(wall), "finished": bool(finished), "config": config.to_dict(),
+        "preset": preset,
         "disagreement": {"scaled": "|d_A - d_B|", "relative": "|d_A - d_B| / (|d_A| + |d_B|)/2"}[
             config.disagreement] + ", d = (reactions / s_F, input displacements / s_u), s = "
             "the target's RMS magnitudes over the tests so far",
-        "first_cycle": "shared by both arms of a run (computed once)",
-        "objective_error": "max over held-out tests of |d_model - d_target| / |d_target|, "
-                           "d = (reactions / s_F, input displacements / s_u), s = the "
-                           "target's RMS magnitudes over the held-out tests",
+        "first_cycle": "shared by every arm of a run (computed once)",
+        "objective_error": {
+            "normalised": "max over held-out tests of |d_model - d_target| / |d_target|, "
+                          "d = (reactions / s_F, input displacements / s_u), s = the "
+                          "target's RMS magnitudes over the held-out tests",
+            "paper": "max over held-out tests of |dR| + |dx| (N + mm): reactions at all "
+                     "grounded nodes, locations of all input nodes"}[config.objective],
     }
     write_json(Path(out) / "summary.json", summary)
     return summary
 
 
-def main(args) -> int:
-    """Entry point of ``ti-tendon explore`` (see the module docstring)."""
-    target = load_target(args.target)
-    out = args.out or str(Path("results") / f"explore-{target.name}")
-    from ..artifacts import check_output_dir
-    check_output_dir(out)                      # a file there: one line, exit 2, before any work
+def _config_of(args) -> tuple[EEAConfig, str]:
+    """The preset's `EEAConfig` with the command line's overrides."""
+    preset = getattr(args, "preset", None) or DEFAULT_PRESET
+    config = default_config(preset)
     over = {}
     for opt, field in (("test_space", "test_space"), ("disagreement", "disagreement"),
                        ("refine", "refine")):
         v = getattr(args, opt, None)
         if v is not None:
             over[field] = v
-    config = default_config()
     if over:
         config = EEAConfig.from_dict({**config.to_dict(), **over})
-    summary = run(target, runs=args.runs, n_tests=args.tests, seed=args.seed,
-                  workers=args.workers, out=out, resume=args.resume, config=config,
-                  scheduler=getattr(args, "scheduler", None),
-                  force=bool(getattr(args, "force", False)))
-    mi, mr = summary["mean"]["intelligent"][-1], summary["mean"]["random"][-1]
-    p = summary["p_values"][-1] if summary["p_values"] else None
-    print(f"{target.name}: {summary['runs']} + {summary['runs']} runs x {summary['n_tests']} "
-          f"tests in {summary['wall_seconds']:.0f} s; objective error after "
-          f"{summary['n_tests']} tests: intelligent {mi:.3f}, random {mr:.3f} "
-          f"(p = {'n/a' if p is None else f'{p:.3g}'}); results in {out}", file=sys.stderr)
+    return config, preset
+
+
+def _arms_of(args) -> tuple:
+    """The study's arms: the choosers named by ``--chooser`` (default
+    disagreement), then random."""
+    named = list(getattr(args, "chooser", None) or ["disagreement"])
+    return tuple(dict.fromkeys([a for a in named if a != "random"] + ["random"]))
+
+
+def _report(name, summary, out) -> None:
+    arms = [a for a in summary["arms"] if a != "random"]
+    k = summary["n_tests"] - 1
+    parts = []
+    for a in arms + ["random"]:
+        m = summary["mean"][a][k]
+        p = (summary["p_values_by_arm"].get(a) or [None] * (k + 1))[k]
+        parts.append(f"{a} {m:.3f}" + ("" if a == "random" else
+                                        f" (p = {'n/a' if p is None else f'{p:.3g}'})"))
+    print(f"{name}: {summary['runs']} runs x {summary['n_tests']} tests x {len(summary['arms'])} "
+          f"arms in {summary['wall_seconds']:.0f} s; objective error after "
+          f"{summary['n_tests']} tests: {', '.join(parts)}; results in {out}", file=sys.stderr)
+
+
+def main(args) -> int:
+    """Entry point of ``ti-tendon explore`` (see the module docstring)."""
+    config, preset = _config_of(args)
+    arms = _arms_of(args)
+    n_targets = getattr(args, "targets", None)
+    kw = dict(runs=args.runs, n_tests=args.tests, seed=args.seed, workers=args.workers,
+              resume=args.resume, config=config, scheduler=getattr(args, "scheduler", None),
+              force=bool(getattr(args, "force", False)), arms=arms, preset=preset)
+    if n_targets:
+        out = args.out or str(Path("results") / f"explore-generated-{args.seed}")
+        from ..artifacts import check_output_dir
+        check_output_dir(out)
+        summary = run_generated(int(n_targets), out=out, **kw)
+        for name, s in summary["targets"].items():
+            _report(name, s, Path(out) / name)
+        return 0
+    if args.target is None:
+        raise StudyError("explore needs a TARGET or --targets N")
+    target = load_target(args.target)
+    out = args.out or str(Path("results") / f"explore-{target.name}")
+    from ..artifacts import check_output_dir
+    check_output_dir(out)                      # a file there: one line, exit 2, before any work
+    summary = run(target, out=out, **kw)
+    _report(target.name, summary, out)
     return 0
+
+
+def run_generated(n_targets: int, *, seed: int = 0, out=None, resume: bool = False,
+                  **kw) -> dict:
+    """The comparison over ``n_targets`` generated planar targets
+    (`ti_tendon.inference.generate.generate_targets`, seed ``seed``): each
+    target's file in ``OUT/targets/``, its study in ``OUT/<name>/`` (resumable
+    one by one), and ``OUT/summary.json`` with every target's summary and the
+    pooled statistics (the per-run errors of all targets together, each
+    normalised by its target's mean random-arm error after the first test)."""
+    from ..inference.generate import generate_targets
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = generate_targets(n_targets, seed, out / "targets")
+    summaries, t0 = {}, time.perf_counter()
+    for path in paths:
+        target = load_target(path)
+        summaries[target.name] = run(target, seed=seed, out=out / target.name, resume=resume,
+                                     **kw)
+    arms = list(next(iter(summaries.values()))["arms"]) if summaries else []
+    n_tests = int(kw.get("n_tests", DEFAULT_TESTS))
+    pooled = {a: [] for a in arms}
+    for s in summaries.values():
+        ref = s["mean"]["random"][0] or 1.0
+        for a in arms:
+            pooled[a] += [[e / ref for e in r] for r in s["arms"][a]["error"]]
+    stats = summarize(pooled, n_tests)
+    combined = {"targets": summaries, "target_files": [str(p) for p in paths],
+                "seed": int(seed), "pooled": {"error": pooled, **stats},
+                "wall_seconds": time.perf_counter() - t0,
+                "finished": all(s["finished"] for s in summaries.values())}
+    write_json(out / "summary.json", combined)
+    return combined
