@@ -17,13 +17,8 @@ import pytest
 import ti_tendon
 from ti_tendon import ModelBuilder
 from ti_tendon.errors import StudyError
-from ti_tendon.inference.canonical import (
-    canonical_form,
-    equivalence_classes,
-    reduce_network,
-    roles,
-    similarity,
-)
+from ti_tendon.inference.canonical import canonical_form, reduce_network, roles
+from ti_tendon.inference.similarity import equivalence_classes, similarity
 from ti_tendon.inference.lattice import build_lattice
 from ti_tendon.inference.streams import canonical_tests, infer_heldout
 from ti_tendon.inference.targets import load_target
@@ -313,7 +308,7 @@ def test_lattice_embedding_the_target_exactly_is_similar_1(tmp_path):
     """The Y target's strings run straight between grid points, so lattice
     chains at their spans embed it exactly: similarity 1, same reactions, and
     the canonical form of a canonical form is itself."""
-    from ti_tendon.inference.canonical import lattice_similarity
+    from ti_tendon.inference.similarity import lattice_similarity
     path = tmp_path / "y_target.toml"
     path.write_text(Y_TARGET)
     target = load_target(path)

@@ -8,7 +8,8 @@ up-front check of every output path.
   ``significant`` digits (default 12: the f64 solver's results carry no more
   than that — a residual of ``9.999999999999999e-06`` is written ``1e-05``).
   Pass ``significant=7`` for f32 results, ``None`` to keep every digit.
-* `save_figure` — a matplotlib figure as an atomic PNG.
+* `save_figure` — a matplotlib figure as an atomic PNG; `pyplot` — matplotlib
+  on its headless backend, for the modules that draw them.
 * `check_output_file` / `check_output_dir` — called by the CLI and the studies
   *before* any work, so a bad ``--json``/``--out``/``--rerun`` is one line and
   exit 2 (`UsageError`) instead of a traceback after minutes of computing.
@@ -119,6 +120,14 @@ def json_ready(obj, significant: int | None = JSON_SIGNIFICANT_F64):
 def write_json(path, obj, significant: int | None = JSON_SIGNIFICANT_F64) -> None:
     """Atomically write ``obj`` as JSON (see the module docstring for the rounding)."""
     write_atomic(path, json.dumps(json_ready(obj, significant), indent=1) + "\n")
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the headless Agg backend (figures go to files)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 
 def save_figure(fig, path, dpi: int = 130) -> None:

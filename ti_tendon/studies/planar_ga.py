@@ -155,7 +155,7 @@ class GARun:
                            **HELDOUT_SOLVE)
             herr = float(total_error(hev.eps)[0])
             hmean = float(hev.eps[0].mean())
-            from ..inference.canonical import lattice_similarity, target_reference
+            from ..inference.similarity import lattice_similarity, target_reference
             if self._reference is None:   # the target's canonical form: once per run
                 self._reference = target_reference(self.target, self.held)
             sim = lattice_similarity(lattice, rest, self.target, self.held,
