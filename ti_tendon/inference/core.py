@@ -266,11 +266,6 @@ class Population:
         return self.eps.shape[1]
 
     @property
-    def input_position(self) -> np.ndarray:
-        """Alias of ``location`` (the planar GA's old name)."""
-        return self.location
-
-    @property
     def evaluations(self) -> int:
         """Network simulations behind the data: P × T."""
         return int(self.eps.size)
