@@ -238,8 +238,8 @@ def _table(value, what, keys, source) -> dict:
     return value
 
 
-def target_from_model(model: Model, name: str | None = None) -> Target:
-    """Check a model's ``[inference]`` section and build a `Target`."""
+def _inference_section(model: Model) -> dict:
+    """The ``[inference]`` table: present, a table, known keys, inputs and grounded."""
     source = model.source
     spec = model.extras.get("inference")
     if spec is None:
@@ -253,13 +253,23 @@ def target_from_model(model: Model, name: str | None = None) -> Target:
     for req in ("inputs", "grounded"):
         if req not in spec:
             raise _err(f"missing '{req}'", source)
+    return spec
+
+
+def _check_planar(model: Model) -> None:
+    """A target is a planar string network: no bones, no segments, z = 0."""
+    source = model.source
     if any(e.kind == BONE for e in model.elements):
         raise ModelError("a planar inference target cannot have bones", source)
     if model.n_nodes != model.n_user_nodes:
         raise ModelError("a planar inference target cannot have segmented strings", source)
-    pos = model.positions
-    if np.any(np.abs(pos[:, 2]) > 1e-9):
+    if np.any(np.abs(model.positions[:, 2]) > 1e-9):
         raise ModelError("a planar inference target must lie in the plane z = 0", source)
+
+
+def _roles(spec: dict, model: Model) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(inputs, grounded): existing, disjoint, grounded = the fixed nodes."""
+    source = model.source
     inputs = _names(spec["inputs"], "inputs", model, source)
     grounded = _names(spec["grounded"], "grounded", model, source)
     both = set(inputs) & set(grounded)
@@ -269,12 +279,20 @@ def target_from_model(model: Model, name: str | None = None) -> Target:
     if set(grounded) != fixed:
         extra = sorted(fixed - set(grounded)) or sorted(set(grounded) - fixed)
         raise _err(f"'grounded' must be exactly the fixed nodes (check {extra[0]!r})", source)
+    return inputs, grounded
+
+
+def _grid(model: Model, names) -> tuple[np.ndarray, dict]:
+    """The bounding box (2, 2) mm and the (row, col) of each named node on its
+    `GRID` x `GRID` grid; `ModelError` for a node off the grid."""
+    source = model.source
+    pos = model.positions
     box = np.array([pos[:, :2].min(axis=0), pos[:, :2].max(axis=0)])
     size = box[1] - box[0]
     if np.any(size <= 1e-9):
         raise ModelError("the target's bounding box has zero width or height", source)
     grid_rc = {}
-    for nm in inputs + grounded:
+    for nm in names:
         p = pos[model.node_index(nm), :2]
         cr = (p - box[0]) / size * (GRID - 1)
         near = np.rint(cr)
@@ -284,6 +302,12 @@ def target_from_model(model: Model, name: str | None = None) -> Target:
                        f"grid of the bounding box (nearest grid point {gp.round(6).tolist()})",
                        source)
         grid_rc[nm] = (int(near[1]), int(near[0]))      # (row, col)
+    return box, grid_rc
+
+
+def _lattice_material(spec: dict, model: Model) -> tuple[float, float]:
+    """(E MPa, A mm²) of the lattice links: declared, else the first string's."""
+    source = model.source
     strings = [e for e in model.elements if e.kind == STRING]
     lat = _table(spec.get("lattice", {}), "lattice", _LAT_KEYS, source)
     if "modulus" in lat:
@@ -298,68 +322,98 @@ def target_from_model(model: Model, name: str | None = None) -> Target:
         area = strings[0].area
     else:
         raise _err("'lattice' needs an area (the target has no strings)", source)
+    return modulus, area
 
-    systematic = random = tendon_dir = None
-    if "systematic" in spec:
-        s = _table(spec["systematic"], "systematic", _SYS_KEYS, source)
-        for req in ("magnitudes", "angles"):
-            if req not in s or not isinstance(s[req], list) or not s[req]:
-                raise _err(f"'systematic.{req}' must be a non-empty list of numbers", source)
-        systematic = {"magnitudes": [_number(v, "systematic.magnitudes", source, True)
-                                     for v in s["magnitudes"]],
-                      "angles": [_number(v, "systematic.angles", source) for v in s["angles"]]}
-    if "random" in spec:
-        r = _table(spec["random"], "random", _RND_KEYS, source)
-        if "magnitude" not in r:
-            raise _err("'random' needs 'magnitude = [lo, hi]'", source)
-        mag = _range(r["magnitude"], "random.magnitude", source, positive=True)
-        direction = r.get("direction", "angle")
-        if direction not in ("angle", "tendon"):
-            raise _err(f"random.direction must be \"angle\" or \"tendon\", got {direction!r}",
-                       source)
-        downward = r.get("downward", False)
-        if not isinstance(downward, bool):
-            raise _err("random.downward must be true or false", source)
-        angle = None
-        if direction == "angle":
-            if "angle" not in r:
-                raise _err("'random' needs 'angle = [lo, hi]' (degrees) or "
-                           "direction = \"tendon\"", source)
-            angle = _range(r["angle"], "random.angle", source)
-        else:
-            if "angle" in r:
-                raise _err("random: give 'angle' or direction = \"tendon\", not both", source)
-            dirs = []
-            for nm in inputs:
-                i = model.node_index(nm)
-                touching = [e for e in model.elements if i in e.nodes]
-                if len(touching) != 1:
-                    raise _err(f"direction = \"tendon\" needs input {nm!r} to have exactly "
-                               f"one string, it has {len(touching)}", source)
-                a, b = touching[0].nodes
-                other = b if a == i else a
-                d = pos[i] - pos[other]
-                dirs.append(d / np.linalg.norm(d))
-            tendon_dir = np.array(dirs)
-            if downward and np.any(tendon_dir[:, 1] >= 0):
-                k = int(np.nonzero(tendon_dir[:, 1] >= 0)[0][0])
-                raise _err(f"random.downward: input {inputs[k]!r} is not pulled downward "
-                           "along its tendon", source)
-        if downward and direction == "angle" and not (angle[0] > 180 and angle[1] < 360):
+
+def _systematic(value, source) -> dict:
+    s = _table(value, "systematic", _SYS_KEYS, source)
+    for req in ("magnitudes", "angles"):
+        if req not in s or not isinstance(s[req], list) or not s[req]:
+            raise _err(f"'systematic.{req}' must be a non-empty list of numbers", source)
+    return {"magnitudes": [_number(v, "systematic.magnitudes", source, True)
+                           for v in s["magnitudes"]],
+            "angles": [_number(v, "systematic.angles", source) for v in s["angles"]]}
+
+
+def _tendon_directions(model: Model, inputs, downward: bool) -> np.ndarray:
+    """(n_inputs, 3) unit pulls along each input's single string, away from
+    the network (``downward``: each must point down)."""
+    source, pos = model.source, model.positions
+    dirs = []
+    for nm in inputs:
+        i = model.node_index(nm)
+        touching = [e for e in model.elements if i in e.nodes]
+        if len(touching) != 1:
+            raise _err(f"direction = \"tendon\" needs input {nm!r} to have exactly "
+                       f"one string, it has {len(touching)}", source)
+        a, b = touching[0].nodes
+        other = b if a == i else a
+        d = pos[i] - pos[other]
+        dirs.append(d / np.linalg.norm(d))
+    tendon_dir = np.array(dirs)
+    if downward and np.any(tendon_dir[:, 1] >= 0):
+        k = int(np.nonzero(tendon_dir[:, 1] >= 0)[0][0])
+        raise _err(f"random.downward: input {inputs[k]!r} is not pulled downward "
+                   "along its tendon", source)
+    return tendon_dir
+
+
+def _random(value, model: Model, inputs) -> tuple[dict, np.ndarray | None]:
+    """The ``random`` table and, for ``direction = "tendon"``, the directions."""
+    source = model.source
+    r = _table(value, "random", _RND_KEYS, source)
+    if "magnitude" not in r:
+        raise _err("'random' needs 'magnitude = [lo, hi]'", source)
+    mag = _range(r["magnitude"], "random.magnitude", source, positive=True)
+    direction = r.get("direction", "angle")
+    if direction not in ("angle", "tendon"):
+        raise _err(f"random.direction must be \"angle\" or \"tendon\", got {direction!r}",
+                   source)
+    downward = r.get("downward", False)
+    if not isinstance(downward, bool):
+        raise _err("random.downward must be true or false", source)
+    angle = tendon_dir = None
+    if direction == "angle":
+        if "angle" not in r:
+            raise _err("'random' needs 'angle = [lo, hi]' (degrees) or "
+                       "direction = \"tendon\"", source)
+        angle = _range(r["angle"], "random.angle", source)
+        if downward and not (angle[0] > 180 and angle[1] < 360):
             raise _err("random.downward needs angles within (180, 360) degrees", source)
-        random = {"magnitude": mag, "angle": angle, "direction": direction,
-                  "downward": downward}
-    ga = {}
-    if "ga" in spec:
-        import dataclasses
+    else:
+        if "angle" in r:
+            raise _err("random: give 'angle' or direction = \"tendon\", not both", source)
+        tendon_dir = _tendon_directions(model, inputs, downward)
+    return ({"magnitude": mag, "angle": angle, "direction": direction, "downward": downward},
+            tendon_dir)
 
-        from .config import GAConfig
-        names = {f.name for f in dataclasses.fields(GAConfig)}
-        ga = dict(_table(spec["ga"], "ga", names, source))
-        try:
-            GAConfig(**ga)
-        except (TypeError, ValueError) as exc:
-            raise _err(f"ga: {exc}", source) from None
+
+def _ga(value, source) -> dict:
+    """The target's `GAConfig` overrides, checked by building one."""
+    import dataclasses
+
+    from .config import GAConfig
+    names = {f.name for f in dataclasses.fields(GAConfig)}
+    ga = dict(_table(value, "ga", names, source))
+    try:
+        GAConfig(**ga)
+    except (TypeError, ValueError) as exc:
+        raise _err(f"ga: {exc}", source) from None
+    return ga
+
+
+def target_from_model(model: Model, name: str | None = None) -> Target:
+    """Check a model's ``[inference]`` section and build a `Target`."""
+    source = model.source
+    spec = _inference_section(model)
+    _check_planar(model)
+    inputs, grounded = _roles(spec, model)
+    box, grid_rc = _grid(model, inputs + grounded)
+    modulus, area = _lattice_material(spec, model)
+    systematic = _systematic(spec["systematic"], source) if "systematic" in spec else None
+    random, tendon_dir = _random(spec["random"], model, inputs) if "random" in spec else (
+        None, None)
+    ga = _ga(spec["ga"], source) if "ga" in spec else {}
     if systematic is None and random is None:
         raise _err("declares no tests: add 'systematic' and/or 'random'", source)
     default = spec.get("tests", "systematic" if systematic is not None else "random")
