@@ -338,6 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="test choosers, one arm each beside random (default disagreement)")
     ex.add_argument("--targets", type=_positive_int, default=None, metavar="N",
                     help="instead of TARGET: N generated planar targets (seeded by --seed)")
+    ex.add_argument("--population", type=_positive_int, default=None,
+                    help="models per population (reduced runs; default the preset's)")
+    ex.add_argument("--stagnation", type=_positive_int, default=None,
+                    help="generations without improvement before the next test (reduced "
+                         "runs; default the preset's)")
     ex.set_defaults(func=_cmd_explore)
 
     b = command("bench", "measure solver speed on this machine")

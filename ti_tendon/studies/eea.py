@@ -495,7 +495,8 @@ def _config_of(args) -> tuple[EEAConfig, str]:
     config = default_config(preset)
     over = {}
     for opt, field in (("test_space", "test_space"), ("disagreement", "disagreement"),
-                       ("refine", "refine")):
+                       ("refine", "refine"), ("population", "population"),
+                       ("stagnation", "stagnation")):
         v = getattr(args, opt, None)
         if v is not None:
             over[field] = v
