@@ -273,3 +273,25 @@ def test_generated_targets_pass_the_identifiability_check(tmp_path):
         build_lattice(t)                                      # on the lattice's grid
     assert not grounds_ok([[50.0, 100.0], [50.0, 75.0]])       # winslow's: one vertical line
     assert not grounds_ok([[0.0, 100.0], [50.0, 100.0], [100.0, 100.0]])
+
+
+def test_explore_over_generated_targets(tmp_path, monkeypatch, capsys):
+    """``explore --targets 2``: each generated target's study in its folder,
+    and the combined summary with the pooled comparison."""
+    from ti_tendon import cli
+
+    monkeypatch.setattr(study, "default_config", lambda preset="ours": EEAConfig(**TINY))
+    out = tmp_path / "gen"
+    assert cli.main(["explore", "--targets", "2", "--seed", "3", "--runs", "2", "--tests", "2",
+                     "--workers", "1", "--chooser", "coverage", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert sorted(s["targets"]) == ["gen-3-00", "gen-3-01"] and s["finished"]
+    for name, t in s["targets"].items():
+        assert set(t["arms"]) == {"coverage", "random"}
+        assert (out / name / "summary.json").exists()
+    pooled = s["pooled"]
+    assert len(pooled["error"]["coverage"]) == 4          # 2 targets x 2 runs
+    for a in ("coverage", "random"):                       # normalised: first test = 1 on average
+        assert np.mean([r[0] for r in pooled["error"][a]]) == pytest.approx(1.0)
+    assert len(pooled["p_values"]) == 2
+    assert "gen-3-01" in capsys.readouterr().err

@@ -59,8 +59,10 @@ class ChoiceContext:
 
     def candidates(self) -> np.ndarray:
         """``config.candidates`` tests from the candidate stream (C, n_inputs, 3)."""
+        from .streams import candidates
+
         c = self.config
-        return self.target.random_tests(self.rngs["candidates"], c.candidates, c.test_space)
+        return candidates(self.target, self.rngs["candidates"], c.candidates, c.test_space)
 
     def scales(self) -> tuple[float, float]:
         """(s_F, s_u): the target's RMS ‖reactions‖ and ‖input displacements‖ so far."""

@@ -4,14 +4,19 @@ of the evolutionary core (`ti_tendon.inference.core`).
 
 One *cycle* of a run (`EEARun.cycle`):
 
-1. a test is performed on the target — the first one random; after that, in
-   the ``intelligent`` arm, the candidate test (of ``candidates`` random ones,
-   drawn from the test space, ``EEAConfig.test_space``) on which the best
-   models of the two populations disagree most (`choose_test`), in the
-   ``random`` arm a random one;
-2. both populations restart from their best model plus ``population − 1`` new
-   random ones (`restart`; the first cycle starts from random populations) and
-   every model is evaluated on all the data so far;
+1. a test is performed on the target — the first one random; after that the
+   one the run's *arm* chooses: the arm is a test chooser's registry name
+   (`ti_tendon.inference.choosers`: ``disagreement`` — the candidate test, of
+   ``candidates`` random ones drawn from the test space
+   ``EEAConfig.test_space``, on which the best models of the two populations
+   disagree most, the paper's rule and issue 12's ``intelligent`` arm;
+   ``committee``, ``coverage``; ``random``), with the diagnosis of its
+   scores against the true error (`EEARun.diagnose_pick`, ``config.diagnose``);
+2. every population restarts from its best model (``restart="own"``) or
+   from the single best model of all populations (``"shared"``, the paper's
+   words) plus ``population − 1`` new random ones (`restart`; the first cycle
+   starts from random populations) and every model is evaluated on all the
+   data so far;
 3. each population evolves by deterministic crowding (`core.generation`: both
    populations' children in one staged, batched solve per stage) until its best
    fitness has not improved (by more than ``stagnation_tol``) for
@@ -19,7 +24,8 @@ One *cycle* of a run (`EEARun.cycle`):
    ``EEAConfig.refine`` each population's best model is then refined by
    Levenberg–Marquardt (`ti_tendon.inference.refine`);
 4. the objective error of the best model of the two (`objective_error`) is
-   measured on ``heldout`` random tests the algorithm never sees.
+   measured on ``heldout`` random tests the algorithm never sees (both forms:
+   ``EEAConfig.objective`` says which is the record's ``error``).
 
 The first cycle does not depend on the arm (both arms of a run share the
 random streams of the first test and the starting populations), so a study
@@ -466,14 +472,19 @@ def run_seeds(seed: int, run_index: int) -> dict:
 
 
 def heldout_seed(seed: int) -> np.random.SeedSequence:
-    """The held-out tests' stream (the same for every run and arm)."""
-    return np.random.SeedSequence(int(seed), spawn_key=(0,))
+    """The held-out tests' stream (the same for every run and arm;
+    `streams.explore_heldout_seed`)."""
+    from .streams import explore_heldout_seed
+
+    return explore_heldout_seed(seed)
 
 
 def make_heldout(target: Target, seed: int, n: int, space: str = "declared") -> Heldout:
-    """``n`` held-out tests from the held-out stream, in test space ``space``,
-    and the target's responses to them."""
-    tests = target.random_tests(np.random.default_rng(heldout_seed(seed)), n, space)
+    """``n`` held-out tests from the held-out stream (`streams.explore_heldout`),
+    in test space ``space``, and the target's responses to them."""
+    from .streams import explore_heldout
+
+    tests = explore_heldout(target, seed, n, space)
     return Heldout(tests, observe(target, tests))
 
 

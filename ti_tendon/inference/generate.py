@@ -21,8 +21,9 @@ mm) carries its grounded and input nodes, as every target's must
   drawn count.
 
 The anchors and inputs span the box (some node at x = 0 and one at x = 100).
-A draw is kept only if the hidden network reaches equilibrium under random
-tests of both test spaces (declared and vertical) and passes the
+A draw is kept only if the hidden network reaches equilibrium, with a reaction
+at every grounded node, under `CHECK_TESTS` random tests of each test space
+(declared and vertical) and passes the
 identifiability check (`ti_tendon.inference.identify.check_identifiable`,
 reactions and input locations) in both; otherwise it is drawn again from the
 same stream.  Deterministic given the seed.
@@ -39,6 +40,7 @@ MODULUS, AREA = 1000.0, 0.1    # MPa, mm² (E·A = 100 N: ~1 % strain under the 
 MAGNITUDE = (0.2, 1.2)         # N per input
 ANGLE = (250.0, 290.0)         # degrees from +x: downward ± 20°
 MAX_TRIES = 200
+CHECK_TESTS = 200              # random tests per test space a kept target must survive
 
 __all__ = ["random_target", "target_toml", "generate_targets", "grounds_ok"]
 
@@ -126,8 +128,8 @@ def _accept(path: Path) -> bool:
     try:
         t = load_target(path)
         for space in ("declared", "vertical"):
-            tests = t.random_tests(np.random.default_rng(0), 6, space)
-            t.observe(tests)                       # raises if no equilibrium
+            tests = t.random_tests(np.random.default_rng(0), CHECK_TESTS, space)
+            t.observe(tests)          # raises without equilibrium or with a ground unloaded
             check_identifiable(t, tests[:3], locations=True)
     except (ModelError, StudyError, ValueError):
         return False

@@ -2,17 +2,23 @@
 the thin runner behind ``ti-tendon explore``.
 
     ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N]
+                     [--preset ours|paper] [--chooser NAME ...]
+                     [--population P] [--stagnation G]
                      [--scheduler HOST:PORT] [--test-space declared|vertical]
                      [--disagreement scaled|relative] [--refine K] [--force]
                      [--out DIR] [--resume]
+    ti-tendon explore --targets N [--seed S] ...      # N generated planar targets
 
-For each of ``runs`` runs and each arm (``intelligent``: the next test is the
-candidate on which the two populations' best models disagree most;
-``random``: a random test) an `ti_tendon.inference.eea.EEARun` performs
-``tests`` cycles (test → restart → evolve to stagnation → objective error).
-Run k of both arms shares its random streams (starting populations, first
-test), so the arms are paired and their first cycle is identical: it is
-computed once and given to both arms.
+For each of ``runs`` runs and each arm — a test chooser by registry name
+(`ti_tendon.inference.choosers`: ``--chooser`` names them, default
+``disagreement``, the paper's rule; ``random`` is always there) — an
+`ti_tendon.inference.eea.EEARun` performs ``tests`` cycles (test → restart →
+evolve to stagnation → objective error).  Run k of every arm shares its random
+streams (starting populations, first test), so the arms are paired and their
+first cycle is identical: it is computed once and given to every arm.
+``--preset`` picks the settings (`PRESETS`: ``ours``, the default, or
+``paper``, §II-E as written; docs/eea.md).  ``--targets N`` runs the study on
+N generated targets (`run_generated`, `ti_tendon.inference.generate`).
 
 The unit of work is *one cycle of one run* (`cycle_task`): it receives the
 run's state and returns the new state and the cycle's record.  The driver
