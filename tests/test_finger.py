@@ -24,7 +24,7 @@ from ti_tendon.io import model_to_toml  # noqa: E402
 from ti_tendon.model import STRING  # noqa: E402
 from ti_tendon.studies import sensitivity  # noqa: E402
 
-POSTURES = sensitivity._postures(("extended", "flexed"))
+POSTURES = dict(finger.named_postures(("extended", "flexed")))
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def solved():
     out = {}
     for key, (cases, models) in built.items():
         r, b0 = results[id(built[key])]
-        out[key] = (cases, models, sensitivity._View(r, b0, len(models)))
+        out[key] = (cases, models, sensitivity.ResultSlice(r, b0, len(models)))
     return out
 
 

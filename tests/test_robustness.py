@@ -56,9 +56,8 @@ def test_reproducible_by_seed_and_batch(run2):
     assert robustness.sample_parameters(SEED + 1, 1) != summary["samples"][1]["parameters"]
     # sample 1 solved alone gives what it gave batched with sample 0 (whose bones
     # differ: a batch must not lend one finger's capsules to another)
-    from ti_tendon.studies import sensitivity
     alone, _ = robustness.solve_chunk([1], SEED, [finger.DEFAULT_VARIANT],
-                                      sensitivity._postures(("extended", "flexed")),
+                                      dict(finger.named_postures(("extended", "flexed"))),
                                       robustness.MAX_ITER, progress=False)
     assert alone[0]["parameters"] == summary["samples"][1]["parameters"]
     a = alone[0]["variants"][finger.DEFAULT_VARIANT]

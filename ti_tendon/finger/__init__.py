@@ -28,8 +28,8 @@ from .anatomy import (ANATOMICAL, BANDS, BONE_RADIUS, BONES, DEFAULT_VARIANT, EX
 from .build import networks, winslow
 from .draw import draw_network, main
 from .form import FORM_REGULARISATION, SETTLE_MAX_ITER, bone_gap, form_find, same_bones
-from .network import (Finger, draft, drape, finger, input_directions, loads_for, path_lengths,
-                      posture_angles, string_names, with_loading)
+from .network import (Finger, draft, drape, finger, input_directions, loads_for, named_postures,
+                      path_lengths, posture_angles, string_names, with_loading)
 
 __all__ = [
     "ANATOMICAL", "BANDS", "BONE_RADIUS", "BONES", "DEFAULT_VARIANT", "EXTENSOR_LINE",
@@ -39,6 +39,6 @@ __all__ = [
     "SETTLE_MAX_ITER", "SIDES", "TENDON_MODULUS", "TENDON_RADIUS", "TONE", "TOPOLOGIES",
     "TS_OFFSET", "VARIANTS", "Finger", "Geometry", "Variant", "bone_gap", "draft", "drape",
     "draw_network", "finger", "form_find", "get_variant", "input_directions", "inside_bones",
-    "lateral_band_angle_at_pip", "loads_for", "main", "mirror_name", "networks",
+    "lateral_band_angle_at_pip", "loads_for", "main", "mirror_name", "named_postures", "networks",
     "path_lengths", "posture_angles", "same_bones", "string_names", "winslow", "with_loading",
 ]

@@ -9,7 +9,7 @@ from ..model import Model
 from .anatomy import (DEFAULT_VARIANT, INSERTIONS, LAYOUTS, POSTURES, REFERENCE_POSTURE,
                       REST_RULES, TOPOLOGIES, Geometry, get_variant)
 from .form import form_found
-from .network import draft, posture_angles, remodel, with_loading
+from .network import draft, named_postures, posture_angles, remodel, with_loading
 
 
 def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
@@ -26,15 +26,7 @@ def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
         raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
     if v.rest not in REST_RULES:
         raise ValueError(f"rest must be one of {', '.join(REST_RULES)}, got {v.rest!r}")
-    plist = []
-    for p in postures:
-        if isinstance(p, str):
-            plist.append((p, posture_angles(p)))
-        elif len(p) == 2 and not isinstance(p[1], (int, float)):
-            plist.append((str(p[0]), posture_angles(p[1])))
-        else:
-            a = posture_angles(p)
-            plist.append(("mcp{:g}-pip{:g}-dip{:g}".format(*a), a))
+    plist = named_postures(postures)
     geoms = [LAYOUTS[v.layout] if g is None else g for g in geometries]
     keys = [(gi, ins, pname, angles) for gi in range(len(geoms)) for ins in insertions
             for pname, angles in plist]

@@ -92,6 +92,24 @@ def posture_angles(posture) -> tuple[float, float, float]:
     return angles
 
 
+def named_postures(postures) -> list[tuple[str, tuple[float, float, float]]]:
+    """[(name, (MCP, PIP, DIP) degrees)] from posture names, (name, angles)
+    pairs, bare angle triples (named ``mcpA-pipB-dipC``) or a mapping
+    {name: posture name or angles}."""
+    if isinstance(postures, dict):
+        return [(str(k), posture_angles(v)) for k, v in postures.items()]
+    out = []
+    for p in postures:
+        if isinstance(p, str):
+            out.append((p, posture_angles(p)))
+        elif len(p) == 2 and not isinstance(p[1], (int, float)):
+            out.append((str(p[0]), posture_angles(p[1])))
+        else:
+            a = posture_angles(p)
+            out.append(("mcp{:g}-pip{:g}-dip{:g}".format(*a), a))
+    return out
+
+
 @dataclass(frozen=True)
 class Finger:
     """Joint centres and bone frames of the finger in one posture (mm)."""

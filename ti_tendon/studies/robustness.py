@@ -37,9 +37,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import finger
+from ..artifacts import write_json
 from ..errors import UsageError
-from ..io import write_atomic, write_json
-from . import sensitivity
+from .robustness_figures import fig_robustness, log_samples, new_recording
+from .sensitivity import ResultSlice, build_cases, merge_topologies, solve_cases, variant_summary
+from .sensitivity_statistics import PAPER, STAT_KEYS, public_summary, ratio_extremes
 
 # name: (low, high, what it scales, source or reason).  Uniform draws.
 RANGES = {
@@ -133,12 +135,6 @@ def sample_geometry(seed: int, i: int, layout: str = "schematic") -> finger.Geom
 
 
 # --- the claims ------------------------------------------------------------------
-def _ratio_extremes(ratios) -> tuple[float, float]:
-    """(min, max) over the networks, a slack terminal slip counting as +inf."""
-    vals = [math.inf if r is None else r for r in ratios]
-    return min(vals), max(vals)
-
-
 CLAIMS = {
     "topology_changes_tensions": (
         "adding the transverse band changes element tensions by more than the paper's "
@@ -161,8 +157,8 @@ CLAIMS = {
     "flexed_extensor_ratios_both_sides_of_1": (
         "in flexion under extensor loading the proximal/terminal slip ratios of the four "
         "networks fall on both sides of 1 (a slack terminal slip counts as > 1)",
-        lambda s: _ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[0] < 1.0
-        < _ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[1]),
+        lambda s: ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[0] < 1.0
+        < ratio_extremes(s["slip_ratio"]["flexed"]["extensor"])[1]),
 }
 CHECKS = {
     "lateral_bands_move_palmarly": (
@@ -211,8 +207,8 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
     params = [sample_parameters(seed, i) for i in indices]
     geoms = {name: [geometry_from(p, base) for p in params]
              for name, base in finger.LAYOUTS.items()}
-    built = sensitivity.build_cases(variants, postures, geoms)
-    solved = sensitivity.solve_cases(built, progress, max_iter=max_iter)
+    built = build_cases(variants, postures, geoms)
+    solved = solve_cases(built, progress, max_iter=max_iter)
     per = len(finger.INSERTIONS) * len(postures) * len(finger.LOADINGS)
     out = [{"index": int(i), "parameters": p, "variants": {}} for i, p in zip(indices, params)]
     views = {}
@@ -223,15 +219,11 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
             for topology in finger.TOPOLOGIES:
                 cases, models = built[(vname, topology)]
                 result, b0 = solved[id(built[(vname, topology)])]
-                view = sensitivity._View(result, b0 + k * per, per)
+                view = ResultSlice(result, b0 + k * per, per)
                 sl = slice(k * per, (k + 1) * per)
-                parts.append(sensitivity.variant_summary(vname, cases[sl], models[sl], view,
-                                                         postures))
+                parts.append(variant_summary(vname, cases[sl], models[sl], view, postures))
                 views.setdefault((vname, k), []).append((cases[sl], models[sl], view))
-            merged = {key: {**parts[0][key], **parts[1][key]}
-                      if isinstance(parts[0][key], dict) else parts[0][key] + parts[1][key]
-                      for key in parts[0]}
-            public = sensitivity._public(merged, vname, list(postures))
+            public = public_summary(merge_topologies(parts), vname, list(postures))
             stats = _sample_stats(public)
             if v.rest != "draped":
                 forms = [m.extras.get("_form", {}) for _, ms in
@@ -241,123 +233,6 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
                 stats["settled"] = bool(all(f.get("settled", True) for f in forms))
             out[k]["variants"][vname] = stats
     return out, views
-
-
-# --- figure and recording ------------------------------------------------------------
-def fig_robustness(samples: list, variants, path) -> None:
-    """Distributions over samples of the statistics, per variant, with the
-    paper's values marked."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colors = plt.get_cmap("tab10")(np.arange(len(variants)))
-    panels = [(f, p, key) for key in ("relative_mean", "absolute_mean")
-              for f in ("topology", "insertion") for p in ("extended", "flexed")]
-    fig, axes = plt.subplots(3, 4, figsize=(17, 10.5))
-    what = {"topology": "adding the band", "insertion": "distal insertion"}
-    for ax, (f, p, key) in zip(axes[:2].ravel(), panels):
-        for k, v in enumerate(variants):
-            vals = [s["variants"][v]["changes"][f][p][key] for s in samples
-                    if s["variants"][v]["all_converged"]]
-            vals = [x for x in vals if x is not None and math.isfinite(x)]
-            jitter = (np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)))
-            ax.plot(vals, k + jitter, "o", color=colors[k], ms=4, alpha=0.7)
-            if vals:
-                ax.plot([np.median(vals)] * 2, [k - 0.3, k + 0.3], "-", color="k", lw=1.5)
-        pp = sensitivity.PAPER[f][p]
-        ax.axvline(pp[0] if key == "relative_mean" else pp[2], color="#d62728", ls="--",
-                   lw=1.5, label="paper")
-        ax.set_yticks(range(len(variants)))
-        ax.set_yticklabels(variants if ax in axes[:, 0] else [""] * len(variants), fontsize=8)
-        ax.set_xlabel(f"mean change ({'%' if key == 'relative_mean' else 'N'})", fontsize=8)
-        ax.set_title(f"{what[f]}, {p}", fontsize=9)
-        ax.set_xlim(left=0)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    # slip ratios, flexed extensor: min and max over the networks
-    for j, (ax, which) in enumerate(zip(axes[2, :2], ("smallest", "largest"))):
-        for k, v in enumerate(variants):
-            vals = []
-            for s in samples:
-                if s["variants"][v]["all_converged"]:
-                    lo, hi = _ratio_extremes(s["variants"][v]["slip_ratio"]["flexed"]["extensor"])
-                    vals.append(min(lo if j == 0 else hi, 100.0))
-            jitter = np.random.default_rng(k).uniform(-0.15, 0.15, len(vals))
-            ax.plot(vals, k + jitter, "o", color=colors[k], ms=4, alpha=0.7)
-        ax.axvline(1.0, color="#d62728", ls="--", lw=1.5,
-                   label="1 (paper: ratios on both sides)")
-        ax.set_xscale("log")
-        from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
-        ax.xaxis.set_major_locator(FixedLocator([0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]))
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
-        ax.xaxis.set_minor_locator(NullLocator())
-        ax.set_yticks(range(len(variants)))
-        ax.set_yticklabels(variants if j == 0 else [""] * len(variants), fontsize=8)
-        ax.set_title(f"flexed, extensor: {which} slip ratio of the 4 networks", fontsize=9)
-        ax.set_xlabel("proximal / terminal slip tension (100 = slack terminal slip)",
-                      fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[2, 0].legend(fontsize=8)
-    ax = axes[2, 2]
-    for k, v in enumerate(variants):
-        vals = [s["variants"][v]["checks"]["terminal_to_central_mean"] for s in samples
-                if s["variants"][v]["all_converged"]
-                and s["variants"][v]["checks"]["terminal_to_central_mean"] is not None]
-        ax.plot(vals, k + np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)), "o",
-                color=colors[k], ms=4, alpha=0.7)
-    ax.axvline(sensitivity.LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", ls=":", lw=1.5,
-               label="Lee et al. 2008 ≈ 1.7")
-    ax.set_yticks(range(len(variants)))
-    ax.set_yticklabels([""] * len(variants))
-    ax.set_title("validity: mean terminal : central slip ratio", fontsize=9)
-    ax.set_xlabel("terminal / proximal slip tension", fontsize=8)
-    ax.set_xlim(left=0)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    ax = axes[2, 3]
-    for k, v in enumerate(variants):
-        vals = [s["variants"][v]["checks"]["palmar_shift_deg"]["mean"] for s in samples
-                if s["variants"][v]["all_converged"]]
-        ax.plot(vals, k + np.random.default_rng(k).uniform(-0.15, 0.15, len(vals)), "o",
-                color=colors[k], ms=4, alpha=0.7)
-    ax.axvline(0.0, color="k", lw=1)
-    ax.set_yticks(range(len(variants)))
-    ax.set_yticklabels([""] * len(variants))
-    ax.set_title("validity: palmar shift of the lateral band at the PIP", fontsize=9)
-    ax.set_xlabel("flexed − extended angle from dorsal (°; > 0 palmar)", fontsize=8)
-    ax.grid(alpha=0.3)
-    n = len(samples)
-    fig.suptitle(f"Robustness over {n} sampled fingers: each dot one finger (black bar: "
-                 "median), red dashed: the paper's value", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    import io
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
-
-
-def _log_samples(rec, samples_chunk, views, variant: str, tension_max: float) -> None:
-    import rerun as rr
-    from ..recording import log_network
-
-    for k, s in enumerate(samples_chunk):
-        rec.set_time("sample", sequence=s["index"])
-        for cases, models, view in views[(variant, k)]:
-            for b, c in enumerate(cases):
-                if c["posture"] == "flexed" and c["loading"] == "extensor":
-                    log_network(rec, *view.result_at(b), tension_max=tension_max,
-                                prefix=f"network/{c['topology']}/{c['insertion']}")
-        st = s["variants"][variant]
-        text = (f"**sample {s['index']}**, variant {variant} (flexed, extensor loading)\n\n"
-                + "\n".join(f"- {k}: {v:.3g}" for k, v in s["parameters"].items()))
-        rec.log("sample", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))
-        for f in ("topology", "insertion"):
-            for p in ("extended", "flexed"):
-                val = st["changes"][f][p]["relative_mean"]
-                if val is not None and math.isfinite(val):
-                    rec.log(f"stats/{f}_{p}_relative_mean", rr.Scalars(float(val)))
 
 
 # --- the study -----------------------------------------------------------------------
@@ -380,26 +255,10 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
     if finger.DEFAULT_VARIANT not in variants:
         variants.insert(0, finger.DEFAULT_VARIANT)
     out.mkdir(parents=True, exist_ok=True)
-    postures = sensitivity._postures(("extended", "flexed"))
+    postures = dict(finger.named_postures(("extended", "flexed")))
     ranges = {k: {"low": lo, "high": hi, "what": w, "source": src}
               for k, (lo, hi, w, src) in RANGES.items()}
-    rec = None
-    if rerun:
-        from ..recording import new_recording, tension_views
-        rec = new_recording("ti-tendon robustness", out / "robustness.rrd", blueprint=False)
-        import rerun.blueprint as rrb
-        rec.send_blueprint(rrb.Blueprint(
-            rrb.Horizontal(rrb.Spatial3DView(origin="/", contents="/network/**",
-                                             name="finger"),
-                           rrb.Vertical(rrb.TextDocumentView(origin="/sample", name="sample"),
-                                        rrb.TimeSeriesView(origin="/stats",
-                                                           name="relative mean change (%)"),
-                                        # per-element tension of the with-band, proximal
-                                        # network across samples, and the colour legend
-                                        *tension_views("network/with_transverse/proximal",
-                                                       "tension, with band, proximal (N)")),
-                           column_shares=[3, 1]),
-            rrb.TimePanel(timeline="sample"), collapse_panels=True))
+    rec = new_recording(out / "robustness.rrd") if rerun else None
     done: list = []
     t0 = time.perf_counter()
     summary = {}
@@ -409,7 +268,7 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
                                            progress=False)
         done += chunk_samples
         if rec is not None:
-            _log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
+            log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
         elapsed = time.perf_counter() - t0
         summary = _summary(done, samples, seed, variants, ranges, elapsed,
                            complete=len(done) == samples)
@@ -436,8 +295,8 @@ def _summary(done, samples, seed, variants, ranges, elapsed, complete) -> dict:
             "ranges": ranges, "converged_fraction": conv,
             "conclusions": by_variant[finger.DEFAULT_VARIANT],
             "conclusions_by_variant": by_variant, "checks_by_variant": checks,
-            "paper": {f: {p: dict(zip(sensitivity.STAT_KEYS, v)) for p, v in d.items()}
-                      for f, d in sensitivity.PAPER.items()},
+            "paper": {f: {p: dict(zip(STAT_KEYS, v)) for p, v in d.items()}
+                      for f, d in PAPER.items()},
             "samples": done, "seconds": elapsed, "complete": bool(complete)}
 
 

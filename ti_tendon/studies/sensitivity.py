@@ -35,12 +35,12 @@ palmarly at the PIP in flexion (Harris & Rutledge, J. Bone Joint Surg. Am.
 the extended posture, matched on network and loading.
 
 Run it with ``ti-tendon study sensitivity [--out DIR] [--postures ...]
-[--no-rerun]`` or `run`.
+[--no-rerun]`` or `run`.  This module builds, solves and summarises;
+`sensitivity_statistics` computes the statistics, `sensitivity_figures` draws
+and `sensitivity_output` writes the CSV, model files and Rerun recording.
 """
 from __future__ import annotations
 
-import csv
-import io
 import sys
 import time
 from pathlib import Path
@@ -48,44 +48,21 @@ from pathlib import Path
 import numpy as np
 
 from .. import finger
-from ..io import model_to_toml, write_atomic, write_json
+from ..artifacts import write_json
 from ..model import STRING
 from ..solver import solve
+from .sensitivity_figures import fig6, fig7, fig_changes, fig_variant_ratios
+from .sensitivity_output import record, tension_rows, write_models, write_tensions
+from .sensitivity_statistics import (DEFINITIONS, NETWORKS, PAPER, STAT_KEYS, changes,
+                                     public_summary, statistics)
 
-PAPER = {  # §III: mean ± SD of the change, relative % and absolute N
-    "topology": {"extended": (12, 14, 7, 11), "flexed": (31, 44, 8, 6)},
-    "insertion": {"extended": (50, 91, 11, 14), "flexed": (52, 43, 19, 10)},
-}
-INPUTS = ("EE", "DI", "PI")
-RELATIVE_FLOOR = 1.0   # N: smallest baseline tension for a relative change (floor_1N)
-STAT_KEYS = ("relative_mean", "relative_sd", "absolute_mean", "absolute_sd")
-DEFINITIONS = {
-    "floor_1N": "|Δ| / T0 over elements whose baseline tension T0 ≥ 1 N (the paper's "
-                "1 N residual as the floor)",
-    "max_pair": "|Δ| / max(T0, T1) over elements with max(T0, T1) ≥ 1 N (bounded by 100 %)",
-    "floor_5N": "|Δ| / T0 over elements whose baseline tension T0 ≥ 5 N",
-}
-LEE_2008_TERMINAL_TO_CENTRAL = 1.7   # Lee et al. 2008, cadaver, ≈ constant across postures
-NETWORKS = (("without_transverse", "proximal"), ("without_transverse", "distal"),
-            ("with_transverse", "proximal"), ("with_transverse", "distal"))
+__all__ = ["DEFINITIONS", "NETWORKS", "PAPER", "STAT_KEYS", "ResultSlice", "build_cases",
+           "case_name", "changes", "main", "merge_topologies", "report",
+           "run", "solve_cases", "statistics", "structure_key", "variant_summary"]
 
 
 def case_name(c: dict) -> str:
     return f"{c['topology']}-{c['insertion']}-{c['posture']}-{c['loading']}"
-
-
-def _postures(postures) -> dict:
-    """{name: (MCP, PIP, DIP)} from names or (name, angles) pairs or a mapping."""
-    if isinstance(postures, dict):
-        return {str(k): finger.posture_angles(v) for k, v in postures.items()}
-    out = {}
-    for p in postures:
-        if isinstance(p, str):
-            out[p] = finger.posture_angles(p)
-        else:
-            name, angles = p
-            out[str(name)] = finger.posture_angles(angles)
-    return out
 
 
 def _say(progress, msg: str) -> None:
@@ -192,7 +169,7 @@ def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
     return out
 
 
-class _View:
+class ResultSlice:
     """Slice b0:b0+n of a batched Result (tension, positions, residual ...)."""
 
     def __init__(self, result, b0: int, n: int):
@@ -208,75 +185,6 @@ class _View:
         """(`Result`, batch index) of network ``b`` of this slice."""
         return self.r.locate(self.b0 + b)
 
-
-def changes(table: dict, factor: str, postures, definition: str = "floor_1N",
-            loadings=None) -> dict:
-    """The paper's statistics for one factor ('topology' or 'insertion').
-
-    ``table`` maps (topology, insertion, posture, loading) to {element: tension};
-    ``definition`` is a key of `DEFINITIONS`; ``loadings`` restricts the pairs."""
-    if definition not in DEFINITIONS:
-        raise ValueError(f"definition must be one of {', '.join(DEFINITIONS)}")
-    before, after = (("without_transverse", "with_transverse") if factor == "topology"
-                     else ("proximal", "distal"))
-    floor = {"floor_1N": RELATIVE_FLOOR, "max_pair": RELATIVE_FLOOR, "floor_5N": 5.0}[definition]
-    out = {}
-    for posture in postures:
-        rel, ab = [], []
-        for key, t0 in table.items():
-            topo, ins, pos, load = key
-            if pos != posture or (topo if factor == "topology" else ins) != before:
-                continue
-            if loadings is not None and load not in loadings:
-                continue
-            other = (after, ins, pos, load) if factor == "topology" else (topo, after, pos, load)
-            if other not in table:
-                continue
-            t1 = table[other]
-            for element, a in t0.items():
-                if element in INPUTS or element not in t1:
-                    continue
-                d = abs(t1[element] - a)
-                ab.append(d)
-                if definition == "max_pair":
-                    big = max(a, t1[element])
-                    if big >= floor:
-                        rel.append(100.0 * d / big)
-                elif a >= floor:
-                    rel.append(100.0 * d / a)
-        sd = lambda x: float(np.std(x, ddof=1)) if len(x) > 1 else float("nan")
-        out[posture] = {"relative_mean": float(np.mean(rel)) if rel else float("nan"),
-                        "relative_sd": sd(rel),
-                        "absolute_mean": float(np.mean(ab)) if ab else float("nan"),
-                        "absolute_sd": sd(ab),
-                        "relative_median": float(np.median(rel)) if rel else float("nan"),
-                        "absolute_median": float(np.median(ab)) if ab else float("nan"),
-                        "n_absolute": len(ab), "n_relative": len(rel)}
-    return out
-
-
-def statistics(table: dict, postures) -> dict:
-    """Every definition, over all loadings and per loading:
-    {definition: {"all": {factor: {posture: stats}}, "by_loading": {factor:
-    {posture: {loading: stats}}}}}."""
-    out = {}
-    for d in DEFINITIONS:
-        allf = {f: changes(table, f, postures, d) for f in ("topology", "insertion")}
-        by = {f: {p: {} for p in postures} for f in ("topology", "insertion")}
-        for f in by:
-            for loading in finger.LOADINGS:
-                s = changes(table, f, postures, d, loadings=(loading,))
-                for p in postures:
-                    by[f][p][loading] = s[p]
-        out[d] = {"all": allf, "by_loading": by}
-    return out
-
-
-def per_network(values: dict, postures) -> dict:
-    """{posture: {loading: [value per network in `NETWORKS` order]}} from
-    {(topology, insertion, posture, loading): value}."""
-    return {p: {ld: [values.get((t, i, p, ld)) for t, i in NETWORKS]
-                for ld in finger.LOADINGS} for p in postures}
 
 
 def variant_summary(vname: str, cases, models, view, postures) -> dict:
@@ -299,298 +207,31 @@ def variant_summary(vname: str, cases, models, view, postures) -> dict:
     return {"cases": summary_cases, "table": table, "ratio": ratio, "tc": tc, "angle": angle}
 
 
-def _checks(vs: dict, postures) -> dict:
-    """Lee et al.'s ratio and Harris & Rutledge's palmar shift, for one variant."""
-    tc = [v for v in vs["tc"].values() if v is not None]
-    out = {"terminal_to_central": per_network(vs["tc"], postures),
-           "terminal_to_central_mean": float(np.mean(tc)) if tc else None,
-           "terminal_to_central_range": [float(min(tc)), float(max(tc))] if tc else None,
-           "lee_2008": LEE_2008_TERMINAL_TO_CENTRAL,
-           "lateral_band_angle_pip_deg": per_network(vs["angle"], postures)}
-    if "extended" in postures and "flexed" in postures:
-        shifts = [vs["angle"][(t, i, "flexed", ld)] - vs["angle"][(t, i, "extended", ld)]
-                  for t, i in NETWORKS for ld in finger.LOADINGS
-                  if (t, i, "flexed", ld) in vs["angle"]]
-        out["palmar_shift_deg"] = {"mean": float(np.mean(shifts)),
-                                   "min": float(np.min(shifts)), "max": float(np.max(shifts))}
-        out["lateral_bands_move_palmarly"] = bool(np.all(np.asarray(shifts) > 0))
-    return out
+def merge_topologies(parts: list) -> dict:
+    """One variant's `variant_summary` records of its two topologies as one."""
+    return {k: {**parts[0][k], **parts[1][k]} if isinstance(parts[0][k], dict)
+            else parts[0][k] + parts[1][k] for k in parts[0]}
 
 
-def _public(vs: dict, vname: str, postures) -> dict:
-    st = statistics(vs["table"], postures)
-    return {"description": finger.VARIANTS[vname].description,
-            "choices": {"band": finger.VARIANTS[vname].band,
-                        "rest": finger.VARIANTS[vname].rest,
-                        "layout": finger.VARIANTS[vname].layout},
-            "all_converged": all(c["converged"] for c in vs["cases"]),
-            "changes": st["floor_1N"]["all"],
-            "statistics": st,
-            "slip_ratio": per_network(vs["ratio"], postures),
-            "checks": _checks(vs, postures),
-            "cases": vs["cases"]}
-
-
-# --- figures -----------------------------------------------------------------
-NETWORK_STYLE = {("without_transverse", "proximal"): ("#4c72b0", "without transverse, proximal"),
-                 ("without_transverse", "distal"): ("#9ab6e0", "without transverse, distal"),
-                 ("with_transverse", "proximal"): ("#c44e52", "with transverse, proximal"),
-                 ("with_transverse", "distal"): ("#eba0a2", "with transverse, distal")}
-
-
-def _png(fig, path) -> None:
-    import matplotlib.pyplot as plt
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-SLACK_TENSION = 1e-6   # N: at or below this a present string counts as slack
-
-
-def fig6(table: dict, postures, path, title: str = "") -> None:
-    """Tension per element across the four networks, per posture and loading;
-    one y-scale for every panel; slack (present, no tension) and absent
-    (the transverse band without it) drawn differently."""
-    plt = _plt()
-    from matplotlib.lines import Line2D
-    elements = [e for e in finger.string_names(True) if not e.endswith("_u") and e != "PI"]
-    label = lambda e: e.replace("_r", " (r/u)") if e.endswith("_r") else (
-        "DI / PI" if e == "DI" else e)
-    fig, axes = plt.subplots(len(postures), 3, figsize=(16, 3.6 * len(postures) + 0.9),
-                             squeeze=False, sharey=True)
-    w = 0.2
-    for i, posture in enumerate(postures):
-        for j, loading in enumerate(finger.LOADINGS):
-            ax = axes[i, j]
-            for k, ((topo, ins), (color, lab)) in enumerate(NETWORK_STYLE.items()):
-                t = table.get((topo, ins, posture, loading))
-                if t is None:
-                    continue
-                xs = np.arange(len(elements)) + (k - 1.5) * w
-                y = np.array([t.get(e, np.nan) for e in elements])
-                ax.bar(xs, np.nan_to_num(y), w, color=color, label=lab)
-                absent = np.isnan(y)
-                slack = ~absent & (y <= SLACK_TENSION)
-                ax.plot(xs[absent], np.zeros(absent.sum()), "x", color="#777", ms=5, mew=1.2)
-                ax.plot(xs[slack], np.zeros(slack.sum()), "o", mfc="white", mec=color,
-                        ms=5, mew=1.5)
-            ax.set_xticks(np.arange(len(elements)))
-            ax.set_xticklabels([label(e) for e in elements], rotation=55, ha="right",
-                               fontsize=8)
-            ax.set_title(f"{posture}, {loading} loading", fontsize=10)
-            ax.grid(axis="y", alpha=0.3)
-            if j == 0:
-                ax.set_ylabel("tension (N)")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    handles += [Line2D([], [], ls="none", marker="o", mfc="white", mec="#444", ms=5, mew=1.5),
-                Line2D([], [], ls="none", marker="x", color="#777", ms=5, mew=1.2)]
-    labels += ["slack (present, 0 N)", "absent (no transverse band)"]
-    fig.legend(handles, labels, fontsize=8, loc="upper center", ncol=6,
-               bbox_to_anchor=(0.5, 0.955))
-    fig.suptitle("Fig. 6 — tension per element across the four networks "
-                 f"(ulnar elements mirror the radial ones){title}", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
-    _png(fig, path)
-
-
-RATIO_TICKS = (0.2, 0.5, 1, 2, 5, 10, 20)
-
-
-def _ratio_axis(ax, lo: float, hi: float) -> None:
-    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
-    ax.set_yscale("log")
-    ax.set_ylim(min(0.4, lo / 1.3), max(2.5, hi * 1.3))
-    ax.yaxis.set_major_locator(FixedLocator(RATIO_TICKS))
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-    ax.yaxis.set_minor_locator(NullLocator())
-
-
-
-def _slip_axes(ax, loadings, title, first: bool) -> None:
-    """The loading axis, title and grid of a slip-ratio panel (Fig. 7 and the
-    variants' figure); the y label on the first panel of a row."""
-    ax.set_xticks(range(len(loadings)))
-    ax.set_xticklabels(loadings)
-    ax.set_xlabel("loading")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    if first:
-        ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
-
-def fig7(summary_cases: list, postures, path, title: str = "") -> None:
-    """Proximal/terminal slip tension ratio per loading and posture, four networks."""
-    plt = _plt()
-    loadings = list(finger.LOADINGS)
-    ratios = [c["ratio"] for c in summary_cases if c.get("ratio")]
-    lo, hi = min(ratios + [1.0]), max(ratios + [1.0])
-    fig, axes = plt.subplots(1, len(postures), figsize=(5.5 * len(postures), 4.4),
-                             squeeze=False, sharey=True)
-    for i, posture in enumerate(postures):
-        ax = axes[0, i]
-        for k, ((topo, ins), (color, lab)) in enumerate(NETWORK_STYLE.items()):
-            xs, ys = [], []
-            for j, loading in enumerate(loadings):
-                for c in summary_cases:
-                    if (c["topology"], c["insertion"], c["posture"], c["loading"]) == (
-                            topo, ins, posture, loading) and c.get("ratio"):
-                        xs.append(j + (k - 1.5) * 0.12)
-                        ys.append(c["ratio"])
-            ax.plot(xs, ys, "o", color=color, ms=8, mec="k", label=lab)
-        ax.axhline(1.0, color="k", lw=1, ls="--")
-        _ratio_axis(ax, lo, hi)
-        top = ax.get_ylim()[1] / 1.12
-        for k, (topo, ins) in enumerate(NETWORK_STYLE):
-            for j, loading in enumerate(loadings):
-                for c in summary_cases:
-                    if (c["topology"], c["insertion"], c["posture"], c["loading"]) == (
-                            topo, ins, posture, loading) and not c.get("ratio"):
-                        ax.plot(j + (k - 1.5) * 0.12, top, "^", color=NETWORK_STYLE[(topo, ins)][0],
-                                ms=8, mec="k", label="terminal slip slack (ratio ∞)"
-                                if "∞" not in " ".join(ax.get_legend_handles_labels()[1])
-                                else None)
-        _slip_axes(ax, loadings, posture, first=i == 0)
-    axes[0, -1].legend(fontsize=8)
-    fig.suptitle(f"Fig. 7 — slip tension ratio (1 = equal){title}", fontsize=11)
-    fig.tight_layout()
-    _png(fig, path)
-
-
-def fig_changes(variants: dict, postures, path) -> None:
-    """The change-in-tension statistics (floor_1N relative and absolute, mean ±
-    SD) of every variant beside the paper's values."""
-    plt = _plt()
-    names = list(variants)
-    colors = plt.get_cmap("tab10")(np.arange(len(names)))
-    groups = [(f, p) for f in ("topology", "insertion") for p in postures]
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.8))
-    what = {"topology": "adding the band", "insertion": "distal insertion"}
-    for ax, (mean_key, sd_key, unit) in zip(axes, (("relative_mean", "relative_sd", "%"),
-                                                   ("absolute_mean", "absolute_sd", "N"))):
-        w = 0.8 / (len(names) + 1)
-        for gi, (f, p) in enumerate(groups):
-            for k, v in enumerate(names):
-                s = variants[v]["changes"][f][p]
-                ax.bar(gi + (k - len(names) / 2) * w, s[mean_key], w, yerr=s[sd_key],
-                       color=colors[k], capsize=2, ecolor="#555",
-                       label=v if gi == 0 else None)
-            pp = PAPER[f].get(p)
-            if pp:
-                m, sd = (pp[0], pp[1]) if unit == "%" else (pp[2], pp[3])
-                ax.bar(gi + (len(names) / 2) * w, m, w, yerr=sd, color="white", ec="k",
-                       hatch="//", capsize=2, label="paper" if gi == 0 else None)
-        ax.set_xticks(range(len(groups)))
-        ax.set_xticklabels([f"{what[f]}\n{p}" for f, p in groups], fontsize=9)
-        ax.set_ylabel(f"change in element tension ({unit}), mean ± SD")
-        ax.set_ylim(bottom=0)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].set_title("relative (|Δ| / T0, T0 ≥ 1 N)", fontsize=10)
-    axes[1].set_title("absolute (|Δ|, N)", fontsize=10)
-    axes[1].legend(fontsize=8, loc="upper left")
-    fig.suptitle("Change in element tension: every variant beside the paper (§III)",
-                 fontsize=11)
-    fig.tight_layout()
-    _png(fig, path)
-
-
-def fig_variant_ratios(variants: dict, postures, path) -> None:
-    """Slip ratio ranges (four networks) per variant, posture and loading."""
-    plt = _plt()
-    names = list(variants)
-    colors = plt.get_cmap("tab10")(np.arange(len(names)))
-    loadings = list(finger.LOADINGS)
-    fig, axes = plt.subplots(1, len(postures), figsize=(6.5 * len(postures), 4.6),
-                             squeeze=False, sharey=True)
-    allr = [r for v in variants.values() for p in postures for ld in loadings
-            for r in v["slip_ratio"][p][ld] if r]
-    for i, p in enumerate(postures):
-        ax = axes[0, i]
-        for k, v in enumerate(names):
-            for j, ld in enumerate(loadings):
-                rs = [r for r in variants[v]["slip_ratio"][p][ld] if r]
-                x = j + (k - (len(names) - 1) / 2) * 0.14
-                if rs:
-                    ax.plot([x, x], [min(rs), max(rs)], "-", color=colors[k], lw=3,
-                            label=v if j == 0 else None)
-                    ax.plot([x] * len(rs), rs, "o", color=colors[k], ms=4, mec="k", mew=0.5)
-        ax.axhline(1.0, color="k", lw=1, ls="--")
-        ax.axhline(1 / LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", lw=1, ls=":",
-                   label="Lee et al. 2008 (terminal : central ≈ 1.7)" if i == 0 else None)
-        _ratio_axis(ax, min(allr + [1.0]), max(allr + [1.0]))
-        top = ax.get_ylim()[1] / 1.12
-        for k, v in enumerate(names):
-            for j, ld in enumerate(loadings):
-                n_slack = sum(r is None for r in variants[v]["slip_ratio"][p][ld])
-                if n_slack:
-                    x = j + (k - (len(names) - 1) / 2) * 0.14
-                    ax.plot(x, top, "^", color=colors[k], ms=7, mec="k", mew=0.5)
-                    ax.annotate(f"{n_slack}×∞", (x, top), xytext=(0, -13),
-                                textcoords="offset points", ha="center", fontsize=7)
-        _slip_axes(ax, loadings, p, first=i == 0)
-    axes[0, 0].legend(fontsize=7, loc="upper left")
-    fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks; "
-                 "▲ n×∞: n networks with a slack terminal slip)",
-                 fontsize=11)
-    fig.tight_layout()
-    _png(fig, path)
-
-
-# --- the Rerun recording ---------------------------------------------------------
-def _recording(path):
-    import rerun.blueprint as rrb
-    from ..recording import new_recording, tension_views
-
-    rec = new_recording("ti-tendon sensitivity", path, blueprint=False)
-    rec.send_blueprint(rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/", contents="/network/**", name="finger"),
-            rrb.Vertical(rrb.TextDocumentView(origin="/case", name="case"),
-                         rrb.TimeSeriesView(origin="/slips", name="slip tensions (N)"),
-                         *tension_views(),     # every element's tension, the colour legend
-                         row_shares=[1, 2, 2, 1]),
-            column_shares=[3, 1]),
-        rrb.TimePanel(timeline="case"),
-        collapse_panels=True))
-    return rec
-
-
-def _log_cases(rec, start: int, cases, view, tension_max: float) -> None:
-    import rerun as rr
-    from ..recording import log_network
-
-    names = view.model.element_names
-    for b, c in enumerate(cases):
-        k = start + b
-        rec.set_time("case", sequence=k)
-        log_network(rec, *view.result_at(b), tension_max=tension_max)
-        ps = view.tension[b, names.index("proximal_slip")]
-        ts = view.tension[b, names.index("terminal_slip")]
-        rec.log("case", rr.TextDocument(
-            f"**case {k}** ({c.get('variant', '')}): {c['topology'].replace('_', ' ')}, "
-            f"{c['insertion']} insertion, {c['posture']}, {c['loading']} loading\n\n"
-            f"proximal slip {ps:.1f} N, terminal slip {ts:.1f} N, residual "
-            f"{view.residual[b]:.1e} N; colour scale 0–{tension_max:.0f} N",
-            media_type=rr.MediaType.MARKDOWN))
-        rec.log("slips/proximal", rr.Scalars(float(ps)))
-        rec.log("slips/terminal", rr.Scalars(float(ts)))
-
-
-# --- the study -------------------------------------------------------------------
-def _csv(rows) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["variant", "topology", "insertion", "posture", "loading", "element",
-                "tension", "strain"])
-    w.writerows(rows)
-    return buf.getvalue()
+def _summaries(variants, built, solved, postures, out: Path):
+    """Per variant: its merged record, its (cases, view) per topology, and the
+    CSV rows; writes each case's model file on the way."""
+    rows, per_variant, views = [], {}, {}
+    for vname in variants:
+        parts, vparts = [], []
+        for topology in finger.TOPOLOGIES:
+            cm = built[(vname, topology)]
+            result, b0 = solved[id(cm)]
+            view = ResultSlice(result, b0, len(cm[1]))
+            vparts.append((cm[0], view))
+            parts.append(variant_summary(vname, cm[0], cm[1], view, postures))
+            rows += tension_rows(vname, cm[0], view)
+            folder = out / "models" if vname == finger.DEFAULT_VARIANT else \
+                out / "models" / vname
+            write_models(folder, vname, cm[0], cm[1], case_name)
+        per_variant[vname] = merge_topologies(parts)
+        views[vname] = vparts
+    return per_variant, views, rows
 
 
 def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool = True,
@@ -604,7 +245,7 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
     figures fig6/fig7 are the default variant's."""
     out = Path(out)
     (out / "models").mkdir(parents=True, exist_ok=True)
-    postures = _postures(postures)
+    postures = dict(finger.named_postures(postures))
     variants = list(finger.VARIANTS) if variants is None else list(variants)
     for v in variants:
         finger.get_variant(v)
@@ -617,38 +258,9 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
     t1 = time.perf_counter()
     solved = solve_cases(built, progress)
     solve_s = time.perf_counter() - t1
-    rows, per_variant, views = [], {}, {}
-    for vname in variants:
-        cases, models, vparts = [], [], []
-        for topology in finger.TOPOLOGIES:
-            cm = built[(vname, topology)]
-            result, b0 = solved[id(cm)]
-            view = _View(result, b0, len(cm[1]))
-            vparts.append((cm[0], view))
-            vs = variant_summary(vname, cm[0], cm[1], view, postures)
-            cases.append(vs)
-            models.append(cm)
-            names = view.model.element_names
-            strings = [k for k, e in enumerate(view.model.elements) if e.kind == STRING]
-            for b, c in enumerate(cm[0]):
-                for k in strings:
-                    rows.append([vname, c["topology"], c["insertion"], c["posture"],
-                                 c["loading"], names[k], f"{view.tension[b, k]:.6f}",
-                                 f"{view.strain[b, k]:.6e}"])
-            folder = out / "models" if vname == finger.DEFAULT_VARIANT else \
-                out / "models" / vname
-            folder.mkdir(parents=True, exist_ok=True)
-            for c, m in zip(*cm):
-                write_atomic(folder / f"{case_name(c)}.toml", model_to_toml(
-                    m, header=f"ti-tendon sensitivity study, variant {vname}: "
-                              f"{case_name(c)}\nsolve with: ti-tendon solve "
-                              f"{case_name(c)}.toml --json out.json"))
-        merged = {k: {**cases[0][k], **cases[1][k]} if isinstance(cases[0][k], dict)
-                  else cases[0][k] + cases[1][k] for k in cases[0]}
-        per_variant[vname] = merged
-        views[vname] = vparts
-    write_atomic(out / "tensions.csv", _csv(rows))
-    pv = {v: _public(per_variant[v], v, list(postures)) for v in variants}
+    per_variant, views, rows = _summaries(variants, built, solved, postures, out)
+    write_tensions(out / "tensions.csv", rows)
+    pv = {v: public_summary(per_variant[v], v, list(postures)) for v in variants}
     d = pv[finger.DEFAULT_VARIANT]
     summary = {"default_variant": finger.DEFAULT_VARIANT,
                "cases": d["cases"], "changes": d["changes"],
@@ -661,22 +273,14 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
                "build_seconds": build_s, "solve_seconds": solve_s, "complete": True}
     write_json(out / "summary.json", summary)
     plist = list(postures)
-    tdef = per_variant[finger.DEFAULT_VARIANT]["table"]
     note = f" — variant {finger.DEFAULT_VARIANT}"
-    fig6(tdef, plist, out / "fig6_tensions.png", note)
+    fig6(per_variant[finger.DEFAULT_VARIANT]["table"], plist, out / "fig6_tensions.png", note)
     fig7(d["cases"], plist, out / "fig7_slip_ratio.png", note)
     fig_changes(pv, plist, out / "fig_changes.png")
     fig_variant_ratios(pv, plist, out / "fig_variant_ratios.png")
     if rerun:
         tmax = max(max(t.values()) for v in per_variant.values() for t in v["table"].values())
-        rec = _recording(out / "sensitivity.rrd")
-        k = 0
-        for vname in variants:
-            for cases_, view in views[vname]:
-                _log_cases(rec, k, [dict(c, variant=vname) for c in cases_], view, tmax)
-                k += len(cases_)
-        rec.flush()
-        rec.disconnect()
+        record(out / "sensitivity.rrd", variants, views, tmax)
     return summary
 
 
