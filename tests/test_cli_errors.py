@@ -228,3 +228,15 @@ def test_finger_figure_writes_where_it_is_told(tmp_path, capsys):
     assert finger.main(["--out", str(tmp_path)]) == 2           # a folder: refused
     assert "folder" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["study", "sensitivity", "--samples", "5"], "--samples"),
+    (["study", "robustness", "--postures", "flexed"], "--postures"),
+])
+def test_each_study_takes_only_its_own_options(tmp_path, argv, option):
+    """One parser per study: another study's option is a usage error, before any work."""
+    p = cli(*argv, cwd=tmp_path)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert f"unrecognized arguments: {option}" in p.stderr
+    assert p.stdout == "" and not any(tmp_path.iterdir())

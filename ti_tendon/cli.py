@@ -175,15 +175,22 @@ def _check_out_dir(args) -> None:
         check_output_dir(args.out)
 
 
-def _cmd_study(args) -> int:
+def _study_out(args) -> None:
     if args.out is None:
         args.out = f"results/{args.name}"
     _check_out_dir(args)
-    if args.name == "robustness":
-        from .studies import robustness
-        return robustness.main(args)
+
+
+def _cmd_sensitivity(args) -> int:
+    _study_out(args)
     from .studies import sensitivity
     return sensitivity.main(args)
+
+
+def _cmd_robustness(args) -> int:
+    _study_out(args)
+    from .studies import robustness
+    return robustness.main(args)
 
 
 def _cmd_infer(args) -> int:
@@ -204,7 +211,7 @@ def _cmd_bench(args) -> int:
         check_output_file(args.json, "benchmark JSON")
     from .runtime import ensure
     ensure(args.arch, "f64")
-    from . import bench
+    from .studies import bench
     return bench.main(args)
 
 
@@ -278,18 +285,28 @@ def build_parser() -> argparse.ArgumentParser:
     _solver_options(s)
     s.set_defaults(func=_cmd_solve)
 
-    st = command("study", "run a study of the paper")
-    st.add_argument("name", choices=["sensitivity", "robustness"], help="which study")
-    st.add_argument("--out", default=None, help="output folder (default results/NAME)")
-    st.add_argument("--postures", nargs="+", default=["extended", "flexed"],
-                    choices=["extended", "flexed"],
-                    help="sensitivity: finger postures to solve (robustness solves both)")
-    st.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
-    st.add_argument("--samples", type=_positive_int, default=10,
-                    help="robustness: sampled fingers (default 10)")
-    st.add_argument("--seed", type=int, default=0,
-                    help="robustness: seed; sample i is drawn from (seed, i) (default 0)")
-    st.set_defaults(func=_cmd_study)
+    studies = command("study", "run a study of the paper").add_subparsers(
+        dest="name", required=True, metavar="STUDY")
+
+    def study(name, help_text, func):          # one parser, its own options, per study
+        c = studies.add_parser(name, help=help_text, description=help_text,
+                               formatter_class=_Formatter)
+        _verbose_option(c)
+        c.add_argument("--out", default=None, help=f"output folder (default results/{name})")
+        c.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
+        c.set_defaults(func=func)
+        return c
+
+    sens = study("sensitivity", "the finger's sensitivity to topology, insertion and "
+                 "posture (paper §II-C, Figs. 6 and 7)", _cmd_sensitivity)
+    sens.add_argument("--postures", nargs="+", default=["extended", "flexed"],
+                      choices=["extended", "flexed"], help="finger postures to solve")
+    rob = study("robustness", "the sensitivity study's conclusions over sampled fingers",
+                _cmd_robustness)
+    rob.add_argument("--samples", type=_positive_int, default=10,
+                     help="sampled fingers (default 10)")
+    rob.add_argument("--seed", type=int, default=0,
+                     help="seed; sample i is drawn from (seed, i) (default 0)")
 
     inf = command("infer", "infer a hidden planar network with the GA")
     inf.add_argument("target", help="bundled target name (a, winslow) or a target model file")
