@@ -22,7 +22,7 @@ from ti_tendon.inference.similarity import equivalence_classes, similarity
 from ti_tendon.inference.lattice import build_lattice
 from ti_tendon.inference.streams import canonical_tests, infer_heldout
 from ti_tendon.inference.targets import load_target
-from ti_tendon.io import model_to_toml
+from ti_tendon.model_file import model_to_toml
 
 TOL = 1e-9
 

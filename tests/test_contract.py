@@ -13,7 +13,7 @@ import pytest
 import ti_tendon as tt
 from ti_tendon import ModelBuilder
 from ti_tendon.cli import main
-from ti_tendon.io import load_model, model_to_toml
+from ti_tendon.model_file import load_model, model_to_toml
 
 V_TOML = """\
 name = "two-string V"

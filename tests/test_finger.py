@@ -20,7 +20,7 @@ import pytest
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
 from ti_tendon import finger, load, solve  # noqa: E402
-from ti_tendon.io import model_to_toml  # noqa: E402
+from ti_tendon.model_file import model_to_toml  # noqa: E402
 from ti_tendon.model import STRING  # noqa: E402
 from ti_tendon.studies import sensitivity  # noqa: E402
 

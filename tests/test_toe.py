@@ -83,7 +83,7 @@ def test_random_toe_networks_match_the_energy_oracle(dim, seed):
 
 def test_toe_law_in_model_files(tmp_path):
     m = _hanging(5.0)
-    from ti_tendon.io import load_model, model_to_toml
+    from ti_tendon.model_file import load_model, model_to_toml
     path = tmp_path / "toe.toml"
     path.write_text(model_to_toml(m))
     back = load_model(path)

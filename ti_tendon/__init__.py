@@ -10,7 +10,7 @@ def load(path) -> Model:
     """Read a model file (TOML, see README) into a `Model`, or a bundled model
     by name from any folder (``load("v_pair")``, ``load("wrap")``); raises
     `ModelError` (one line naming the file and the entry)."""
-    from .io import load_model
+    from .model_file import load_model
     return load_model(path)
 
 

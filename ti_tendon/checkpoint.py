@@ -32,7 +32,7 @@ VERSION = 2          # 2: one Population layout for both searches (issue 12)
 def save_checkpoint(path, meta: dict, arrays: dict) -> None:
     """Atomically write (meta, arrays) to one ``.npz`` file (no pickles: the meta
     goes in as a JSON string)."""
-    from .io import write_atomic
+    from .artifacts import write_atomic
 
     buf = _io.BytesIO()
     np.savez(buf, __meta__=np.array(json.dumps(meta)), **arrays)
@@ -89,6 +89,6 @@ def rng_from_state(state: dict) -> np.random.Generator:
 
 def fingerprint(model) -> str:
     """A short hash of a model's file form (part of a run's identity)."""
-    from .io import model_to_toml
+    from .model_file import model_to_toml
 
     return hashlib.sha256(model_to_toml(model).encode()).hexdigest()[:16]

@@ -131,7 +131,7 @@ def _columns(rows) -> list[str]:
 def _cmd_solve(args) -> int:
     from .artifacts import (JSON_SIGNIFICANT_F32, JSON_SIGNIFICANT_F64, check_output_file,
                             write_json)
-    from .io import load_model
+    from .model_file import load_model
     from .runtime import ensure
 
     if args.json is not None:

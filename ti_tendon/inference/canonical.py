@@ -433,7 +433,7 @@ def canonical_form(model: Model, target, tests="systematic", *, n_tests: int | N
 
 def canonical_text(canon: Model, report: dict) -> str:
     """The canonical model as a model file, with a header summarising the reduction."""
-    from ..io import model_to_toml
+    from ..model_file import model_to_toml
     c, chk = report["counts"], report.get("check")
     head = (f"Canonical form of {report['model']} under {report['n_tests']} "
             f"{report.get('test_kind', '')} test(s) of target {report.get('target', '?')}.\n"

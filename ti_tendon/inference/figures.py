@@ -95,7 +95,7 @@ def fig_score_error(path, summary: dict, records: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import write_atomic
+    from ..artifacts import write_atomic
 
     arms = [a for a in records if any((r.get("diagnosis") or {}).get("score")
                                       for rr in records[a] for r in rr)]
@@ -143,7 +143,7 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import write_atomic
+    from ..artifacts import write_atomic
 
     best = summary.get("best_intelligent")
     side = target is not None and best is not None

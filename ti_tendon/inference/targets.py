@@ -437,7 +437,7 @@ def load_target(name_or_path) -> Target:
     if not path.exists():
         names = ", ".join(bundled_targets())
         raise ModelError(f"no such target file (bundled targets: {names})", str(name_or_path))
-    from ..io import load_model
+    from ..model_file import load_model
 
     model = load_model(path)
     return target_from_model(model, name=path.stem)   # the file's stem names its outputs

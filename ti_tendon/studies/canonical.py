@@ -16,7 +16,7 @@ from ..inference.canonical import (canonical_form, canonical_text, check_matches
 from ..inference.similarity import equivalence_classes, similarity
 from ..inference.streams import canonical_heldout, canonical_tests
 from ..inference.targets import load_target, target_path
-from ..io import load_model
+from ..model_file import load_model
 from .canonical_figures import fig_canonical, fig_equivalent, fig_similarity
 
 

@@ -57,12 +57,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..artifacts import write_json
 from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
 from ..errors import StudyError
 from ..inference.eea import ARMS, EEAConfig, EEARun, make_heldout, spread_of_tests
 from ..inference.lattice import build_lattice
 from ..inference.targets import Target, load_target
-from ..io import write_json
 from ..pool import drive, open_pool, report, sigterm_as_interrupt
 
 DEFAULT_RUNS = 10
@@ -126,7 +126,7 @@ def _target(payload: dict) -> Target:
         import tomllib
 
         from ..inference.targets import target_from_model
-        from ..io import model_from_dict
+        from ..model_file import model_from_dict
 
         if payload["text"] is None:
             raise StudyError("a target built in memory cannot be sent to worker processes: "

@@ -62,7 +62,8 @@ from ..inference.lattice import build_lattice
 from ..inference.streams import (DEFAULT_HELDOUT, DEFAULT_RANDOM_TESTS, infer_heldout,
                                  infer_sequence)
 from ..inference.targets import Target, load_target
-from ..io import model_to_toml, write_atomic, write_json
+from ..artifacts import write_atomic, write_json
+from ..model_file import model_to_toml
 
 CHECKPOINT = "checkpoint.npz"
 N_HELDOUT = DEFAULT_HELDOUT

@@ -7,7 +7,7 @@ import csv
 import io
 
 from ..artifacts import write_atomic
-from ..io import model_to_toml
+from ..model_file import model_to_toml
 from ..model import STRING
 
 def _recording(path):
