@@ -8,6 +8,7 @@ up-front check of every output path.
   ``significant`` digits (default 12: the f64 solver's results carry no more
   than that — a residual of ``9.999999999999999e-06`` is written ``1e-05``).
   Pass ``significant=7`` for f32 results, ``None`` to keep every digit.
+* `write_csv` — a header and rows as an atomic CSV file.
 * `save_figure` — a matplotlib figure as an atomic PNG; `pyplot` — matplotlib
   on its headless backend, for the modules that draw them.
 * `check_output_file` / `check_output_dir` — called by the CLI and the studies
@@ -120,6 +121,18 @@ def json_ready(obj, significant: int | None = JSON_SIGNIFICANT_F64):
 def write_json(path, obj, significant: int | None = JSON_SIGNIFICANT_F64) -> None:
     """Atomically write ``obj`` as JSON (see the module docstring for the rounding)."""
     write_atomic(path, json.dumps(json_ready(obj, significant), indent=1) + "\n")
+
+
+def write_csv(path, header, rows) -> None:
+    """Atomically write ``header`` and ``rows`` (sequences of cells) as CSV."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
 
 
 def pyplot():

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..artifacts import save_figure
 from ..model import STRING
 from .anatomy import BONE_RADIUS, BONES, DEFAULT_VARIANT, JOINTS, POSTURES
 from .build import winslow
@@ -145,7 +146,7 @@ def draw_network(path, posture="extended", variant=DEFAULT_VARIANT) -> None:
                  "optional transverse bands · hollow circles: distal insertion of the cross "
                  "strings" % (posture if isinstance(posture, str) else "given"), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 

@@ -95,7 +95,7 @@ def fig_score_error(path, summary: dict, records: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..artifacts import write_atomic
+    from ..artifacts import save_figure
 
     arms = [a for a in records if any((r.get("diagnosis") or {}).get("score")
                                       for rr in records[a] for r in rr)]
@@ -127,12 +127,9 @@ def fig_score_error(path, summary: dict, records: dict) -> None:
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
     fig.suptitle(f"{summary['target']}: does the score point at the error?", fontsize=10)
-    import io as _io
-    buf = _io.BytesIO()
     fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
-    write_atomic(path, buf.getvalue())
 
 
 def fig11(path, summary: dict, target: Target | None = None) -> None:
@@ -143,7 +140,7 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..artifacts import write_atomic
+    from ..artifacts import save_figure
 
     best = summary.get("best_intelligent")
     side = target is not None and best is not None
@@ -190,12 +187,9 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
                                                                           "declared"))
         except Exception as exc:   # noqa: BLE001 — the side panel is decoration
             print(f"ti-tendon explore: no network panel ({exc})", file=sys.stderr)
-    import io as _io
-    buf = _io.BytesIO()
     fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
-    write_atomic(path, buf.getvalue())
 
 
 def _side(fig, gs, target, best, space: str = "declared") -> None:

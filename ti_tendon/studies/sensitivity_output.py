@@ -3,12 +3,10 @@ tension per case (CSV), each case as a model file, and the Rerun recording
 (one case per step of the ``case`` timeline)."""
 from __future__ import annotations
 
-import csv
-import io
-
-from ..artifacts import write_atomic
-from ..model_file import model_to_toml
+from ..artifacts import write_atomic, write_csv
 from ..model import STRING
+from ..model_file import model_to_toml
+
 
 def _recording(path):
     import rerun.blueprint as rrb
@@ -50,16 +48,6 @@ def _log_cases(rec, start: int, cases, view, tension_max: float) -> None:
 
 
 
-def _csv(rows) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["variant", "topology", "insertion", "posture", "loading", "element",
-                "tension", "strain"])
-    w.writerows(rows)
-    return buf.getvalue()
-
-
-
 def tension_rows(vname: str, cases, view) -> list:
     """CSV rows (variant, case factors, element, tension N, strain) of one
     variant's cases solved in ``view``."""
@@ -72,7 +60,8 @@ def tension_rows(vname: str, cases, view) -> list:
 
 def write_tensions(path, rows) -> None:
     """tensions.csv, atomically."""
-    write_atomic(path, _csv(rows))
+    write_csv(path, ["variant", "topology", "insertion", "posture", "loading", "element",
+                     "tension", "strain"], rows)
 
 
 def write_models(folder, vname: str, cases, models, case_name) -> None:
