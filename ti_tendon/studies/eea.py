@@ -349,6 +349,8 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
         fig_score_error(out / "score_vs_error.png", summary,
                         {arm: [chains[(arm, k)].records[:n_tests] for k in range(runs)]
                          for arm in arms})
+    from ..io import write_atomic
+    write_atomic(out / "table.md", comparison_table(summary).encode())
     return summary
 
 
@@ -401,6 +403,30 @@ def summarize(errors: dict, n_tests: int, baseline: str = "random") -> dict:
             out["p_values"] = out["p_values_by_arm"][others[0]]
             out["se_separated"] = out["se_separated_by_arm"][others[0]]
     return out
+
+
+def comparison_table(summary: dict, counts=(6, 10, 20)) -> str:
+    """A markdown table, one row per arm: the max held-out error after each of
+    ``counts`` tests (mean ± SE over runs; counts beyond the study are left
+    out), Welch's one-sided p against random, the mean score–error Spearman ρ,
+    and where the chosen tests lie (edge and repeat fractions, means over
+    runs) and how often populations stall."""
+    n = int(summary["n_tests"])
+    ks = [k for k in counts if k <= n] or [n]
+    head = (["chooser"] + [f"error after {k} (p)" for k in ks]
+            + ["Spearman ρ (score, true error)", "edge fraction", "repeats", "stalls"])
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    fmt = lambda v, d=3: "—" if v is None else f"{v:.{d}f}"
+    for arm, a in summary["arms"].items():
+        cells = [arm]
+        for k in ks:
+            m, se = summary["mean"][arm][k - 1], summary["se"][arm][k - 1]
+            p = (summary["p_values_by_arm"].get(arm) or [None] * n)[k - 1]
+            cells.append(f"{fmt(m)} ± {fmt(se)}" + ("" if arm == "random" else f" ({fmt(p)})"))
+        cells += [fmt(a["diagnosis"]["spearman_mean"], 2), fmt(a["edge_fraction_mean"], 2),
+                  fmt(a["repeat_fraction_mean"], 2), fmt(a["stall_fraction_mean"], 2)]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
 
 
 def stall_fraction(records, stagnation: int) -> float | None:
