@@ -349,8 +349,8 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
         fig_score_error(out / "score_vs_error.png", summary,
                         {arm: [chains[(arm, k)].records[:n_tests] for k in range(runs)]
                          for arm in arms})
-    from ..io import write_atomic
-    write_atomic(out / "table.md", comparison_table(summary).encode())
+    from ..artifacts import write_atomic
+    write_atomic(out / "table.md", comparison_table(summary))
     return summary
 
 
