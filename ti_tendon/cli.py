@@ -264,20 +264,8 @@ def _inference_options(p):
                         "the best model's rest lengths (default off)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
-    p = argparse.ArgumentParser(prog="ti-tendon", description=DESCRIPTION, epilog=EPILOG,
-                                formatter_class=_Formatter)
-    p.add_argument("--version", action="version", version=f"ti-tendon {__version__}")
-    _verbose_option(p, top=True)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    def command(name, help_text):
-        c = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
-        _verbose_option(c)
-        return c
-
+def _add_solve(command) -> None:
+    """``ti-tendon solve``."""
     s = command("solve", "relax one model file to equilibrium")
     s.add_argument("model", help="model file (TOML, see the README)")
     s.add_argument("--json", help="write the result here (default: print a summary table)")
@@ -285,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     _solver_options(s)
     s.set_defaults(func=_cmd_solve)
 
+
+def _add_studies(command) -> None:
+    """``ti-tendon study STUDY``: one parser per study, each with its own options."""
     studies = command("study", "run a study of the paper").add_subparsers(
         dest="name", required=True, metavar="STUDY")
 
@@ -308,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--seed", type=int, default=0,
                      help="seed; sample i is drawn from (seed, i) (default 0)")
 
+
+def _add_infer(command) -> None:
+    """``ti-tendon infer``."""
     inf = command("infer", "infer a hidden planar network with the GA")
     inf.add_argument("target", help="bundled target name (a, winslow) or a target model file")
     inf.add_argument("--tests", choices=["systematic", "random"], default=None,
@@ -326,6 +320,34 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--scheduler", default=None, metavar="HOST:PORT",
                      help="with --seeds: run on this Dask scheduler (see the README)")
     inf.set_defaults(func=_cmd_infer)
+
+
+def _add_bench(command) -> None:
+    """``ti-tendon bench``."""
+    b = command("bench", "measure solver speed on this machine")
+    b.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    b.add_argument("--arch", default="cpu", choices=ARCH_CHOICES, help="Taichi backend")
+    b.add_argument("--json", help="also write the measurements here")
+    b.set_defaults(func=_cmd_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="ti-tendon", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=_Formatter)
+    p.add_argument("--version", action="version", version=f"ti-tendon {__version__}")
+    _verbose_option(p, top=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, help_text):
+        c = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        _verbose_option(c)
+        return c
+
+    _add_solve(command)
+    _add_studies(command)
+    _add_infer(command)
 
     ex = command("explore", "estimation–exploration: intelligent vs random tests")
     ex.add_argument("target", nargs="?", default=None,
@@ -362,11 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "runs; default the preset's)")
     ex.set_defaults(func=_cmd_explore)
 
-    b = command("bench", "measure solver speed on this machine")
-    b.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
-    b.add_argument("--arch", default="cpu", choices=ARCH_CHOICES, help="Taichi backend")
-    b.add_argument("--json", help="also write the measurements here")
-    b.set_defaults(func=_cmd_bench)
+    _add_bench(command)
     _add_canonical(command)
     return p
 
