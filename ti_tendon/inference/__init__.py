@@ -1,8 +1,12 @@
 """Planar topology inference (paper §II-B, §II-D, §II-E): reusable pieces.
 
 * `targets` — hidden networks with an ``[inference]`` setup: `load_target`,
-  `Target` (tests: `Target.systematic_tests`, `Target.random_test(s)`; the black
-  box: `Target.observe`).
+  `Target` (test distributions: `Target.systematic_tests`,
+  `Target.random_test(s)`; the black box: `Target.observe`).
+* `streams` — which tests each command draws from which random stream
+  (systematic, random, held-out, candidates); `loads` — tests to nodal loads.
+* `canonical` — canonical forms (`reduce_network`, `canonical_form`);
+  `similarity` — topological similarity and equivalence classes.
 * `identify` — `check_identifiable`: refuses data that cannot depend on the
   network (one grounded node, reactions fixed by statics).
 * `lattice` — the 5 x 5, 72-link candidate model: `build_lattice`, `Lattice`
