@@ -295,3 +295,18 @@ def test_explore_over_generated_targets(tmp_path, monkeypatch, capsys):
         assert np.mean([r[0] for r in pooled["error"][a]]) == pytest.approx(1.0)
     assert len(pooled["p_values"]) == 2
     assert "gen-3-01" in capsys.readouterr().err
+
+
+def test_link_tensions_read_without_the_per_element_loop(winslow, lat):
+    """`solve_pairs` reads a lattice's link tensions straight from the
+    per-segment tensions (one segment per element): the numbers of
+    `Result.tension`, exactly."""
+    from ti_tendon.solver import solve
+
+    rng = np.random.default_rng(4)
+    rest = rng.uniform(0.98, 1.10, (5, lat.n_links)) * lat.span
+    tests = winslow.random_tests(rng, 5)
+    sv = solve_pairs(lat, rest, tests, max_iter=400, tol=1e-3)
+    res = solve(lat.model, rest_length=rest, loads=lat.loads(tests), max_iter=400, tol=1e-3)
+    np.testing.assert_array_equal(sv.tension, res.tension.reshape(5, -1)[:, : lat.n_links])
+    assert (sv.tension > 0).any() and (sv.tension == 0).any()      # taut and slack links
