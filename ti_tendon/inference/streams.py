@@ -20,6 +20,14 @@ explore: candidates the run's ``candidates`` stream                  `candidates
 (``infer``'s stream 0 drives the GA; ``explore``'s per-run streams are
 `ti_tendon.inference.eea.run_seeds`.)  Systematic tests are not random: the
 target's list, in order, the first ``n``.
+
+Known overlap: ``SeedSequence(s).spawn(n)[k]`` does not depend on ``n``, so
+for one seed canonical's held-out tests are infer's random test sequence
+(and canonical's random tests draw from infer's GA stream).  ``canonical
+--group`` on models that ``infer --tests random`` made with the same seed
+therefore scores function classes on their training tests.  Kept as it is
+(changing it changes the committed ``canonical --group`` numbers); pinned by
+tests/test_streams.py.
 """
 from __future__ import annotations
 
