@@ -1,5 +1,6 @@
-"""Inference commands reproduce the summaries committed under docs/ (planar
-networks without bones: the computation is unchanged, so the numbers must be).
+"""Inference commands reproduce committed summaries (docs/canonical, and
+tests/data for a short ``infer`` run): planar networks without bones, whose
+computation restructuring must not change.
 
 Numbers agree to 1e-9 × max(|x|, 1); strings and structure exactly."""
 from __future__ import annotations
@@ -59,3 +60,24 @@ def test_canonical_model_matches_the_committed_one():
     for got, want in ((canon.positions, committed.positions),
                       (canon.named_rest_lengths(), committed.named_rest_lengths())):
         assert not _differences(want.tolist(), got.tolist())
+
+
+TIMINGS = ("wall_seconds", "solver_seconds", "evaluations_per_second")
+
+
+def test_infer_reproduces_the_committed_summary(tmp_path):
+    """A 2-test random ``infer`` run on target a (about 10 s), as committed in
+    tests/data (written by ``ti-tendon infer a --tests random --n-tests 2
+    --seed 1``, timings dropped)."""
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
+    r = subprocess.run([sys.executable, "-m", "ti_tendon.cli", "infer", "a", "--tests", "random",
+                        "--n-tests", "2", "--seed", "1", "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    got = json.loads((tmp_path / "summary.json").read_text())
+    for k in TIMINGS:
+        got.pop(k)
+    expected = json.loads((ROOT / "tests/data/infer_a_random_n2_seed1.json").read_text())
+    diffs = _differences(expected, got)
+    assert not diffs, "\n".join(diffs[:20])
+
