@@ -279,7 +279,9 @@ def test_explore_over_generated_targets(tmp_path, monkeypatch, capsys):
     """``explore --targets 2``: each generated target's study in its folder,
     and the combined summary with the pooled comparison."""
     from ti_tendon import cli
+    from ti_tendon.inference import generate
 
+    monkeypatch.setattr(generate, "CHECK_TESTS", 100)      # the plumbing, not the check
     monkeypatch.setattr(study, "default_config", lambda preset="ours": EEAConfig(**TINY))
     out = tmp_path / "gen"
     assert cli.main(["explore", "--targets", "2", "--seed", "3", "--runs", "2", "--tests", "2",

@@ -583,14 +583,18 @@ class EEARun:
         c, lat = self.config, self.lattice
         D = min(int(c.diagnose), len(pick.candidates))
         cand, score = pick.candidates[:D], np.asarray(pick.scores[:D], float)
-        truth = Heldout(cand, observe(self.target, cand))
+        t = self.target                  # solved directly: a candidate that leaves a ground
+        res = t.solve(cand)              # unloaded is diagnosed, not refused (`observe`)
+        loc = res.positions[:, t.input_index]
+        truth = Heldout(cand, Observation(res.reaction[:, t.grounded_index], loc,
+                                          loc - t.model.positions[t.input_index][None]))
         k, rest, _ = self.best()
         i = self.pops[k].best_index()
         start = self.pops[k].positions[i, _nearest(self.tests, cand)]
         pr = solve_pairs(lat, np.repeat(rest[None], D, axis=0), cand, start,
                          max_iter=c.heldout_max_iter, tol=c.heldout_tol)
         err = objective_from(pr.reaction, pr.location - _x0(lat)[None], truth)
-        ok = pr.converged & np.isfinite(score)
+        ok = pr.converged & res.converged & np.isfinite(score)
         rho = None
         if ok.sum() > 2 and np.ptp(score[ok]) > 0 and np.ptp(err[ok]) > 0:
             rho = float(stats.spearmanr(score[ok], err[ok]).statistic)

@@ -40,7 +40,8 @@ MODULUS, AREA = 1000.0, 0.1    # MPa, mm² (E·A = 100 N: ~1 % strain under the 
 MAGNITUDE = (0.2, 1.2)         # N per input
 ANGLE = (250.0, 290.0)         # degrees from +x: downward ± 20°
 MAX_TRIES = 200
-CHECK_TESTS = 200              # random tests per test space a kept target must survive
+CHECK_TESTS = 1000             # random tests per test space a kept target must survive
+                               # (a chosen test leaving a ground unloaded stops a run)
 
 __all__ = ["random_target", "target_toml", "generate_targets", "grounds_ok"]
 
