@@ -296,6 +296,8 @@ def test_explore_over_generated_targets(tmp_path, monkeypatch, capsys):
     for a in ("coverage", "random"):                       # normalised: first test = 1 on average
         assert np.mean([r[0] for r in pooled["error"][a]]) == pytest.approx(1.0)
     assert len(pooled["p_values"]) == 2
+    table = (out / "table.md").read_text()
+    assert table.count("\n") == 4 and "gen-3-01 after 2" in table
     assert "gen-3-01" in capsys.readouterr().err
 
 

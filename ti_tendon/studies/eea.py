@@ -429,6 +429,34 @@ def comparison_table(summary: dict, counts=(6, 10, 20)) -> str:
     return "\n".join(rows) + "\n"
 
 
+def pooled_table(combined: dict, counts=(6, 10, 20)) -> str:
+    """The markdown table of `run_generated`'s summary: per arm, the pooled
+    error (each run's error ÷ its target's mean error after the first test)
+    after each of ``counts`` tests with Welch's p against random, the mean
+    Spearman ρ over targets, and per target the arm's mean error after the
+    last test."""
+    pooled, names = combined["pooled"], list(combined["targets"])
+    n = len(next(iter(pooled["mean"].values())))
+    ks = [k for k in counts if k <= n] or [n]
+    if n not in ks:
+        ks.append(n)
+    head = (["chooser"] + [f"pooled error after {k} (p)" for k in ks]
+            + ["Spearman ρ (mean over targets)"] + [f"{t} after {n}" for t in names])
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    fmt = lambda v, d=3: "—" if v is None else f"{v:.{d}f}"
+    for arm in pooled["mean"]:
+        cells = [arm]
+        for k in ks:
+            m, se = pooled["mean"][arm][k - 1], pooled["se"][arm][k - 1]
+            pv = (pooled["p_values_by_arm"].get(arm) or [None] * n)[k - 1]
+            cells.append(f"{fmt(m)} ± {fmt(se)}" + ("" if arm == "random" else f" ({fmt(pv)})"))
+        rho = [combined["targets"][t]["arms"][arm]["diagnosis"]["spearman_mean"] for t in names]
+        cells.append(fmt(_mean_of(rho), 2))
+        cells += [fmt(combined["targets"][t]["mean"][arm][n - 1], 2) for t in names]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def stall_fraction(records, stagnation: int) -> float | None:
     """Share of population-cycles after the first whose best never improved on
     the model it restarted from (stopped after exactly ``stagnation``
@@ -616,4 +644,6 @@ def run_generated(n_targets: int, *, seed: int = 0, out=None, resume: bool = Fal
                 "wall_seconds": time.perf_counter() - t0,
                 "finished": all(s["finished"] for s in summaries.values())}
     write_json(out / "summary.json", combined)
+    from ..artifacts import write_atomic
+    write_atomic(out / "table.md", pooled_table(combined))
     return combined
