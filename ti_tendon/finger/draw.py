@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..artifacts import save_figure
+from ..artifacts import pyplot, save_figure
 from ..model import STRING
 from .anatomy import BONE_RADIUS, BONES, DEFAULT_VARIANT, JOINTS, POSTURES
 from .build import winslow
@@ -111,10 +111,9 @@ def draw_network(path, posture="extended", variant=DEFAULT_VARIANT) -> None:
     ``variant`` — for form-found variants the network settled under the tone; the
     optional transverse bands dashed; hollow circles and arrows show where the
     distal insertion moves the cross strings' insertion nodes).  PNG at ``path``."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+
+    plt = pyplot()
 
     prox = winslow(posture, "with_transverse", "proximal", variant=variant)
     dist = winslow(posture, "with_transverse", "distal", variant=variant)

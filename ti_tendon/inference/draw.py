@@ -15,13 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _mpl():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
+from ..artifacts import pyplot, save_figure
 
 TENSION_CMAP = "Reds"
 _LOW = 0.25          # the faintest taut colour (0.25 of the colormap): slack is drawn apart
@@ -154,7 +148,7 @@ def fig_networks(path, *, target_result, target, lattice, panels, display_test, 
 
     ``panels``: list of dicts {"n_tests", "result" (lattice `Result`, network 0),
     "presence" (L,), "fitness"}."""
-    plt = _mpl()
+    plt = pyplot()
     n = len(panels) + 1
     w, h = np.ptp(target.box, axis=0) + 0.24 * np.ptp(target.box, axis=0).max()
     row = 3.0 * h / w + 0.75                   # panel height for 3-inch-wide panels + title
@@ -184,7 +178,7 @@ def fig_networks(path, *, target_result, target, lattice, panels, display_test, 
     _presence_colorbar(fig, list(axes[1]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
-    _save(fig, path)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -193,7 +187,7 @@ def fig_fitness(path, history, test_marks, heldout=None, title=""):
     n_tests, best), a marker at each new test (``test_marks``: evaluations and
     best fitness right after each test was added), and optionally the best
     model's held-out fitness 1 − ε after each test ((evaluations, value) pairs)."""
-    plt = _mpl()
+    plt = pyplot()
     h = np.asarray(history, float).reshape(-1, 4)
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.plot(h[:, 1], h[:, 3], "-", color="tab:red", lw=1.2, label="best fitness (data so far)")
@@ -220,7 +214,7 @@ def fig_fitness(path, history, test_marks, heldout=None, title=""):
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -234,8 +228,3 @@ def _presence_colorbar(fig, axes, cmap="Greens"):
     cb.ax.tick_params(labelsize=7)
     return cb
 
-
-def _save(fig, path):
-    from ..artifacts import save_figure
-
-    save_figure(fig, path, dpi=130)

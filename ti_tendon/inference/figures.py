@@ -91,11 +91,9 @@ def fig_score_error(path, summary: dict, records: dict) -> None:
     score against the best model's true error on it, both as ranks within its
     cycle (0 lowest, 1 highest), with the mean Spearman ρ over cycles in the
     title.  ``records``: {arm: [[cycle records] per run]}."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..artifacts import pyplot, save_figure
 
-    from ..artifacts import save_figure
+    plt = pyplot()
 
     arms = [a for a in records if any((r.get("diagnosis") or {}).get("score")
                                       for rr in records[a] for r in rr)]
@@ -136,11 +134,9 @@ def fig11(path, summary: dict, target: Target | None = None) -> None:
     """Mean ± SE of the objective error vs number of tests, both arms (paper
     Fig. 11); with ``target``, a side panel draws the target and the best
     intelligent model (the paper's inset) under the same test."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..artifacts import pyplot, save_figure
 
-    from ..artifacts import save_figure
+    plt = pyplot()
 
     best = summary.get("best_intelligent")
     side = target is not None and best is not None
