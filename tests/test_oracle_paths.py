@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from ti_tendon import ModelBuilder
+from ti_tendon.model import STRING
 from ti_tendon.oracle import outside_capsules, shortest_path, solve_network
 from ti_tendon.reference import solve_reference
 
@@ -169,17 +170,19 @@ def test_v_of_two_strings_against_the_reference():
 
 
 @pytest.mark.skipif(os.environ.get("TI_TENDON_SLOW") != "1",
-                    reason="a finger case takes ~10 s: set TI_TENDON_SLOW=1")
+                    reason="a finger case takes ~10-30 s: set TI_TENDON_SLOW=1")
 def test_finger_case_smoke():
     from ti_tendon import finger
-    m = finger.with_loading(finger.networks()[0], "extensor")
-    res = solve_network(m, n_points=15, levels=2)
+    # the draped variant: its networks need no form-finding solve, so this
+    # checks the oracle alone
+    m = finger.with_loading(finger.networks("transverse_c1_i")[0], "extensor")
+    res = solve_network(m, n_points=31, levels=2)
     assert res["converged"]
     total = res["reaction"].sum(axis=0) + m.loads[:m.n_user_nodes].sum(axis=0)
     assert np.abs(total).max() < 1e-5 * np.abs(m.loads).max()
     x = res["positions"]
     caps = [(x[i], x[j], r) for (i, j), r in zip(m.bone_nodes, m.bone_radius)]
     for k, e in enumerate(m.elements):
-        if e.kind == 0:   # strings: every path point outside every bone
+        if e.kind == STRING:   # every path point outside every bone
             assert outside_capsules(res["paths"][k], caps).min() > -1e-6
-    assert np.all(res["tension"][[e.kind == 0 for e in m.elements]] >= 0)
+    assert np.all(res["tension"][[e.kind == STRING for e in m.elements]] >= 0)

@@ -2,24 +2,29 @@
 network equilibria by constrained minimum potential energy (NumPy/SciPy).
 
 A string's path is a fine polyline ``a = p_0, p_1 … p_n, p_{n+1} = b`` (N =
-n + 1 pieces) whose points are kept outside every capsule (distance to the
-axis segment ≥ radius).  Its *length* is the polyline's energy length
-``L̃ = √(N Σ |p_{i+1} − p_i|²)`` (≥ the polyline's length, equal when the
-pieces are equal): minimising L̃ gives the discrete geodesic with evenly
-spaced points (strictly convex in the points, so no sliding modes), and L̃
-converges to the exact length as h² (chords on an arc of radius r fall short
-by h²/(24 r²) per unit length).  Each refinement inserts the midpoint of every
-piece (h halves exactly) and the last two levels are extrapolated in h²
-(Richardson).
+n + 1 pieces) whose *pieces* are kept outside every capsule (segment-to-axis
+distance ≥ radius, so the polyline is circumscribed about the curved parts and
+a straight piece leaving a bone is tangent to it).  Its length is the energy
+length ``L̃ = √(N Σ |p_{i+1} − p_i|²)`` (≥ the polyline's length, equal when
+the pieces are equal): minimising L̃ gives the discrete geodesic with evenly
+spaced points — strictly convex in the spacing, so points neither slide
+freely along straight pieces nor migrate — and L̃ converges to the exact
+length as h².  Each refinement inserts the midpoint of every piece (h halves
+exactly; halves of clear pieces are clear) and the last two levels are
+extrapolated in h² (Richardson).  What is left is a grid-phase error where a
+path touches down or lifts off (which piece holds the tangent point), ~h³,
+so accuracy comes from refinement as much as from extrapolation.
 
-One primal–dual interior-point method does every minimisation (a log barrier
-on every point–capsule gap, sparse Newton steps with the exact Hessian of the
-Lagrangian, Levenberg damping, Armijo backtracking on the barrier function;
-each string's axial stiffness k ∇L̃ ∇L̃ᵀ enters by Woodbury, the Newton matrix
-staying sparse).  `shortest_path` minimises one polyline's L̃;
-`solve_network` minimises Π = Σ W(L̃) − Σ F·x over the free nodes *and* every
-string's polyline points at once: a string has one length and one tension
-T = W′(L̃), and its force on an end node is T along the path's end piece.
+One primal–dual interior-point method does every minimisation: a log barrier
+on every piece–capsule and contact-node–capsule gap, sparse Newton steps
+(the Hessian of the Lagrangian, with the pieces' gap curvature by central
+differences of the analytic gradient, or without it when that step fails),
+Levenberg damping, a per-point trust region, Armijo backtracking on the
+barrier function; each string's axial stiffness k ∇L̃ ∇L̃ᵀ enters by Woodbury,
+the Newton matrix staying sparse.  `shortest_path` minimises one polyline's
+L̃; `solve_network` minimises Π = Σ W(L̃) − Σ F·x over the free nodes *and*
+every string's polyline points at once: a string has one length and one
+tension T = W′(L̃), and its force on an end node is T along its end piece.
 
 It shares no code with the kernels or with `ti_tendon.physics.wrapped_segment`
 (which it checks); from `ti_tendon.physics` it takes the element law only.
@@ -331,7 +336,7 @@ class _Problem:
         mu = max(mu0 * self.scale, mu_min)   # a refined level starts near the answer: small μ0
         lam = mu / gap
         rho = 1e-10
-        best, since = np.inf, 0
+        best, since, restarts = np.inf, 0, 0
         info = dict(iterations=0, converged=False)
         it_mu = 0
         for it in range(max_iter):
@@ -351,6 +356,12 @@ class _Problem:
                     best, since = err, 0
                 else:
                     since += 1
+                    if since >= patience and restarts < 2 and err > 1e3 * tol:
+                        # stuck far from the answer: re-centre on a larger
+                        # barrier and walk it down again
+                        mu, restarts, best, since, rho, it_mu = 1e-6 * self.scale, restarts + 1, np.inf, 0, 1e-10, 0
+                        lam = mu / gap
+                        continue
                     if since >= patience:
                         info["stagnated"] = True
                         break
@@ -399,6 +410,11 @@ class _Problem:
                 if not done:
                     rho *= 10.0
             if alpha == 0.0:
+                if restarts < 3:   # no descent even heavily damped: re-centre
+                    mu = max(mu, 1e-6 * self.scale)
+                    restarts, best, since, rho, it_mu = restarts + 1, np.inf, 0, 1e-10, 0
+                    lam = mu / gap
+                    continue
                 info["stalled"] = True
                 break
             if alpha == full:
@@ -599,8 +615,7 @@ def _network_setup(model: Model, loads, start, rest_length):
     nu = model.n_user_nodes
     x_all = np.array(model.positions if start is None else start, float)
     x = x_all[:nu].copy()
-    F = np.zeros((nu, 3)) if loads is None and model.loads is None else np.array(
-        model.loads if loads is None else loads, float)[:nu]
+    F = np.array(model.loads if loads is None else loads, float)[:nu]
     rest = np.array(model.named_rest_lengths() if rest_length is None else rest_length, float)
     caps = [(int(i), int(j), float(r)) for (i, j), r in zip(model.bone_nodes, model.bone_radius)]
     held = np.array(model.fixed[:nu], bool)
@@ -630,7 +645,7 @@ def _network_setup(model: Model, loads, start, rest_length):
 
 
 def _network_level(model, x, F, caps, held, planar, contact, elements, laws, polys, tol,
-                   mu0=1e-4):
+                   mu0=1e-4, accept=1e-4):
     """One interior-point solve of the whole network with the given string
     polylines (interior points only): (result dict, polylines)."""
     nu = len(x)
@@ -671,16 +686,21 @@ def _network_level(model, x, F, caps, held, planar, contact, elements, laws, pol
         free_force = max(free_force, float(np.linalg.norm(support[i] - (support[i] @ nrm) * nrm)))
     contact_force = np.zeros((len(caps), 3))
     contact_force[:len(bone_force)] = bone_force
+    def unit(v):
+        return v / max(np.linalg.norm(v), 1e-300)
+    tangent = np.array([[unit(X[c[1]] - X[c[0]]), unit(X[c[-2]] - X[c[-1]])] for c in chains])
     out = dict(positions=X[:nu].copy(), tension=T.copy(), length=L.copy(), reaction=reaction,
+               tangent=tangent,
                contact_force=contact_force, paths=[X[c].copy() for c in chains],
-               residual=float(free_force), converged=bool(info["converged"]),
+               residual=float(free_force),
+               converged=bool(info["converged"] or free_force <= accept * scale),
                iterations=info["iterations"], min_gap=info["min_gap"])
     new_polys = [X[c[1:-1]].copy() if el["string"] else None for el, c in zip(elements, chains)]
     return out, new_polys
 
 
 def solve_network(model: Model, loads=None, start=None, rest_length=None, n_points: int = 31,
-                  levels: int = 2, tol: float = 1e-7):
+                  levels: int = 2, tol: float = 1e-7, accept: float = 1e-4):
     """Equilibrium of one network with exact strings, by constrained minimum
     potential energy over the free user nodes and every string's path points.
 
@@ -701,14 +721,20 @@ def solve_network(model: Model, loads=None, start=None, rest_length=None, n_poin
     ``positions`` (n_user, 3) mm; ``tension`` (n_elements,) N (strings: the
     one tension of each; rods and bones: axial force); ``length``
     (n_elements,) mm; ``paths`` list per named element of (K, 3) points from
-    its first node to its last (finest level); ``reaction`` (n_user, 3) N, the
-    supports' force on the network at fixed (and bone-end) nodes and the
-    plane's force at plane-held nodes, bone contact shares included by the
-    lever rule (Σ reactions + Σ loads = 0); ``contact_force`` (n_bones, 3) N
+    its first node to its last (finest level); ``tangent`` (n_elements, 2, 3)
+    the unit directions each element leaves its first and its last node along
+    (finest level: the force on an end node is T times it); ``reaction``
+    (n_user, 3) N, the supports' force on the network at fixed (and
+    bone-end) nodes and the plane's force at plane-held nodes, bone contact
+    shares included by the lever rule (Σ reactions + Σ loads = 0);
+    ``contact_force`` (n_bones, 3) N
     on each bone from the strings and nodes pressing on it; ``residual`` N the
     largest unbalanced force of the finest level; ``change`` the largest
     change of a tension between the last two levels (N, an error bound of the
-    coarse level); ``converged`` (the last two levels); ``levels`` (per
+    coarse level); ``converged`` (the last two levels: the interior point met
+    ``tol``, or stopped with the largest unbalanced force ≤ ``accept`` × the
+    largest load — a kink where a contact switches can stall the last
+    digits, far below the discretisation error); ``levels`` (per
     level: n_points, iterations, residual, converged)."""
     x, F, caps, held, planar, contact, elements, laws = _network_setup(model, loads, start,
                                                                        rest_length)
@@ -731,7 +757,7 @@ def solve_network(model: Model, loads=None, start=None, rest_length=None, n_poin
             polys = [None if p is None else _midpoints(np.vstack([x[el["a"]], p, x[el["b"]]]))[1:-1]
                      for el, p in zip(elements, polys)]
         res, polys = _network_level(model, x, F, caps, held, planar, contact, elements, laws,
-                                    polys, tol, 1e-4)
+                                    polys, tol, 1e-4, accept)
         res["n_points"] = len(next((p for p in polys if p is not None), []))
         results.append(res)
     out = dict(results[-1])
