@@ -244,6 +244,8 @@ def test_diagnosis_and_summary_with_every_arm(tmp_path):
         assert d["n"] == 20 and len(d["score"]) == len(d["true_error"]) == 20
         rho = stats.spearmanr(d["score"], d["true_error"]).statistic
         assert d["spearman"] == pytest.approx(rho, abs=0.02)
+        assert d["objective"] == "normalised" and d["spearman"] == d["spearman_normalised"]
+        assert -1.0 <= d["spearman_paper"] <= 1.0
         assert a["diagnosis"]["spearman"][0][1] == pytest.approx(d["spearman"], abs=1e-9)
         assert 0.0 <= a["test_spread"][0]["repeat_fraction"] <= 1.0
         assert 0.0 <= a["stall_fraction"][0] <= 1.0

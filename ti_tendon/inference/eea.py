@@ -575,9 +575,12 @@ class EEARun:
         ``config.diagnose`` of the chooser's candidates solved exactly on the
         target and on the run's best model; the Spearman rank correlation
         between the chooser's (screened) score and the best model's true error
-        on them (`objective_from`, the objective error's per-test form, with
-        the target's RMS scales over these candidates), and the overlap of
-        their top 10 %.  Reads the target; changes nothing of the run."""
+        on them — the run's objective error per test (``config.objective``:
+        `objective_from` with the target's RMS scales over these candidates,
+        or `paper_objective_from`), with both forms' ρ beside it — and the
+        overlap of their top 10 %.  Reads the target; changes nothing of the
+        run.  (Studies before this form was added diagnosed the normalised
+        form under either objective.)"""
         from scipy import stats
 
         c, lat = self.config, self.lattice
@@ -593,15 +596,25 @@ class EEARun:
         start = self.pops[k].positions[i, _nearest(self.tests, cand)]
         pr = solve_pairs(lat, np.repeat(rest[None], D, axis=0), cand, start,
                          max_iter=c.heldout_max_iter, tol=c.heldout_tol)
-        err = objective_from(pr.reaction, pr.location - _x0(lat)[None], truth)
+        disp = pr.location - _x0(lat)[None]
+        forms = {"normalised": objective_from(pr.reaction, disp, truth),
+                 "paper": paper_objective_from(pr.reaction, disp, truth)}
         ok = pr.converged & res.converged & np.isfinite(score)
-        rho = None
-        if ok.sum() > 2 and np.ptp(score[ok]) > 0 and np.ptp(err[ok]) > 0:
-            rho = float(stats.spearmanr(score[ok], err[ok]).statistic)
+
+        def rho_of(err):
+            if ok.sum() > 2 and np.ptp(score[ok]) > 0 and np.ptp(err[ok]) > 0:
+                return float(stats.spearmanr(score[ok], err[ok]).statistic)
+            return None
+
+        err = forms[c.objective]                    # the run's objective, per test
+        rho = rho_of(err)
         top = max(1, D // 10)
         a = set(np.argsort(-score, kind="stable")[:top].tolist())
         b = set(np.argsort(-err, kind="stable")[:top].tolist())
-        return {"spearman": rho, "n": int(D), "converged": int(ok.sum()),
+        return {"spearman": rho, "objective": c.objective,
+                "spearman_normalised": rho_of(forms["normalised"]),
+                "spearman_paper": rho_of(forms["paper"]), "n": int(D),
+                "converged": int(ok.sum()),
                 "top10_overlap": len(a & b), "top10_size": top,
                 "error_max": float(err.max()), "error_median": float(np.median(err)),
                 "score": score.round(6).tolist(), "true_error": err.round(6).tolist()}
