@@ -383,6 +383,6 @@ def test_explore_summary_reports_similarity_per_test(tmp_path):
                     max_iter=400, candidate_max_iter=400)
     s = study.run("winslow", runs=1, n_tests=2, config=cfg, progress=False, figures=False,
                   seed=4, workers=1, out=tmp_path)
-    for arm in ("intelligent", "random"):
+    for arm in ("disagreement", "random"):
         sim = s["arms"][arm]["similarity"]
         assert len(sim[0]) == 2 and all(0.0 <= v <= 1.0 for v in sim[0])

@@ -382,8 +382,8 @@ def test_first_cycle_is_computed_once(tmp_path, monkeypatch):
     monkeypatch.setattr(study, "cycle_task", counting)
     s = study.run("winslow", runs=1, n_tests=2, seed=4, workers=1, out=tmp_path / "s",
                   config=EEAConfig(**EEA_TINY), progress=False, figures=False)
-    assert sorted(calls) == [("intelligent", 0), ("intelligent", 1), ("random", 1)]
-    ti, tr = s["arms"]["intelligent"], s["arms"]["random"]
+    assert sorted(calls) == [("disagreement", 0), ("disagreement", 1), ("random", 1)]
+    ti, tr = s["arms"]["disagreement"], s["arms"]["random"]
     assert ti["error"][0][0] == tr["error"][0][0] and ti["tests"][0][0] == tr["tests"][0][0]
     assert ti["tests"][0][1] != tr["tests"][0][1]
     assert ti["test_spread"][0]["n_tests"] == 2
@@ -442,9 +442,9 @@ def test_dask_run_equals_the_local_pool(tmp_path, target_a):
         assert _ga_comparable(tmp_path / "gdask" / f"seed_{s}") == \
             _ga_comparable(tmp_path / "glocal" / f"seed_{s}")
         assert (tmp_path / "gdask" / f"seed_{s}" / "checkpoint.npz").exists()
-    for arm in ("intelligent", "random"):
+    for arm in ("disagreement", "random"):
         assert dask["arms"][arm]["error"] == local["arms"][arm]["error"]
         assert dask["arms"][arm]["tests"] == local["arms"][arm]["tests"]
-    assert (tmp_path / "dask" / "runs" / "intelligent_00.npz").exists()   # by the driver
+    assert (tmp_path / "dask" / "runs" / "disagreement_00.npz").exists()   # by the driver
     disk = json.loads((tmp_path / "dask" / "summary.json").read_text())
     assert disk["ran_on"].startswith("scheduler")
