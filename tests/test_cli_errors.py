@@ -240,3 +240,44 @@ def test_each_study_takes_only_its_own_options(tmp_path, argv, option):
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert f"unrecognized arguments: {option}" in p.stderr
     assert p.stdout == "" and not any(tmp_path.iterdir())
+
+
+USAGE_MISTAKES = {       # argv: (the parser named, words of the one line)
+    "unknown-option": (["solve", "v_pair", "--bogus"], "ti-tendon solve",
+                       ["unrecognized arguments: --bogus"]),
+    "bad-number": (["study", "robustness", "--samples", "x"], "ti-tendon study robustness",
+                   ["--samples", "not a whole number: 'x'"]),
+    "not-positive": (["explore", "a", "--runs", "0"], "ti-tendon explore", ["--runs", "'0'"]),
+    "missing-argument": (["infer"], "ti-tendon infer", ["required: target"]),
+    "missing-command": ([], "ti-tendon", ["required: COMMAND"]),
+    "missing-study": (["study"], "ti-tendon study", ["required: STUDY"]),
+    "bad-choice": (["study", "sensitivity", "--postures", "bent"], "ti-tendon study sensitivity",
+                   ["invalid choice: 'bent'"]),
+    "another-study's-option": (["study", "sensitivity", "--samples", "5"],
+                               "ti-tendon study sensitivity",
+                               ["unrecognized arguments: --samples 5"]),
+    "option-missing-its-value": (["bench", "--json"], "ti-tendon bench",
+                                 ["--json", "expected one argument"]),
+}
+
+
+@pytest.mark.parametrize("case", list(USAGE_MISTAKES))
+def test_usage_error_is_one_line_naming_the_command_exit_2(tmp_path, case):
+    """argparse's usage block is not printed: one line, the (sub-)command it concerns,
+    'see --help', exit 2, nothing on stdout or on disk (issue 21)."""
+    argv, prog, words = USAGE_MISTAKES[case]
+    p = cli(*argv, cwd=tmp_path)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = p.stderr.strip("\n").split("\n")
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith(f"{prog}: error: ") and lines[0].endswith("(see --help)"), lines
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert "usage:" not in p.stderr and p.stdout == "" and not any(tmp_path.iterdir())
+
+
+def test_parsed_arguments_carry_no_parser_bookkeeping():
+    from ti_tendon import cli as tcli
+
+    args = tcli.build_parser().parse_args(["study", "robustness", "--samples", "2"])
+    assert not hasattr(args, "_prog") and args.samples == 2 and args.name == "robustness"

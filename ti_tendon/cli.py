@@ -45,6 +45,30 @@ EPILOG = ("exit status: 0 success; 2 invalid input (one line on stderr, nothing 
           "'ti-tendon COMMAND --help' shows each command's options and defaults.")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors are one line on stderr and exit 2
+    (argparse's own print the usage block first).  Sub-command parsers are made
+    with the parent's class, so every parser in the tree behaves so; arguments
+    left over after a sub-command name that sub-command
+    (``ti-tendon study sensitivity: error: unrecognized arguments: --samples 5``)."""
+
+    def error(self, message):
+        message = " ".join(str(message).split())
+        sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+        sys.exit(EXIT_INVALID)
+
+    def parse_args(self, args=None, namespace=None):
+        args, extras = self.parse_known_args(args, namespace)
+        if extras:
+            prog = getattr(args, "_prog", None) or self.prog
+            sys.stderr.write(f"{prog}: error: unrecognized arguments: {' '.join(extras)} "
+                             "(see --help)\n")
+            sys.exit(EXIT_INVALID)
+        if hasattr(args, "_prog"):
+            del args._prog
+        return args
+
+
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows '(default: …)' for every option that has one; options whose
     default is decided later (None) or a flag (False) say so in their help."""
@@ -282,6 +306,7 @@ def _add_studies(command) -> None:
     def study(name, help_text, func):          # one parser, its own options, per study
         c = studies.add_parser(name, help=help_text, description=help_text,
                                formatter_class=_Formatter)
+        c.set_defaults(_prog=c.prog)       # names the study in a usage error
         _verbose_option(c)
         c.add_argument("--out", default=None, help=f"output folder (default results/{name})")
         c.add_argument("--no-rerun", action="store_true", help="skip the Rerun recording")
@@ -334,14 +359,15 @@ def _add_bench(command) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = argparse.ArgumentParser(prog="ti-tendon", description=DESCRIPTION, epilog=EPILOG,
-                                formatter_class=_Formatter)
+    p = _Parser(prog="ti-tendon", description=DESCRIPTION, epilog=EPILOG,
+                formatter_class=_Formatter)
     p.add_argument("--version", action="version", version=f"ti-tendon {__version__}")
     _verbose_option(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name, help_text):
         c = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        c.set_defaults(_prog=c.prog)       # names the command in a usage error
         _verbose_option(c)
         return c
 
