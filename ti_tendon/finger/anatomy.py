@@ -166,7 +166,8 @@ LAYOUTS = {"schematic": SCHEMATIC, "anatomical": ANATOMICAL}
 class Variant:
     """One version of the study's modelling choices (see the module docstring):
     ``band`` 'c2_l' or 'c1_i' (where the transverse band runs), ``rest``
-    'draped', 'tone' or 'reference' (how rest lengths are set), ``layout``
+    'draped', 'tone', 'tone_shared' or 'reference' (how rest lengths are set;
+    `finger.form`), ``layout``
     'schematic' or 'anatomical' (where the nodes sit)."""
 
     band: str
@@ -181,7 +182,7 @@ class Variant:
 
 
 BANDS = ("c2_l", "c1_i")
-REST_RULES = ("draped", "tone", "reference")
+REST_RULES = ("draped", "tone", "tone_shared", "reference")
 REFERENCE_POSTURE = "extended"
 VARIANTS = {
     "transverse_c2_l": Variant(
@@ -196,6 +197,11 @@ VARIANTS = {
         "c1_i", "tone", "schematic",
         "band C1 to I as in transverse_c1_i, rest lengths form-found under the "
         "10 N tone in each posture"),
+    "rest_tone_shared": Variant(
+        "c2_l", "tone_shared", "schematic",
+        "as transverse_c2_l, but form-found with the tone shared by every string "
+        "that can carry it (the balancing tensions that maximise the smallest "
+        "string tension, a linear programme) instead of the least-norm tensions"),
     "rest_reference_posture": Variant(
         "c2_l", "reference", "schematic",
         "as transverse_c2_l, but the extended posture's form-found rest lengths "

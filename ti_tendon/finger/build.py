@@ -1,6 +1,6 @@
 """The study's networks: every posture × insertion × geometry of one topology,
 drafted on the finger (`network`) and given rest lengths by the variant's rule
-(`form`: ``draped``, ``tone`` or ``reference``)."""
+(`form`: ``draped``, ``tone``, ``tone_shared`` or ``reference``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -34,8 +34,9 @@ def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
               for gi, ins, pname, angles in keys]
     if v.rest == "draped":
         return drafts
-    if v.rest == "tone":
-        return form_found(drafts, [geoms[k[0]] for k in keys])
+    if v.rest in ("tone", "tone_shared"):
+        return form_found(drafts, [geoms[k[0]] for k in keys],
+                          rule="shared" if v.rest == "tone_shared" else "least_norm")
     # reference: the form-found networks of the reference posture keep their rest
     # lengths in every posture
     ref_angles = POSTURES[REFERENCE_POSTURE]

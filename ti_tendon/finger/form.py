@@ -36,6 +36,21 @@ Rest lengths (`Variant.rest`):
   0.4–10 mm (``extras["_form"]["settle_move"]``), and that settled network,
   with the rest lengths above, is the variant's drawn network — an exact
   equilibrium under the tone, and the start of every loaded case.
+* ``tone_shared`` — as ``tone``, but the tone shared by every string that can
+  carry it (issue 23; fixed before any result was looked at): the same
+  unknowns, bounds and balance equations, and the same balance — any x with
+  A x = A x_ln, x_ln the least-norm solution above (the balance the bounded
+  least squares reaches is unique in A x, so these are exactly the tensions
+  that balance the tone as well as it can be balanced) — but the tensions
+  chosen by two linear programmes (SciPy's ``linprog``, HiGHS):
+  (1) maximise t, the smallest string tension, T_k ≥ t for every string,
+  with t ≤ the smallest tone input (10 N: a string need not share more than
+  the tone; without the cap a self-stress of the strings against the bones
+  could make t unbounded), giving t*; (2) among those with every T_k ≥ t*,
+  the least total tension Σ T_k.  x_ln is feasible in both, so the smallest
+  tension is never below the least-norm one's; where the equations fix the
+  tensions (unknowns not outnumbering equations) both rules agree.  Rest
+  lengths and the settling are as for ``tone``.
 * ``reference`` — tendons do not change length with posture: the ``tone``
   rest lengths of the extended posture (same layout, band and insertion) are
   kept in every posture; in flexion the network then finds its own
@@ -54,6 +69,7 @@ from .network import drape, loads_for, path_lengths, remodel
 
 FORM_REGULARISATION = 1e-9   # μ of form_find's least-norm choice
 SETTLE_MAX_ITER = 10_000     # sweeps; settling needs < 5,000 where it converges
+FORM_RULES = ("least_norm", "shared")   # form_find's choice: rest rules tone, tone_shared
 
 
 def bone_gap(model: Model, p: np.ndarray, positions: np.ndarray):
@@ -109,8 +125,42 @@ def _balance_columns(model: Model, x: np.ndarray, contact_gap: float):
     return np.stack(blocks, axis=1), cols, lower, upper, free
 
 
+def _shared_tone(A: np.ndarray, v_ln: np.ndarray, lower, upper, n_strings: int,
+                 cap: float) -> np.ndarray:
+    """The ``tone_shared`` rule (module docstring): among x within the bounds
+    with A x = A v_ln, maximise the smallest of the first ``n_strings`` entries
+    (capped at ``cap``), then minimise their sum.  Falls back to ``v_ln`` where
+    a programme fails."""
+    from scipy.optimize import linprog
+
+    n = A.shape[1]
+    target = A @ v_ln
+    scale = max(1.0, float(np.abs(A).max()))
+    bounds = [(lo, None if hi == np.inf else hi) if lo != -np.inf else (None, None)
+              for lo, hi in zip(lower, upper)]
+    # (1) variables [x, t]: maximise t, x_k - t >= 0 for the strings
+    A_eq = np.hstack([A, np.zeros((A.shape[0], 1))]) / scale
+    G = np.zeros((n_strings, n + 1))
+    G[np.arange(n_strings), np.arange(n_strings)] = -1.0
+    G[:, n] = 1.0
+    c = np.zeros(n + 1)
+    c[n] = -1.0
+    r1 = linprog(c, A_ub=G, b_ub=np.zeros(n_strings), A_eq=A_eq, b_eq=target / scale,
+                 bounds=bounds + [(None, cap)], method="highs")
+    if r1.status != 0:
+        return v_ln
+    t_star = max(float(r1.x[n]) - 1e-9, float(v_ln[:n_strings].min()))
+    # (2) least total tension with every string at >= t*
+    c2 = np.zeros(n)
+    c2[:n_strings] = 1.0
+    b2 = [(max(lo, t_star), hi) if k < n_strings else (lo, hi)
+          for k, (lo, hi) in enumerate(bounds)]
+    r2 = linprog(c2, A_eq=A / scale, b_eq=target / scale, bounds=b2, method="highs")
+    return r2.x if r2.status == 0 else r1.x[:n]
+
+
 def form_find(model: Model, tone=TONE, positions: np.ndarray | None = None,
-              contact_gap: float = 0.2) -> dict:
+              contact_gap: float = 0.2, rule: str = "least_norm") -> dict:
     """Tensions that make the drawn network an equilibrium under ``tone``
     (EE, DI, PI newtons), as described in the module docstring.
 
@@ -119,7 +169,11 @@ def form_find(model: Model, tone=TONE, positions: np.ndarray | None = None,
     ``{"tension": (n_elements,) N (0 for non-strings), "contact": {node: N},
     "plane": {node: N}, "residual": N, "rest_length": (n_elements,) mm}`` where
     ``residual`` is the largest unbalanced force left on a free user node and
-    ``rest_length`` = L / (1 + T / EA) for strings (the model's own otherwise)."""
+    ``rest_length`` = L / (1 + T / EA) for strings (the model's own otherwise).
+    ``rule`` 'least_norm' (rest rule ``tone``) or 'shared' (``tone_shared``)
+    picks among tensions that balance the tone equally well."""
+    if rule not in FORM_RULES:
+        raise ValueError(f"rule must be one of {', '.join(FORM_RULES)}, got {rule!r}")
     from scipy.optimize import lsq_linear
 
     x = drape(model) if positions is None else np.asarray(positions, float)
@@ -132,6 +186,8 @@ def form_find(model: Model, tone=TONE, positions: np.ndarray | None = None,
     sol = lsq_linear(np.vstack([A, reg]), np.concatenate([-b, np.zeros(len(strings))]),
                      bounds=(lower, upper), method="bvls", tol=1e-14, max_iter=10_000)
     v = sol.x
+    if rule == "shared":
+        v = _shared_tone(A, v, lower, upper, len(strings), float(min(tone)))
     unbalanced = (A @ v + b).reshape(-1, 3)
     tension = np.zeros(model.n_elements)
     out = {"contact": {}, "plane": {}}
@@ -166,13 +222,13 @@ def same_bones(models: list) -> list:
     return list(groups.values())
 
 
-def form_found(drafts: list, geoms: list) -> list:
+def form_found(drafts: list, geoms: list, rule: str = "least_norm") -> list:
     """Form-find a list of drafts of one structure: `form_find` at each drawing,
     then a batched relaxation under the tone, one batch per set of bone radii
     (the drawing is in general not exactly balanced; the settled network is the
     variant's drawn network)."""
     from ..solver import solve
-    forms = [form_find(d) for d in drafts]
+    forms = [form_find(d, rule=rule) for d in drafts]
     rest = np.stack([f["rest_length"] for f in forms])
     tone = np.stack([_tone_loads(d, g) for d, g in zip(drafts, geoms)])
     settled = [None] * len(drafts)
