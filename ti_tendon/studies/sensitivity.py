@@ -52,6 +52,7 @@ from ..artifacts import write_json
 from ..model import STRING
 from ..solver import solve
 from .sensitivity_figures import fig6, fig7, fig_changes, fig_variant_ratios
+from . import sensitivity_prestrain as prestrain
 from .sensitivity_output import record, tension_rows, write_models, write_tensions
 from .sensitivity_statistics import (DEFINITIONS, NETWORKS, PAPER, STAT_KEYS, changes,
                                      public_summary, statistics)
@@ -140,8 +141,8 @@ def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
     structure and set of bone radii (`finger.same_bones`: a batch takes its
     capsules from its first model): {id(case list): (joined results, first index)}."""
     groups = {}
-    for (vname, topology), cm in built.items():
-        g = groups.setdefault(structure_key(vname, topology), {})
+    for key, cm in built.items():        # (variant, topology[, extra...])
+        g = groups.setdefault(structure_key(*key[:2]), {})
         g[id(cm)] = cm
     out = {}
     done = 0
@@ -254,6 +255,7 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
     t0 = time.perf_counter()
     built = build_cases(variants, postures)
     build_s = time.perf_counter() - t0
+    sweep = prestrain.add_cases(built, variants)
     _say(progress, f"{len(variants)} variants built in {build_s:.1f} s")
     t1 = time.perf_counter()
     solved = solve_cases(built, progress)
@@ -261,6 +263,7 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
     per_variant, views, rows = _summaries(variants, built, solved, postures, out)
     write_tensions(out / "tensions.csv", rows)
     pv = {v: public_summary(per_variant[v], v, list(postures)) for v in variants}
+    band_prestrain = prestrain.summarise(built, solved, sweep, per_variant, list(postures))
     d = pv[finger.DEFAULT_VARIANT]
     summary = {"default_variant": finger.DEFAULT_VARIANT,
                "cases": d["cases"], "changes": d["changes"],
@@ -269,6 +272,7 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
                "definitions": DEFINITIONS,
                "paper": {f: {p: dict(zip(STAT_KEYS, v)) for p, v in dd.items()}
                          for f, dd in PAPER.items()},
+               "band_prestrain": band_prestrain,
                "postures": {k: list(v) for k, v in postures.items()},
                "build_seconds": build_s, "solve_seconds": solve_s, "complete": True}
     write_json(out / "summary.json", summary)
@@ -278,6 +282,8 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
     fig7(d["cases"], plist, out / "fig7_slip_ratio.png", note)
     fig_changes(pv, plist, out / "fig_changes.png")
     fig_variant_ratios(pv, plist, out / "fig_variant_ratios.png")
+    if band_prestrain["variants"]:
+        prestrain.figure(band_prestrain, plist, out / "fig_band_prestrain.png")
     if rerun:
         tmax = max(max(t.values()) for v in per_variant.values() for t in v["table"].values())
         record(out / "sensitivity.rrd", variants, views, tmax)
