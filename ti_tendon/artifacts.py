@@ -14,16 +14,27 @@ up-front check of every output path.
 * `check_output_file` / `check_output_dir` — called by the CLI and the studies
   *before* any work, so a bad ``--json``/``--out``/``--rerun`` is one line and
   exit 2 (`UsageError`) instead of a traceback after minutes of computing.
+* `lock_output_dir` — a study's hold on its ``--out`` folder (issue 21): a
+  ``.ti-tendon.lock`` file there names the pid, host and command of the run;
+  a second run into the folder while that one lives is refused (`UsageError`:
+  one line naming the pid, exit 2), the lock of a process that is gone is
+  taken over with one line on stderr, and the lock is removed when the run
+  ends (`release_output_locks`, called by the CLI's ``main`` in ``finally``,
+  so also on Ctrl-C and exceptions; an ``atexit`` hook besides).
 
 This module imports nothing from the package but `errors`, so every layer can
 use it without import cycles.
 """
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import os
+import socket
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 from .errors import UsageError
@@ -75,6 +86,147 @@ def check_output_dir(path, what: str = "output folder") -> Path:
 
 def _shown(p: Path) -> str:
     return str(p) if str(p) not in ("", ".") else "."
+
+
+# --- a lock on an output folder ----------------------------------------------------
+LOCK_NAME = ".ti-tendon.lock"
+_HELD: dict = {}              # resolved folder -> (fd, lock path, folders made, owner pid)
+
+try:                          # held while the run lives: closes the take-over race
+    import fcntl as _fcntl
+except ImportError:           # pragma: no cover  (Windows: the pid check alone)
+    _fcntl = None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:   # someone else's process: alive
+        return True
+    except (OverflowError, ValueError, OSError):
+        return False
+    return True
+
+
+def _read_lock(fd) -> dict | None:
+    os.lseek(fd, 0, os.SEEK_SET)
+    raw = b""
+    while chunk := os.read(fd, 65536):
+        raw += chunk
+    if not raw.strip():
+        return None
+    try:
+        info = json.loads(raw)
+        int(info["pid"])
+        return info
+    except (ValueError, KeyError, TypeError):
+        return {"pid": None, "unreadable": raw[:200].decode(errors="replace")}
+
+
+def _held_message(folder, info) -> str:
+    where = "" if info.get("host") in (None, socket.gethostname()) else f" on {info['host']}"
+    since = f" since {info['started']}" if info.get("started") else ""
+    cmd = f" ({info['command']})" if info.get("command") else ""
+    return (f"{folder}: in use by a running ti-tendon, pid {info['pid']}{where}{since}{cmd}; "
+            f"wait for it to finish or give another --out (its lock: "
+            f"{Path(folder) / LOCK_NAME})")
+
+
+def lock_output_dir(folder, command: str | None = None) -> Path:
+    """Take the lock on output folder ``folder`` for this process (see the
+    module docstring); the folder is made if needed (and removed again at
+    release if the run left it empty).  Raises `UsageError` if a live process
+    holds it.  Taking it again in the same process is a no-op.  Returns the
+    lock file's path."""
+    folder = Path(folder)
+    key = str(folder.resolve())
+    if key in _HELD:
+        return _HELD[key][1]
+    made = []
+    q = folder.resolve()
+    while not q.exists():
+        made.append(q)
+        q = q.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    if command is None:
+        command = " ".join(["ti-tendon", *sys.argv[1:]])
+    try:
+        for _ in range(20):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                if _fcntl is not None:
+                    try:
+                        _fcntl.flock(fd, _fcntl.LOCK_EX | _fcntl.LOCK_NB)
+                    except BlockingIOError:       # a live run holds it right now
+                        info = _read_lock(fd) or {"pid": "unknown"}
+                        raise UsageError(_held_message(folder, info)) from None
+                    try:                          # the file we locked is still the lock?
+                        same = os.fstat(fd).st_ino == os.stat(path).st_ino
+                    except FileNotFoundError:
+                        same = False
+                    if not same:                  # released under us: try again
+                        os.close(fd)
+                        continue
+                info = _read_lock(fd)
+                if info is not None and info.get("pid") != os.getpid():
+                    pid, host = info.get("pid"), info.get("host")
+                    if pid is not None and host not in (None, socket.gethostname()):
+                        raise UsageError(_held_message(folder, info)
+                                         + " — a lock from another host; delete it if that "
+                                           "run is gone")
+                    if pid is not None and _pid_alive(int(pid)):
+                        raise UsageError(_held_message(folder, info))
+                    what = (f"pid {pid}, no longer running" if pid is not None
+                            else "unreadable")
+                    print(f"ti-tendon: {folder}: taking over a stale lock ({what}"
+                          f"{'; ' + info['command'] if info.get('command') else ''})",
+                          file=sys.stderr)
+                mine = {"pid": os.getpid(), "host": socket.gethostname(), "command": command,
+                        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                os.ftruncate(fd, 0)
+                os.lseek(fd, 0, os.SEEK_SET)
+                os.write(fd, (json.dumps(mine) + "\n").encode())
+                os.fsync(fd)
+                _HELD[key] = (fd, path, made, os.getpid())
+                return path
+            except BaseException:
+                os.close(fd)
+                raise
+        raise UsageError(f"{folder}: could not take the lock {path} (it keeps changing)")
+    except BaseException:
+        _remove_empty(made)
+        raise
+
+
+def _remove_empty(made) -> None:
+    for d in made:            # innermost first
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def release_output_locks() -> None:
+    """Remove every lock this process holds (`lock_output_dir`), and the
+    folders it made for them if the run left them empty."""
+    for key in list(_HELD):
+        fd, path, made, owner = _HELD.pop(key)
+        if owner != os.getpid():          # a forked child: the lock is its parent's
+            continue
+        try:
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                os.unlink(path)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+        _remove_empty(made)
+
+
+atexit.register(release_output_locks)
 
 
 # --- atomic writes -------------------------------------------------------------------

@@ -17,6 +17,12 @@ Exit status: 0 success (converged); 2 invalid input (one line on stderr, no
 traceback, nothing written, checked before any work); 3 not converged
 (results still written); 130 interrupted.
 
+A study writing an ``--out`` folder (study sensitivity/robustness, infer,
+explore, canonical --group) holds ``OUT/.ti-tendon.lock`` while it runs
+(`ti_tendon.artifacts.lock_output_dir`): a second run into that folder exits 2
+naming the running one's pid; a stale lock (its process gone) is taken over,
+said in one line.
+
 Every user mistake is an `ti_tendon.errors.InputError` (bad model or target
 file, unavailable backend, unusable output path, a study that cannot run on
 its input); `main` catches it once and prints it as one line.  Output paths
@@ -203,6 +209,8 @@ def _study_out(args) -> None:
     if args.out is None:
         args.out = f"results/{args.name}"
     _check_out_dir(args)
+    from .artifacts import lock_output_dir
+    lock_output_dir(args.out)          # a second run into it: exit 2 (released by main)
 
 
 def _cmd_sensitivity(args) -> int:
@@ -420,6 +428,7 @@ def main(argv=None) -> int:
     if getattr(args, "verbose", False):
         from .runtime import set_verbose
         set_verbose(True)
+    from .artifacts import release_output_locks
     try:
         return args.func(args)
     except InputError as exc:
@@ -428,6 +437,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("ti-tendon: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        release_output_locks()         # the --out folder's lock (artifacts.lock_output_dir)
 
 
 if __name__ == "__main__":

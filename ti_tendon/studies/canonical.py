@@ -90,6 +90,8 @@ def _main_group(args, target) -> int:
     out = Path(args.out) if args.out else Path("results") / f"equivalent-{target.name}"
     if out.exists() and not out.is_dir():
         raise StudyError(f"{out}: is a file, --out names a folder in --group mode")
+    from ..artifacts import lock_output_dir
+    lock_output_dir(out)                       # another run in it: exit 2 (issue 21)
     models = [_load(p) for p in args.group]
     for m in models:
         inputs, grounded = roles(m)

@@ -596,8 +596,9 @@ def main(args) -> int:
               force=bool(getattr(args, "force", False)), arms=arms, preset=preset)
     if n_targets:
         out = args.out or str(Path("results") / f"explore-generated-{args.seed}")
-        from ..artifacts import check_output_dir
+        from ..artifacts import check_output_dir, lock_output_dir
         check_output_dir(out)
+        lock_output_dir(out)                   # another run in it: exit 2 (issue 21)
         summary = run_generated(int(n_targets), out=out, **kw)
         for name, s in summary["targets"].items():
             _report(name, s, Path(out) / name)
@@ -606,8 +607,9 @@ def main(args) -> int:
         raise StudyError("explore needs a TARGET or --targets N")
     target = load_target(args.target)
     out = args.out or str(Path("results") / f"explore-{target.name}")
-    from ..artifacts import check_output_dir
+    from ..artifacts import check_output_dir, lock_output_dir
     check_output_dir(out)                      # a file there: one line, exit 2, before any work
+    lock_output_dir(out)                       # another run in it: exit 2 (issue 21)
     summary = run(target, out=out, **kw)
     _report(target.name, summary, out)
     return 0

@@ -461,8 +461,9 @@ def main(args) -> int:
         n = len(target.systematic_tests()) if kind == "systematic" and target.systematic \
             else DEFAULT_RANDOM_TESTS
     out = args.out or str(Path("results") / f"infer-{target.name}")
-    from ..artifacts import check_output_dir
+    from ..artifacts import check_output_dir, lock_output_dir
     check_output_dir(out)                      # a file there: one line, exit 2, before any work
+    lock_output_dir(out)                       # another run in it: exit 2 (issue 21)
     config = None
     if getattr(args, "refine", None):
         config = GAConfig.from_dict({**GAConfig(**target.ga).to_dict(), "refine": args.refine})
