@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import finger
 from ..artifacts import write_json
+from .units import ROBUSTNESS as UNITS
 from ..errors import UsageError
 from .robustness_figures import fig_robustness, log_samples, new_recording
 from .sensitivity import ResultSlice, build_cases, merge_topologies, solve_cases, variant_summary
@@ -90,6 +91,10 @@ RANGES = {
 # flexed ones the most); a network stuck at a crease would otherwise hold its
 # batch for 200,000.
 MAX_ITER = 10_000
+BAND = ("transverse_r", "transverse_u")
+BAND_TAUT = 0.01   # N: above this the transverse band carries tension
+BAND_DEFINITION = ("the transverse band (either side) carries more than 0.01 N in at least one "
+                   "with-transverse case (any loading, posture or insertion) of the sample")
 PAPER_RATIO_CLAIM = "flexed, extensor loading: ratios both below and above 1"
 
 
@@ -225,6 +230,9 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
                 views.setdefault((vname, k), []).append((cases[sl], models[sl], view))
             public = public_summary(merge_topologies(parts), vname, list(postures))
             stats = _sample_stats(public)
+            band = [max(t[n] for n in BAND) for key, t in parts[1]["table"].items()]
+            stats["band_tension_max"] = float(max(band))
+            stats["band_carries_tension"] = bool(max(band) > BAND_TAUT)
             if v.rest != "draped":
                 forms = [m.extras.get("_form", {}) for _, ms in
                          (built[(vname, t)] for t in finger.TOPOLOGIES) for m in ms[k * per:(k + 1) * per]]
@@ -290,14 +298,22 @@ def _summary(done, samples, seed, variants, ranges, elapsed, complete) -> dict:
             for v in variants}
     by_variant = {v: fractions(done, v) for v in variants}
     checks = {v: fractions(done, v, CHECKS) for v in variants}
+    band = {}
+    for v in variants:
+        got = [s["variants"][v]["band_carries_tension"] for s in done
+               if s["variants"][v].get("all_converged")]
+        band[v] = {"fraction": float(np.mean(got)) if got else None,
+                   "definition": BAND_DEFINITION, "n": len(got)}
     return {"seed": int(seed), "n_samples": int(samples), "n_done": len(done),
             "default_variant": finger.DEFAULT_VARIANT, "variants": list(variants),
             "ranges": ranges, "converged_fraction": conv,
             "conclusions": by_variant[finger.DEFAULT_VARIANT],
             "conclusions_by_variant": by_variant, "checks_by_variant": checks,
+            "band_tension_fraction": band,
             "paper": {f: {p: dict(zip(STAT_KEYS, v)) for p, v in d.items()}
                       for f, d in PAPER.items()},
-            "samples": done, "seconds": elapsed, "complete": bool(complete)}
+            "samples": done, "seconds": elapsed, "complete": bool(complete),
+            "units": UNITS}
 
 
 def report(summary: dict) -> str:
@@ -310,6 +326,11 @@ def report(summary: dict) -> str:
         cells = ["     —" if c[n]["fraction"] is None else f"{c[n]['fraction']:14.0%}"
                  for n in names]
         lines.append(f"{v:24s} {summary['converged_fraction'][v]:5.0%} " + " ".join(cells))
+    band = summary.get("band_tension_fraction", {})
+    if band:
+        cell = lambda f: "—" if f is None else f"{f:.0%}"
+        lines.append("band carries tension (> 0.01 N) in at least one loading: "
+                     + ", ".join(f"{v} {cell(b['fraction'])}" for v, b in band.items()))
     return "\n".join(lines)
 
 

@@ -5,20 +5,24 @@ the 10 N tone, so its rest length is its length in the settled network, and
 the topology effect then depends on a few micrometres of slack.  Here the
 pre-tension is a stated parameter: for each variant of `VARIANTS` (the
 paper's band C2 → L, and the C1 → I band form-found under the tone) and each
-pre-strain s of `PRESTRAINS`, the band's rest length is its length in the
-variant's settled network under the tone divided by (1 + s) — everything else
+pre-strain s of `PRESTRAINS`, the band's rest length is its taut length in the
+variant's settled network under the tone (its shortest path over the bones
+between its settled ends, `taut_lengths`) divided by (1 + s) — everything else
 (the other strings' rest lengths, the start positions, the loads) as in the
 variant.  The with-transverse cases are solved again (in the same batched
 solve as the variant's own cases of that structure) and the topology effect is
 the sensitivity study's statistic (`changes`, ``floor_1N``: |Δ|/T0 with
 T0 ≥ 1 N, and |Δ| in N) against the variant's own without-transverse cases,
-per posture, over all loadings and per loading.  s = 0 is not exactly the
-variant itself: there the band's rest length is its *drawn* length (set before
-the settling), here its settled one.  A band of E·A = E·π r² = 785 N
+per posture, over all loadings and per loading.  s = 0 is not the variant
+itself: there the band's rest length is its *drawn* length (set before the
+settling, which in the extended posture brings the band's ends 1.1 mm closer
+and leaves it ~10 % slack), here it is just taut at the settled drawing.  A band of E·A = E·π r² = 785 N
 pre-strained by s carries about E·A·s before loading (0.79 N at 0.1 %,
 7.9 N at 1 %), less what the settling under that pull gives back.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -30,18 +34,52 @@ PRESTRAINS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01)   # strain of the band und
 VARIANTS = ("transverse_c2_l", "rest_tone")             # the paper's band; C1 → I
 BAND = ("transverse_r", "transverse_u")
 KEY = "prestrain"
+TAUT_MAX_ITER = 20_000   # sweeps for the band pulled taut between fixed ends
 
 
-def prestrained(models: list, s: float) -> list:
-    """Copies of loaded with-transverse ``models`` whose band's rest length is
-    its length in the model's (settled) drawing / (1 + s)."""
-    out = []
+def taut_lengths(models: list) -> np.ndarray:
+    """(len(models), 2) taut length (mm) of the band in each model's drawing:
+    its ends held where they are (every user node fixed) and the band pulled
+    taut (rest length 0.95 × the straight distance between its ends, which no
+    path around the bones can be shorter than), so that its particles find the
+    shortest path over the bones.  A slack band's own particles need not lie on
+    that path (in the settled extended network of transverse_c2_l the path
+    through them is 0.5 mm longer), so its path length through its particles is
+    no measure of the length at which it becomes taut.  One batched solve per
+    set of bone radii."""
+    from ..solver import solve
+    held, rests = [], []
     for m in models:
-        lengths = finger.path_lengths(m, m.positions)
-        rest = m.named_rest_lengths().copy()
+        fixed = m.fixed.copy()
+        fixed[: m.n_user_nodes] = True
+        h = dataclasses.replace(m, fixed=fixed, loads=np.zeros_like(m.loads))
+        rest = h.named_rest_lengths().copy()
         for name in BAND:
-            k = m.element_names.index(name)
-            rest[k] = lengths[k] / (1.0 + s)
+            k = h.element_names.index(name)
+            p = h.paths[k]
+            rest[k] = 0.95 * float(np.linalg.norm(h.positions[p[-1]] - h.positions[p[0]]))
+        held.append(h)
+        rests.append(rest)
+    out = np.zeros((len(models), len(BAND)))
+    for idx in finger.same_bones(held):
+        r = solve(held[idx[0]], positions=np.stack([held[i].positions for i in idx]),
+                  rest_length=np.stack([rests[i] for i in idx]), max_iter=TAUT_MAX_ITER)
+        for j, i in enumerate(idx):
+            lengths = finger.path_lengths(held[i], r.positions[j])
+            out[i] = [lengths[held[i].element_names.index(n)] for n in BAND]
+    return out
+
+
+def prestrained(models: list, s: float, taut: np.ndarray | None = None) -> list:
+    """Copies of with-transverse ``models`` whose band's rest length is its taut
+    length in the model's (settled) drawing (`taut_lengths`, or ``taut``
+    (len(models), 2) mm) / (1 + s)."""
+    taut = taut_lengths(models) if taut is None else taut
+    out = []
+    for m, lt in zip(models, taut):
+        rest = m.named_rest_lengths().copy()
+        for name, length in zip(BAND, lt):
+            rest[m.element_names.index(name)] = length / (1.0 + s)
         out.append(m.with_rest_lengths(rest))
     return out
 
@@ -51,13 +89,15 @@ def add_cases(built: dict, variants) -> dict:
     (variant, 'with_transverse', KEY, s), so `solve_cases` batches them with
     the variant's own structure.  Returns the keys added."""
     keys = []
+    n = len(finger.LOADINGS)      # loadings vary fastest: models[::n] are the networks
     for v in VARIANTS:
         if v not in variants:
             continue
         cases, models = built[(v, "with_transverse")]
+        taut = np.repeat(taut_lengths(models[::n]), n, axis=0)
         for s in PRESTRAINS:
             key = (v, "with_transverse", KEY, s)
-            built[key] = (cases, prestrained(models, s))
+            built[key] = (cases, prestrained(models, s, taut))
             keys.append(key)
     return keys
 
@@ -68,7 +108,9 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
     out = {"definition": __doc__.split("\n\n")[1].replace("\n", " "),
            "units": {"prestrain": "strain (dimensionless; percent where named _percent)",
                      "relative_mean": "%", "relative_sd": "%", "absolute_mean": "N",
-                     "absolute_sd": "N", "band_tension": "N"},
+                     "absolute_sd": "N", "band_tension": "N",
+                     "band_tension_nominal": "N (E·A·s, the band's pull at the settled "
+                                             "drawing before anything moves)"},
            "statistic": "floor_1N",
            "prestrain": list(PRESTRAINS),
            "prestrain_percent": [100.0 * s for s in PRESTRAINS],
@@ -85,18 +127,12 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
         table = {k: t for k, t in per_variant[v]["table"].items()
                  if k[0] == "without_transverse"}
         band = {p: {ld: [] for ld in finger.LOADINGS} for p in postures}
-        tone_band = []
         for b, c in enumerate(cases):
             table[(c["topology"], c["insertion"], c["posture"], c["loading"])] = {
                 names[k]: float(view.tension[b, k]) for k in strings}
             band[c["posture"]][c["loading"]] += [float(view.tension[b, names.index(n)])
                                                  for n in BAND]
-        for m in models[:: len(finger.LOADINGS)]:
-            ea = [m.elements[m.element_names.index(n)] for n in BAND]
-            lengths = finger.path_lengths(m, m.positions)
-            tone_band += [e.modulus * e.area * (lengths[m.element_names.index(n)]
-                                                / e.rest_length - 1.0)
-                          for e, n in zip(ea, BAND)]
+        e0 = models[0].elements[models[0].element_names.index(BAND[0])]
         by_loading = {p: {} for p in postures}
         for ld in finger.LOADINGS:
             st = changes(table, "topology", postures, "floor_1N", loadings=(ld,))
@@ -108,7 +144,7 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
                  "by_loading": by_loading,
                  "band_tension": {p: {ld: float(np.mean(x)) for ld, x in d.items()}
                                   for p, d in band.items()},
-                 "band_tension_at_drawing": float(np.mean(tone_band))}
+                 "band_tension_nominal": e0.modulus * e0.area * s}
         out["variants"].setdefault(v, []).append(entry)
     return out
 
