@@ -74,7 +74,8 @@ def test_a_stale_lock_is_taken_over_said_so_and_gone_after_the_run(tmp_path, dea
     assert p.returncode == 0, p.stderr
     stale = [ln for ln in p.stderr.splitlines() if "stale lock" in ln]
     assert len(stale) == 1 and f"pid {dead_pid}" in stale[0] and "taking over" in stale[0]
-    assert (out / "summary.json").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["units"]["tests"].startswith("N") and summary["units"]["wall_seconds"] == "s"
     assert not (out / LOCK_NAME).exists()
 
 

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from ..artifacts import write_atomic, write_json
+from . import units
 from ..errors import StudyError
 from ..inference.canonical import (canonical_form, canonical_text, check_matches_target,
                                    check_network, roles)
@@ -70,7 +71,7 @@ def main(args) -> int:
     if fig:
         fig_canonical(fig, model, canon, tcanon, target, tests[0], sim)
     if js:
-        write_json(js, report)
+        write_json(js, {**report, "units": units.CANONICAL_REPORT})     # issue 21
     c, chk = report["counts"], report["check"]
     print(f"{args.model}: {c['strings_in']} strings, {c['strings_removed']} slack in all "
           f"{report['n_tests']} tests, {c['merges']} merged -> {c['strings_out']} strings, "
@@ -108,7 +109,8 @@ def _main_group(args, target) -> int:
         write_atomic(out / f"canonical_{k + 1:02d}.toml", canonical_text(c, r))
     fig_equivalent(out / "fig_equivalent.png", groups, target, tests[0])
     fig_similarity(out / "fig_similarity.png", groups)
-    write_json(out / "classes.json", {k: v for k, v in groups.items() if not k.startswith("_")})
+    write_json(out / "classes.json", {**{k: v for k, v in groups.items() if not k.startswith("_")},
+                                      "units": units.CANONICAL_CLASSES})       # issue 21
     print(f"{target.name}: {len(models)} models, canonical forms on {len(tests)} tests, "
           f"function classes: agree within {args.agree:g} on {len(held)} held-out tests")
     for fc in groups["function_classes"]:

@@ -59,6 +59,7 @@ import numpy as np
 
 from ..artifacts import write_json
 from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
+from .units import explore_units
 from ..errors import StudyError
 from ..inference.eea import ARMS, EEAConfig, EEARun, make_heldout, spread_of_tests
 from ..inference.lattice import build_lattice
@@ -544,6 +545,7 @@ def _write_summary(out, target, chains, runs, n_tests, seed, config, arms, wall,
                           "target's RMS magnitudes over the held-out tests",
             "paper": "max over held-out tests of |dR| + |dx| (N + mm): reactions at all "
                      "grounded nodes, locations of all input nodes"}[config.objective],
+        "units": explore_units(config.objective),      # issue 21
     }
     write_json(Path(out) / "summary.json", summary)
     return summary
@@ -644,7 +646,9 @@ def run_generated(n_targets: int, *, seed: int = 0, out=None, resume: bool = Fal
     combined = {"targets": summaries, "target_files": [str(p) for p in paths],
                 "seed": int(seed), "pooled": {"error": pooled, **stats},
                 "wall_seconds": time.perf_counter() - t0,
-                "finished": all(s["finished"] for s in summaries.values())}
+                "finished": all(s["finished"] for s in summaries.values()),
+                "units": {**explore_units(), "pooled": "1 (each target's error / its mean "
+                          "random-arm error after the first test)"}}
     write_json(out / "summary.json", combined)
     from ..artifacts import write_atomic
     write_atomic(out / "table.md", pooled_table(combined))

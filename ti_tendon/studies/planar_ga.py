@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
+from .units import INFER as INFER_UNITS
 from ..errors import StudyError
 from ..inference.config import GAConfig
 from ..inference.fitness import evaluate, total_error
@@ -401,6 +402,7 @@ def _write_summary(out, target, seed, kind, tests, st, config, done) -> dict:
         "config": config.to_dict(),
         "refinements": st.get("refinements", []),   # --refine: one record per test
         "best_models": [f"best_after_test_{k + 1:02d}.toml" for k in range(st["done"])],
+        "units": INFER_UNITS,                    # issue 21: the summary describes itself
     }
     write_json(Path(out) / "summary.json", summary)
     return summary

@@ -49,6 +49,7 @@ import numpy as np
 
 from .. import finger
 from ..artifacts import write_json
+from .units import SENSITIVITY as UNITS
 from ..model import STRING
 from ..solver import solve
 from .sensitivity_figures import fig6, fig7, fig_changes, fig_variant_ratios
@@ -274,7 +275,8 @@ def run(out="results/sensitivity", postures=("extended", "flexed"), rerun: bool 
                          for f, dd in PAPER.items()},
                "band_prestrain": band_prestrain,
                "postures": {k: list(v) for k, v in postures.items()},
-               "build_seconds": build_s, "solve_seconds": solve_s, "complete": True}
+               "build_seconds": build_s, "solve_seconds": solve_s, "complete": True,
+               "units": UNITS}
     write_json(out / "summary.json", summary)
     plist = list(postures)
     note = f" — variant {finger.DEFAULT_VARIANT}"
