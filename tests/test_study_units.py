@@ -69,6 +69,17 @@ def test_sensitivity_summary_units(tmp_path):
     assert u["build_seconds"] == "s"
 
 
+def test_explore_summary_units(tmp_path, capsys):
+    """A tiny explore run (1 run, 1 test, population 8): every number has a unit."""
+    from ti_tendon import cli
+
+    assert cli.main(["explore", "a", "--runs", "1", "--tests", "1", "--population", "8",
+                     "--stagnation", "3", "--workers", "1", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    s = json.loads((tmp_path / "summary.json").read_text())
+    check_units(s, units.explore_units(s["config"].get("objective", "normalised")))
+
+
 def test_explore_units_follow_the_objective():
     assert units.explore_units("normalised")["error"].startswith("1 ")
     assert units.explore_units("paper")["error"].startswith("N + mm")
