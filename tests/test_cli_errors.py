@@ -281,3 +281,44 @@ def test_parsed_arguments_carry_no_parser_bookkeeping():
 
     args = tcli.build_parser().parse_args(["study", "robustness", "--samples", "2"])
     assert not hasattr(args, "_prog") and args.samples == 2 and args.name == "robustness"
+
+
+def test_negligible_forces_are_written_as_zero():
+    """Round-off below 1e-12 of the case's largest force is 0 (issue 21); positions,
+    the residual and forces above the threshold are kept exactly."""
+    from ti_tendon.artifacts import largest_magnitude, zero_negligible
+
+    data = {"residual": 1e-40, "nodes": {"a": {"position": [1e-37, 2.0, 0.0],
+                                               "reaction": [1.1e-37, -5.0, 3e-9]}},
+            "strings": {"s": {"tension": 100.0, "strain": 1e-20, "tension_min": -1e-30}},
+            "bones": {"b": {"contact_force": [2e-13, 0.0, 1.0], "tension": 0.0}}}
+    assert largest_magnitude(data) == 100.0
+    got = zero_negligible(data, 100.0)
+    assert got["nodes"]["a"]["reaction"] == [0.0, -5.0, 3e-9]
+    assert got["nodes"]["a"]["position"] == [1e-37, 2.0, 0.0]
+    assert got["residual"] == 1e-40 and got["strings"]["s"]["strain"] == 1e-20
+    assert got["strings"]["s"]["tension_min"] == 0.0
+    assert got["bones"]["b"]["contact_force"] == [0.0, 0.0, 1.0]
+    assert data["nodes"]["a"]["reaction"][0] == 1.1e-37           # the input is not changed
+
+
+def test_solve_json_writes_a_round_off_reaction_as_zero(tmp_path, monkeypatch, capsys):
+    from ti_tendon import cli as tcli
+    from ti_tendon.results import Result
+
+    to_dict = Result.to_dict
+
+    def noisy(self, b=0):
+        d = to_dict(self, b)
+        d["nodes"]["left"]["reaction"][2] = 1.1e-37        # what a solve can leave behind
+        return d
+
+    monkeypatch.setattr(Result, "to_dict", noisy)
+    out = tmp_path / "v.json"
+    assert tcli.main(["solve", "v_pair", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["nodes"]["left"]["reaction"][2] == 0.0
+    _, _, tension = v_closed_form()
+    assert d["strings"]["l"]["tension"] == pytest.approx(tension, rel=1e-5)
+    assert d["nodes"]["left"]["reaction"][1] == pytest.approx(5.0, rel=1e-6)
+    capsys.readouterr()

@@ -270,6 +270,47 @@ def json_ready(obj, significant: int | None = JSON_SIGNIFICANT_F64):
     return obj
 
 
+FORCE_KEYS = ("reaction", "tension", "tension_min", "tension_max", "contact_force")
+NEGLIGIBLE = 1e-12          # of the case's largest force: written as 0 (issue 21)
+
+
+def largest_magnitude(obj, keys=FORCE_KEYS) -> float:
+    """The largest |number| found under any of ``keys`` in nested dicts/lists."""
+    best = 0.0
+
+    def walk(x, inside):
+        nonlocal best
+        if isinstance(x, dict):
+            for k, v in x.items():
+                walk(v, inside or k in keys)
+        elif isinstance(x, (list, tuple)):
+            for v in x:
+                walk(v, inside)
+        elif inside and isinstance(x, (int, float)) and not isinstance(x, bool) \
+                and math.isfinite(x):
+            best = max(best, abs(float(x)))
+    walk(obj, False)
+    return best
+
+
+def zero_negligible(obj, scale: float, keys=FORCE_KEYS, rel: float = NEGLIGIBLE):
+    """A copy of ``obj`` in which every number under one of ``keys`` whose
+    magnitude is below ``rel × scale`` is ``0.0`` — round-off such as a
+    reaction of 1.1e-37 N where the answer is zero (``solve --json`` passes the
+    case's largest force as ``scale``).  Other numbers are kept as they are."""
+    limit = rel * float(scale)
+
+    def walk(x, inside):
+        if isinstance(x, dict):
+            return {k: walk(v, inside or k in keys) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [walk(v, inside) for v in x]
+        if inside and isinstance(x, float) and math.isfinite(x) and abs(x) < limit:
+            return 0.0
+        return x
+    return walk(obj, False)
+
+
 def write_json(path, obj, significant: int | None = JSON_SIGNIFICANT_F64) -> None:
     """Atomically write ``obj`` as JSON (see the module docstring for the rounding)."""
     write_atomic(path, json.dumps(json_ready(obj, significant), indent=1) + "\n")

@@ -160,7 +160,7 @@ def _columns(rows) -> list[str]:
 
 def _cmd_solve(args) -> int:
     from .artifacts import (JSON_SIGNIFICANT_F32, JSON_SIGNIFICANT_F64, check_output_file,
-                            write_json)
+                            largest_magnitude, write_json, zero_negligible)
     from .model_file import load_model
     from .runtime import ensure
 
@@ -179,6 +179,11 @@ def _cmd_solve(args) -> int:
         from .solver import solve
         result = solve(model, **kw)
     data = result.to_dict(0)
+    # forces below 1e-12 of the case's largest (loads included) are round-off: written 0
+    import numpy as np
+    loads = np.abs(np.asarray(getattr(model, "loads", 0.0), float))
+    data = zero_negligible(data, max(largest_magnitude(data),
+                                     float(loads.max()) if loads.size else 0.0))
     if args.json:
         write_json(args.json, data, significant=JSON_SIGNIFICANT_F64 if args.precision == "f64"
                    else JSON_SIGNIFICANT_F32)
