@@ -441,3 +441,22 @@ def test_draw_network(tmp_path):
     finger.draw_network(path)
     import matplotlib.image as mpimg
     assert mpimg.imread(path).shape[0] > 500
+
+
+def test_band_prestrain_sweep_written(study_dir):
+    """Issue 23: the band's pre-strain sweep in summary.json (with units) and
+    its figure, and the shared-tone variant among the variants."""
+    from ti_tendon.studies import sensitivity_prestrain as sp
+    s = json.loads((study_dir / "summary.json").read_text())
+    assert "rest_tone_shared" in s["variants"]
+    bp = s["band_prestrain"]
+    assert bp["prestrain"] == list(sp.PRESTRAINS) and bp["units"]["relative_mean"] == "%"
+    assert set(bp["variants"]) == set(sp.VARIANTS)
+    for entries in bp["variants"].values():
+        assert [e["prestrain"] for e in entries] == list(sp.PRESTRAINS)
+        for e in entries:
+            assert e["all_converged"]
+            assert set(e["topology"]) == set(POSTURES)
+            assert set(e["by_loading"]["flexed"]) == set(finger.LOADINGS)
+            assert e["band_tension_nominal"] == pytest.approx(785.398 * e["prestrain"], rel=1e-4)
+    assert (study_dir / "fig_band_prestrain.png").stat().st_size > 10_000
