@@ -14,11 +14,12 @@ solve as the variant's own cases of that structure) and the topology effect is
 the sensitivity study's statistic (`changes`, ``floor_1N``: |Δ|/T0 with
 T0 ≥ 1 N, and |Δ| in N) against the variant's own without-transverse cases,
 per posture, over all loadings and per loading.  s = 0 is not the variant
-itself: there the band's rest length is its *drawn* length (set before the
-settling, which in the extended posture brings the band's ends 1.1 mm closer
-and leaves it ~10 % slack), here it is just taut at the settled drawing.  A band of E·A = E·π r² = 785 N
-pre-strained by s carries about E·A·s before loading (0.79 N at 0.1 %,
-7.9 N at 1 %), less what the settling under that pull gives back.
+itself: there the band's rest length is its *drawn* length, set before the
+settling (extended, proximal insertion: 10.5 mm, against a taut length of
+8.8 mm at the settled drawing, so the band is 16 % slack); here it is just
+taut at the settled drawing.  A band of E·A = E·π r² = 785 N pre-strained by
+s carries about E·A·s before loading (0.79 N at 0.1 %, 7.9 N at 1 %), less
+what the network gives back as it moves under that pull.
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from .. import finger
 from ..artifacts import pyplot, save_figure
+from ..model import STRING
 from .sensitivity_statistics import PAPER, changes
 
 PRESTRAINS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01)   # strain of the band under the tone
@@ -104,7 +106,6 @@ def add_cases(built: dict, variants) -> dict:
 
 def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> dict:
     """The summary.json block ``band_prestrain``."""
-    from .sensitivity import ResultSlice
     out = {"definition": __doc__.split("\n\n")[1].replace("\n", " "),
            "units": {"prestrain": "strain (dimensionless; percent where named _percent)",
                      "relative_mean": "%", "relative_sd": "%", "absolute_mean": "N",
@@ -121,16 +122,17 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
         v, topology, _, s = key
         cases, models = built[key]
         result, b0 = solved[id(built[key])]
-        view = ResultSlice(result, b0, len(models))
-        names = view.model.element_names
-        strings = [k for k, e in enumerate(view.model.elements) if e.kind == finger_string()]
+        tension = result.tension[b0: b0 + len(models)]       # the joined batch's rows
+        converged = result.converged[b0: b0 + len(models)]
+        names = result.model.element_names
+        strings = [k for k, e in enumerate(result.model.elements) if e.kind == STRING]
         table = {k: t for k, t in per_variant[v]["table"].items()
                  if k[0] == "without_transverse"}
         band = {p: {ld: [] for ld in finger.LOADINGS} for p in postures}
         for b, c in enumerate(cases):
             table[(c["topology"], c["insertion"], c["posture"], c["loading"])] = {
-                names[k]: float(view.tension[b, k]) for k in strings}
-            band[c["posture"]][c["loading"]] += [float(view.tension[b, names.index(n)])
+                names[k]: float(tension[b, k]) for k in strings}
+            band[c["posture"]][c["loading"]] += [float(tension[b, names.index(n)])
                                                  for n in BAND]
         e0 = models[0].elements[models[0].element_names.index(BAND[0])]
         by_loading = {p: {} for p in postures}
@@ -139,7 +141,7 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
             for p in postures:
                 by_loading[p][ld] = st[p]
         entry = {"prestrain": s, "prestrain_percent": 100.0 * s,
-                 "all_converged": bool(np.all(view.converged)),
+                 "all_converged": bool(np.all(converged)),
                  "topology": changes(table, "topology", postures, "floor_1N"),
                  "by_loading": by_loading,
                  "band_tension": {p: {ld: float(np.mean(x)) for ld, x in d.items()}
@@ -147,11 +149,6 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
                  "band_tension_nominal": e0.modulus * e0.area * s}
         out["variants"].setdefault(v, []).append(entry)
     return out
-
-
-def finger_string():
-    from ..model import STRING
-    return STRING
 
 
 def figure(block: dict, postures, path) -> None:
@@ -193,7 +190,8 @@ def figure(block: dict, postures, path) -> None:
     handles, labs = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labs, loc="lower center", ncol=3, fontsize=9, frameon=False)
     fig.suptitle("Topology effect against the transverse band's pre-strain under the tone "
-                 "(mean ± SD over all loadings)\nband E·A = 785 N: a pre-strain of 1 % ≈ 7.9 N before loading", fontsize=10)
+                 "(mean ± SD over all loadings)\nband E·A = 785 N: a pre-strain of 1 % "
+                 "≈ 7.9 N before loading", fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 0.98))
     save_figure(fig, path, dpi=110)
     plt.close(fig)
