@@ -8,9 +8,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "ti_tendon"
 # Cycles the owner will remove (as sorted module tuples), one line each.
-KNOWN = {
-    ("ti_tendon.solvers.planar", "ti_tendon.solvers.relaxation"),   # the lead's, issue 22
-}
+KNOWN: set = set()
 
 
 def _modules() -> dict[str, Path]:

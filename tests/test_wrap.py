@@ -159,19 +159,20 @@ def test_crease_warm_start_keeps_contact():
     np.testing.assert_allclose(w.positions, r.positions, atol=1e-12)
 
 
-# --- the frictionless wrap (string_model="path") ------------------------------------------
+# --- exact strings (string_model="exact", issue 19) -------------------------------------
 EA = 1000.0 * np.pi * 0.25          # N: E = 1000 MPa, r = 0.5 mm
 
 
 def solve_path(model, max_iter=50_000):
-    """The relaxation with one tension per string and segments on the bones."""
+    """The relaxation with exact strings: one element per string, its path the
+    shortest over the bones (kernels/paths.py); segments only sample it."""
     from ti_tendon import runtime
     from ti_tendon.solver import make_params, make_state
     from ti_tendon.solvers import Relaxation, SolverOptions
     runtime.ensure("cpu", "f64")
     params, start = make_params(model)
     state = make_state(model, params, start)
-    r = Relaxation(SolverOptions(max_iter=max_iter), string_model="path").solve(model, params,
+    r = Relaxation(SolverOptions(max_iter=max_iter), string_model="exact").solve(model, params,
                                                                                  state)
     assert bool(r.converged[0]), r.to_dict().get("diagnostics")
     return r
@@ -347,3 +348,26 @@ def test_path_string_round_a_capsule_is_independent_of_its_segments():
         assert np.linalg.norm(r.bone_contact_force[0]) > 1.0
         ends.append(r.positions[0, model.node_index("end")])
     assert np.abs(np.array(ends) - ends[-1]).max() <= 1e-3
+
+
+def test_exact_string_against_its_numpy_twin_and_the_oracle():
+    """The kernel's exact string (8 segments) over the capsule: its path length
+    equals the NumPy twin's (`physics.string_piece` held to the kernel's side
+    of the bone: the wrap passes half a turn, so the shorter way round is the
+    other side) at the same end points, and the independent polyline oracle
+    (`ti_tendon.oracle`) puts the free end and the tension where the kernel
+    does."""
+    from ti_tendon import oracle, physics
+    model = wrap_model(8)
+    r = solve_path(model)
+    x = r.positions[0]
+    caps = [(x[i], x[j], rad) for (i, j), rad in zip(model.bone_nodes, model.bone_radius)]
+    a, z = model.node_index("anchor"), model.node_index("end")
+    assert int(r.state.bridge_count[0, 0]) == 0
+    stick = tuple(int(v) for v in r.state.path_stick[0, 0, 0])
+    assert physics.string_piece(x[a], x[z], caps, stick=stick)[0] == pytest.approx(
+        r.length[0, 0], rel=1e-9)
+    assert physics.string_piece(x[a], x[z], caps)[0] < r.length[0, 0] - 1.0
+    ref = oracle.solve_network(model)
+    assert ref["tension"][0] == pytest.approx(r.tension[0, 0], rel=2e-3)
+    np.testing.assert_allclose(ref["positions"][z], x[z], atol=2e-2)

@@ -182,13 +182,6 @@ class Model:
                            any(e.kind == STRING and e.segments > 1 for e in self.elements))
 
     @property
-    def is_planar(self) -> bool:
-        """Every node on z = 0, no bones, no plane constraints, no loads out of plane."""
-        return (not self.has_bones and not self.has_planes
-                and bool(np.all(self.positions[:, 2] == 0.0))
-                and bool(np.all(self.loads[:, 2] == 0.0)))
-
-    @property
     def n_nodes(self) -> int:
         return self.positions.shape[0]
 
@@ -478,7 +471,6 @@ class ModelBuilder:
                  + [e for e in self._elements if e.kind == BONE])
         ends, kind, stiff, rest, owner, paths = [], [], [], [], [], []
         toe_strain, toe_shape = [], []
-        particles = []
         for k, e in enumerate(order):
             a, b = e.nodes
             path = [a]
@@ -490,7 +482,6 @@ class ModelBuilder:
                     fixed.append(False)
                     ppoint.append(np.zeros(3))
                     pnormal.append(np.zeros(3))
-                    particles.append(len(pos) - 1)
                     path.append(len(pos) - 1)
             if e.kind == BONE:
                 bone_end[[a, b]] = True

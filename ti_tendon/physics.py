@@ -219,7 +219,7 @@ def segment_axis_parameters(p, q, a, b):
     return s, float(t)
 
 
-def _wrap_around(p, q, origin, u, r, cylinder):
+def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     """The shortest path p → q around one primitive of radius r: the infinite
     cylinder with axis through ``origin`` along unit ``u`` (``cylinder`` true) or
     the sphere centred at ``origin``.  Both ends outside (an end inside counts as
@@ -251,6 +251,8 @@ def _wrap_around(p, q, origin, u, r, cylinder):
     # round the axis the short way, from P's angle by Δ to Q's; the chord cuts
     # the circle when |Δ| exceeds the two tangent half-angles (else straight)
     delta = float(np.arctan2(P[0] * Q[1] - P[1] * Q[0], P @ Q))
+    if cylinder and side_in * delta < 0.0:   # held to one sense of rotation about u
+        delta += side_in * 2.0 * np.pi
     theta = abs(delta) - gp - gq
     if theta <= 0.0:
         return straight
@@ -281,7 +283,7 @@ CROSSING_SCAN = 17
 CROSSING_STEPS = 40
 
 
-def _capsule_wrap(p, q, a, b, r):
+def _capsule_wrap(p, q, a, b, r, side=0):
     """The pieces of the shortest path p → q around capsule a–b: a list of
     (start, end, origin, u, cylinder) primitives it runs on in turn (empty: the
     chord), and the lever parameter of its push.  See `wrapped_segment`."""
@@ -289,9 +291,9 @@ def _capsule_wrap(p, q, a, b, r):
     ax = b - a
     axl = float(np.linalg.norm(ax))
     u = ax / axl
-    if np.linalg.norm(p + s * (q - p) - (a + t * ax)) >= r:
+    if side == 0 and np.linalg.norm(p + s * (q - p) - (a + t * ax)) >= r:
         return [], t
-    cyl = _wrap_around(p, q, a, u, r, True)
+    cyl = _wrap_around(p, q, a, u, r, True, side)
     z = [(cyl[3] - a) @ u, (cyl[4] - a) @ u] if cyl[5] else [(p - a) @ u, (q - a) @ u]
     if cyl[5] and 0.0 <= min(z) and max(z) <= axl:          # on the cylinder
         return [(p, q, a, u, True)], float(np.clip(0.5 * (z[0] + z[1]) / axl, 0.0, 1.0))
@@ -316,7 +318,7 @@ def _capsule_wrap(p, q, a, b, r):
 
     def through(phi):
         c = rim(phi)
-        return (_wrap_around(pc, c, a, u, r, True)[0]
+        return (_wrap_around(pc, c, a, u, r, True, side)[0]
                 + _wrap_around(c, ps, end, None, r, False)[0])
 
     # the crossing lies within a chord's length of the segment: bracket the rim
@@ -351,7 +353,7 @@ def _capsule_wrap(p, q, a, b, r):
     return pieces, lever
 
 
-def wrapped_segment(p, q, a, b, radius):
+def wrapped_segment(p, q, a, b, radius, side=0):
     """The shortest path of a string segment p → q around a capsule (axis a–b,
     ``radius``) that its chord cuts; the chord itself when it does not.
 
@@ -388,21 +390,22 @@ def wrapped_segment(p, q, a, b, radius):
     """
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
     r = float(radius)
-    pieces, lever = _capsule_wrap(p, q, a, b, r)
+    pieces, lever = _capsule_wrap(p, q, a, b, r, side)
     if not pieces:
         d = q - p
         chord = float(np.linalg.norm(d))
         return chord, d / chord, -d / chord, lever, p, q, False
-    first = _wrap_around(*pieces[0][:4], r, pieces[0][4])
-    last = _wrap_around(*pieces[-1][:4], r, pieces[-1][4]) if len(pieces) > 1 else first
+    first = _wrap_around(*pieces[0][:4], r, pieces[0][4], side)
+    last = (_wrap_around(*pieces[-1][:4], r, pieces[-1][4], side) if len(pieces) > 1
+            else first)
     length = first[0] + (last[0] if len(pieces) > 1 else 0.0)
     return length, first[1], last[2], lever, first[3], last[4], True
 
 
-def _point_around(p, q, origin, u, r, cylinder, s):
+def _point_around(p, q, origin, u, r, cylinder, s, side=0):
     """The point at length s along `_wrap_around`'s path from p to q."""
     length, dir_p, dir_q, tangent_p, tangent_q, wraps = _wrap_around(p, q, origin, u, r,
-                                                                      cylinder)
+                                                                      cylinder, side)
     straight_p = float(np.linalg.norm(tangent_p - p))
     straight_q = float(np.linalg.norm(tangent_q - q))
     if not wraps or s <= straight_p:
@@ -422,7 +425,7 @@ def _point_around(p, q, origin, u, r, cylinder, s):
     return tangent_p - rho + (dir_p @ u) * arc * u + np.cos(psi) * rho + np.sin(psi) * rad * w
 
 
-def wrapped_segment_point(p, q, a, b, radius, frac):
+def wrapped_segment_point(p, q, a, b, radius, frac, side=0):
     """The point a fraction ``frac`` ∈ [0, 1] of the way along `wrapped_segment`'s
     path from p to q (by length): on its straight ends, or on the arc between
     its tangent points — a helix about the axis on the cylinder (rising by the
@@ -431,11 +434,200 @@ def wrapped_segment_point(p, q, a, b, radius, frac):
     splits it into two paths whose lengths add up to the whole."""
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
     r = float(radius)
-    pieces, _ = _capsule_wrap(p, q, a, b, r)
+    pieces, _ = _capsule_wrap(p, q, a, b, r, side)
     if not pieces:
         return p + float(frac) * (q - p)
-    lengths = [_wrap_around(*pc[:4], r, pc[4])[0] for pc in pieces]
+    lengths = [_wrap_around(*pc[:4], r, pc[4], side)[0] for pc in pieces]
     s = float(frac) * sum(lengths)
     if len(pieces) > 1 and s > lengths[0]:
-        return _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0])
-    return _point_around(*pieces[0][:4], r, pieces[0][4], s)
+        return _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0], side)
+    return _point_around(*pieces[0][:4], r, pieces[0][4], s, side)
+
+
+# --- exact strings (issue 19): a string's shortest path over several bones -------------
+MAX_BRIDGES = 3         # bridge points per string (kernels/paths.py)
+PATH_TOL = 1e-9         # |∇L| below which a path is shortest (dimensionless)
+CUT_EPS = 1e-9          # a straight piece deeper than CUT_EPS · r in a bone cuts it
+FD_STEP = 1e-5          # mm, central differences of the length's gradient
+TOUCH_MARGIN = 0.05     # a bridge point inserted at a cut starts this × r off the bone
+
+
+def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
+    """The shortest path p → q round at most one capsule: the chord, or the
+    `wrapped_segment` round the capsule its chord bends most around.  Returns
+    ``(length, dir_p, dir_q, capsule, lever_t, tangent_p, tangent_q)``
+    (capsule -1: the chord).  ``capsules``: a list of (a, b, radius); capsules
+    whose index is in ``skip`` are no obstacle."""
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    d = q - p
+    length = float(np.linalg.norm(d))
+    best = (length, d / max(length, 1e-300), -d / max(length, 1e-300), -1, 0.0, p, q)
+    for c, (a, b, r) in enumerate(capsules):
+        if c in skip or r <= 0 or length <= 1e-9:
+            continue
+        lw, dp, dq, lev, tp, tq, wraps = wrapped_segment(p, q, a, b, r,
+                                                         stick[1] if c == stick[0] else 0)
+        if wraps and lw > best[0]:
+            best = (lw, dp, dq, c, lev, tp, tq)
+    return best
+
+
+def piece_side(p, pc, capsules) -> int:
+    """The sense of rotation (±1) of piece ``pc`` from p about its capsule's axis
+    (0 for the chord): what a warm-started path holds it to."""
+    if pc[3] < 0:
+        return 0
+    a, b, r = capsules[pc[3]]
+    axis = (np.asarray(b) - np.asarray(a)) / np.linalg.norm(np.asarray(b) - np.asarray(a))
+    return 1 if np.cross(np.asarray(p) - a, pc[1]) @ axis > 0 else -1
+
+
+def deepest_cut(p, q, capsules, skip=()):
+    """(capsule, s): the capsule (index not in ``skip``) that the straight segment
+    p → q enters deepest, -1 for none, and the segment parameter s there."""
+    worst, s_worst, gap_worst = -1, 0.0, 0.0
+    for c, (a, b, r) in enumerate(capsules):
+        if c in skip or r <= 0:
+            continue
+        s, t = segment_axis_parameters(np.asarray(p, float), np.asarray(q, float),
+                                       np.asarray(a, float), np.asarray(b, float))
+        gap = float(np.linalg.norm(p + s * (q - p) - (a + t * (b - a)))) - r
+        # (a cut at an end is the end lying on the bone: a node in contact)
+        if gap < -CUT_EPS * r and gap < gap_worst and 1e-6 < s < 1.0 - 1e-6:
+            worst, s_worst, gap_worst = c, s, gap
+    return worst, s_worst
+
+
+def _push_out(p, capsules, margin=0.0):
+    for _ in range(2):
+        for a, b, r in capsules:
+            s, n, dist = capsule_surface_point(p, a, b, r)
+            if r > 0 and 1e-12 * r < dist < r:
+                p = p + (r * (1.0 + margin) - dist) * n
+    return p
+
+
+def _piece_cut(pc, p, q, capsules, skip_p, skip_q):
+    """(capsule, u, v, s): where piece ``pc`` from p to q cuts another capsule:
+    its chord, or one of its straight ends (u → v the straight part)."""
+    length, dp, dq, c, lev, tp, tq = pc
+    parts = [(p, q, skip_p | skip_q)] if c < 0 else [(p, tp, skip_p), (tq, q, skip_q)]
+    for u, v, skip in parts:
+        cut, s = deepest_cut(u, v, capsules, skip | ({c} if c >= 0 else set()))
+        if cut >= 0:
+            return cut, u, v, s
+    return -1, p, q, 0.0
+
+
+def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100):
+    """The locally shortest path of a string from a to b outside ``capsules``
+    ((a, b, radius) each), the NumPy twin of `ti_tendon.kernels.paths`: a chain
+    a → P_1 → … → P_n → b of bridge points, each piece round at most one
+    capsule (`string_piece`); bridge points removed where two pieces merge into
+    one valid piece (lift-off), inserted where a piece's straight part cuts a
+    capsule (touch-down), moved by Newton across their bridge and re-centred on
+    it.  ``bridges``: a warm start; ``skip_a``/``skip_b``: capsules that are no
+    obstacle to the pieces at a / b (a string tied to a bone's node).
+
+    Returns ``(length, pieces, bridges, gradient)``: mm; the pieces
+    (`string_piece` tuples, in order); the bridge points (n, 3); the largest
+    |∂L/∂P| over them (dimensionless; ~1e-8 at best where a piece crosses a
+    capsule's rim, see `wrapped_segment`)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    pts = [np.asarray(p, float) for p in bridges]
+    skip_a, skip_b = set(skip_a), set(skip_b)
+
+    def chain():
+        nodes = [a] + pts + [b]
+        skips = [skip_a] + [set()] * len(pts) + [skip_b]
+        return nodes, skips
+
+    def evaluate():
+        nodes, skips = chain()
+        return [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
+                for j in range(len(nodes) - 1)]
+
+    gmax = 0.0
+    for _ in range(max_iter):
+        nodes, skips = chain()
+        pcs = evaluate()
+        changed = False
+        for j in range(1, len(pts) + 1):      # lift-off
+            skip = skips[j - 1] | skips[j + 1]
+            m = string_piece(nodes[j - 1], nodes[j + 1], capsules, skip)
+            cut = _piece_cut(m, nodes[j - 1], nodes[j + 1], capsules, skips[j - 1],
+                             skips[j + 1])[0]
+            c0, c1 = pcs[j - 1][3], pcs[j][3]   # lift-off: a wrap shrunk to nothing
+            lifts = c0 < 0 or c1 < 0 or c0 == c1
+            if lifts and cut < 0 and m[0] <= (pcs[j - 1][0] + pcs[j][0]) * (1.0 + 1e-12):
+                del pts[j - 1]
+                changed = True
+                break
+        if not changed and len(pts) < MAX_BRIDGES:   # touch-down
+            for j, pc in enumerate(pcs):
+                cut, u, v, s = _piece_cut(pc, nodes[j], nodes[j + 1], capsules, skips[j],
+                                          skips[j + 1])
+                if cut >= 0:
+                    pts.insert(j, _push_out(u + s * (v - u), capsules, TOUCH_MARGIN))
+                    changed = True
+                    break
+        if changed:
+            gmax = 1.0
+            continue
+        gmax = 0.0
+        for j in range(1, len(pts) + 1):
+            P = pts[j - 1]
+            d1, d2 = pcs[j - 1][2], pcs[j][1]
+            g = -(d1 + d2)
+            gmax = max(gmax, float(np.linalg.norm(g)))
+            t1, t2 = pcs[j - 1][6], pcs[j][5]
+            step = np.zeros(3)
+            if np.linalg.norm(g) > PATH_TOL:
+                def grad(Q):
+                    return -(string_piece(Q, nodes[j - 1], capsules)[1]
+                             + string_piece(Q, nodes[j + 1], capsules)[1])
+                H = np.stack([(grad(P + FD_STEP * e) - grad(P - FD_STEP * e)) / (2 * FD_STEP)
+                              for e in np.eye(3)], axis=1)
+                H = 0.5 * (H + H.T)
+                along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
+                trace = float(np.sum(np.abs(np.diag(H))))
+                H = H + trace * np.outer(along, along) + 1e-9 * trace * np.eye(3)
+                step = -np.linalg.solve(H, g)
+                cap = 0.5 * min(pcs[j - 1][0], pcs[j][0])
+                if np.linalg.norm(step) > cap:
+                    step *= cap / np.linalg.norm(step)
+            # a line search: steps 1, 1/2, 1/4, 1/8, then the bridge's middle alone
+            now = pcs[j - 1][0] + pcs[j][0]
+            for alpha in (1.0, 0.5, 0.25, 0.125, 0.0):
+                trial = _push_out(0.5 * (t1 + t2) + alpha * step, capsules)
+                if (string_piece(trial, nodes[j - 1], capsules)[0]
+                        + string_piece(trial, nodes[j + 1], capsules)[0]) < now * (1 - 1e-15):
+                    pts[j - 1] = trial
+                    break
+        if gmax <= PATH_TOL:
+            break
+    pcs = evaluate()
+    return sum(pc[0] for pc in pcs), pcs, np.array(pts).reshape(-1, 3), gmax
+
+
+def path_points(a, b, capsules, bridges=(), skip_a=(), skip_b=(),
+                spacing: float = 1.0, sticks=None) -> np.ndarray:
+    """(P, 3) points along the string path a → bridges → b (`string_path`), mm:
+    each piece from its start, its arc sampled about every ``spacing`` mm
+    (straight pieces and arcs: what a result reports as ``path``), and b."""
+    nodes = [np.asarray(a, float)] + [np.asarray(p, float) for p in bridges] + [np.asarray(b, float)]
+    skips = [set(skip_a)] + [set()] * len(bridges) + [set(skip_b)]
+    pts = []
+    for j in range(len(nodes) - 1):
+        p, q = nodes[j], nodes[j + 1]
+        stick = tuple(sticks[j]) if sticks is not None else (-1, 0)
+        pc = string_piece(p, q, capsules, skips[j] | skips[j + 1], stick)
+        if pc[3] < 0:
+            pts.append(p)
+            continue
+        ca, cb, r = capsules[pc[3]]
+        side = stick[1] if pc[3] == stick[0] else 0
+        n = max(2, int(np.ceil(pc[0] / spacing)))
+        pts += [wrapped_segment_point(p, q, ca, cb, r, f, side) for f in np.arange(n) / n]
+    pts.append(nodes[-1])
+    return np.array(pts)

@@ -42,6 +42,11 @@ class Result:
     # bone (-1: straight) and the force that bone exerts on the segment, N
     wrap_bone: np.ndarray | None = None    # (B, E_internal)
     wrap_force: np.ndarray | None = None   # (B, E_internal, 3)
+    # exact strings (issue 19): each named string's path length, mm (B, n_elements;
+    # rods and bones: their chord), and the force the strings press onto each
+    # bone, N (B, n_bones, 3)
+    string_length: np.ndarray | None = None
+    bone_press: np.ndarray | None = None
 
     def method_of(self, b: int = 0) -> str:
         """The solver that produced network ``b``: 'relax', 'jacobi', 'newton', or
@@ -101,6 +106,20 @@ class Result:
         meets the surface (so the path leaves every node along its own line)."""
         pos, pts = self.positions[b], []
         path = self.model.paths[k]
+        m = self.model
+        if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
+            # exact strings: straight pieces and arcs through the bridge points
+            from .physics import path_points
+            caps = [(pos[i], pos[j], r) for (i, j), r in zip(m.bone_nodes, m.bone_radius)]
+            st = self.state
+            n = int(st.bridge_count[b, k]) if st.bridge_count is not None else 0
+            bridges = st.bridge_points[b, k, :n] if n else ()
+
+            def skip(node):
+                return {c for c, ends in enumerate(m.bone_nodes) if node in ends}
+            sticks = st.path_stick[b, k] if st.path_stick is not None else None
+            return path_points(pos[path[0]], pos[path[-1]], caps, bridges,
+                               skip(path[0]), skip(path[-1]), sticks=sticks)
         segs = np.nonzero(self.model.owner == k)[0]
         for j, e in enumerate(segs):
             pts.append(pos[path[j]])
@@ -126,6 +145,10 @@ class Result:
     @cached_property
     def length(self) -> np.ndarray:
         """(B, n_elements) current path length of each element, mm."""
+        if self.string_length is not None:
+            chord = self._per_element(self.segment_length, np.sum)
+            strings = np.array([e.kind == STRING for e in self.model.elements])
+            return np.where(strings[None, :], self.string_length, chord)
         return self._per_element(self.segment_length, np.sum)
 
     @cached_property
@@ -169,6 +192,8 @@ class Result:
             if self.wrap_bone is not None:
                 wrapped = self.wrap_bone[b] >= 0
                 np.add.at(out[b], self.wrap_bone[b][wrapped], -self.wrap_force[b][wrapped])
+        if self.bone_press is not None:
+            out += self.bone_press
         return out
 
     @cached_property

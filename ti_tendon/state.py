@@ -58,6 +58,34 @@ class State:
     momentum_count: np.ndarray
     contact_bone: np.ndarray | None = None
     contact_bone_second: np.ndarray | None = None
+    # exact strings (issue 19): each named string's bridge points between the
+    # bones it wraps, (B, n_elements) counts and (B, n_elements, M, 3) points, mm
+    bridge_count: np.ndarray | None = None
+    bridge_points: np.ndarray | None = None
+    # and the bone each piece of its path wraps with the sense of rotation it
+    # is held to, (B, n_elements, M + 1, 2) int: (bone, ±1), (-1, 0) for straight
+    path_stick: np.ndarray | None = None
+
+    def path_sticks(self, batch: int, n_elements: int, slots: int) -> np.ndarray:
+        """The held bone and side of every piece of every string's path: the
+        state's own (a warm start) or none."""
+        shape = (n_elements, slots + 1, 2)
+        if self.path_stick is None or self.path_stick.shape[1:] != shape:
+            out = np.zeros((batch,) + shape, np.int32)
+            out[..., 0] = -1
+            return out
+        return np.ascontiguousarray(np.broadcast_to(self.path_stick, (batch,) + shape),
+                                    np.int32).copy()
+
+    def bridges(self, batch: int, n_elements: int, slots: int):
+        """(counts, points) of the strings' bridge points for a solve: the state's
+        own (a warm start) or none (a cold start: every path starts as its chord)."""
+        if (self.bridge_count is None or self.bridge_points is None
+                or self.bridge_points.shape[1:] != (n_elements, slots, 3)):
+            return (np.zeros((batch, n_elements), np.int32),
+                    np.zeros((batch, n_elements, slots, 3)))
+        return (np.broadcast_to(self.bridge_count, (batch, n_elements)).copy(),
+                np.broadcast_to(self.bridge_points, (batch, n_elements, slots, 3)).copy())
 
     @classmethod
     def at(cls, positions: np.ndarray) -> "State":
@@ -75,6 +103,9 @@ class State:
         """The networks ``index`` as their own State."""
         cb = None if self.contact_bone is None else self.contact_bone[index]
         c2 = None if self.contact_bone_second is None else self.contact_bone_second[index]
+        bc = None if self.bridge_count is None else self.bridge_count[index]
+        bp = None if self.bridge_points is None else self.bridge_points[index]
+        ps = None if self.path_stick is None else self.path_stick[index]
         return State(self.positions[index], self.velocity[index], self.momentum_count[index],
-                     cb, c2)
+                     cb, c2, bc, bp, ps)
 

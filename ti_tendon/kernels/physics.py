@@ -173,11 +173,13 @@ def segment_axis_parameters(p, q, a, b):
 
 
 @ti.func
-def _wrap_around(p, q, origin, u, r, cylinder):
+def _wrap_around(p, q, origin, u, r, cylinder, side_in):
     """(length, dir_p, dir_q, wraps, straight_p, straight_q) of the shortest
     path p → q around the infinite cylinder through ``origin`` along ``u`` or
     the sphere centred at ``origin`` (`ti_tendon.physics._wrap_around`);
-    straight_p, straight_q: the lengths of its straight ends (mm)."""
+    straight_p, straight_q: the lengths of its straight ends (mm); ``side_in``
+    ±1 holds a cylinder wrap to that sense of rotation about ``u`` (0: the
+    shorter way)."""
     d = q - p
     chord = d.norm()
     length = chord
@@ -214,6 +216,8 @@ def _wrap_around(p, q, origin, u, r, cylinder):
     gp = ti.acos(ti.min(r / rp, 1.0))
     gq = ti.acos(ti.min(r / rq, 1.0))
     delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
+    if cylinder and side_in * delta < 0.0:
+        delta += side_in * 2.0 * ti.math.pi
     theta = ti.abs(delta) - gp - gq
     if theta > 0.0:
         wraps = True
@@ -249,7 +253,7 @@ def _rim_basis(u):
 
 
 @ti.func
-def _capsule_wrap(p, q, a, b, r):
+def _capsule_wrap(p, q, a, b, r, side):
     """(kind, end, c, lever) of the shortest path p → q around capsule a–b
     (`ti_tendon.physics._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
     2 on the end sphere at ``end``, 3 across the rim at c (p → c on the
@@ -262,8 +266,8 @@ def _capsule_wrap(p, q, a, b, r):
     end = a
     c = vec3(0.0)
     lever = t
-    if (p + s * (q - p) - (a + t * ax)).norm() < r:
-        lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True)
+    if side != 0.0 or (p + s * (q - p) - (a + t * ax)).norm() < r:
+        lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True, side)
         z0 = (p - a).dot(u)
         z1 = (q - a).dot(u)
         if wc:
@@ -279,7 +283,7 @@ def _capsule_wrap(p, q, a, b, r):
                 end = b
                 out = u
                 lever = 1.0
-            ls, dps, dqs, ws, sps, sqs = _wrap_around(p, q, end, u, r, False)
+            ls, dps, dqs, ws, sps, sqs = _wrap_around(p, q, end, u, r, False, 0.0)
             if ws and (p + sps * dps - end).dot(out) >= 0.0 and (
                     q + sqs * dqs - end).dot(out) >= 0.0:
                 kind = 2
@@ -334,7 +338,7 @@ def _capsule_wrap(p, q, a, b, r):
                             f1 = f2
                             x2 = lo + g * (hi - lo)
                             at = x2
-                    f = _through(pc, ps, a, u, end, e1, e2, r, at)
+                    f = _through(pc, ps, a, u, end, e1, e2, r, at, side)
                     if j < 0:
                         if k == 0 or f < f_best:
                             best = k
@@ -349,20 +353,20 @@ def _capsule_wrap(p, q, a, b, r):
 
 
 @ti.func
-def _through(pc, ps, a, u, end, e1, e2, r, phi):
+def _through(pc, ps, a, u, end, e1, e2, r, phi, side):
     """Length of the path pc → rim point at angle phi (cylinder) → ps (sphere)."""
     c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
-    l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True)
-    l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False)
+    l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True, side)
+    l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False, 0.0)
     return l1 + l2
 
 
 @ti.func
-def _pieces(p, q, a, b, radius):
+def _pieces(p, q, a, b, radius, side):
     """The (up to two) primitives of `wrapped_segment`'s path: (kind, c, first
     origin, first is cylinder, second origin, second is cylinder, lever), the
     first from p to c (to q unless kind ≥ 3), the second from c to q."""
-    kind, end, c, lever = _capsule_wrap(p, q, a, b, radius)
+    kind, end, c, lever = _capsule_wrap(p, q, a, b, radius, side)
     o1 = a
     o2 = end
     cyl1 = kind == 1 or kind == 3
@@ -380,7 +384,14 @@ def wrapped_segment(p, q, a, b, radius):
     shortest path of segment p → q around capsule a–b
     (`ti_tendon.physics.wrapped_segment`); straight_p, straight_q: the lengths
     of its straight ends, p and q to their tangent points (mm)."""
-    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius)
+    return wrapped_segment_side(p, q, a, b, radius, 0.0)
+
+
+@ti.func
+def wrapped_segment_side(p, q, a, b, radius, side):
+    """`wrapped_segment` held to one side of the bone: ``side`` ±1 the sense of
+    rotation about the axis a → b on its cylinder (0: the shorter way round)."""
+    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius, side)
     u = (b - a).normalized()
     d = q - p
     length = d.norm()   # the chord (most calls: a chord that misses the capsule)
@@ -390,10 +401,10 @@ def wrapped_segment(p, q, a, b, radius):
     straight_q = length
     if kind > 0:
         length, dir_p, dir_q, w1, straight_p, straight_q = _wrap_around(p, c, o1, u, radius,
-                                                                        cyl1)
+                                                                        cyl1, side)
     wraps = kind > 0
     if kind >= 3:
-        l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2)
+        l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2, side)
         length += l2
         dir_q = d4
         straight_q = s4
@@ -404,7 +415,7 @@ def wrapped_segment(p, q, a, b, radius):
 def _point_around(p, q, origin, u, r, cylinder, s):
     """The point at length s along `_wrap_around`'s path from p to q."""
     length, dir_p, dir_q, wraps, straight_p, straight_q = _wrap_around(p, q, origin, u, r,
-                                                                        cylinder)
+                                                                        cylinder, 0.0)
     point = p + s * dir_p
     if wraps and s > straight_p:
         if s >= length - straight_q:
@@ -429,14 +440,14 @@ def _point_around(p, q, origin, u, r, cylinder, s):
 def wrapped_segment_point(p, q, a, b, radius, frac):
     """The point ``frac`` of the way (by length) along `wrapped_segment`'s path
     from p to q (`ti_tendon.physics.wrapped_segment_point`)."""
-    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius)
+    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius, 0.0)
     u = (b - a).normalized()
     point = p + frac * (q - p)
     if kind > 0:
-        l1, d1, d2, w1, s1, s2 = _wrap_around(p, c, o1, u, radius, cyl1)
+        l1, d1, d2, w1, s1, s2 = _wrap_around(p, c, o1, u, radius, cyl1, 0.0)
         l2 = 0.0
         if kind >= 3:
-            l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2)
+            l2, d3, d4, w2, s3, s4 = _wrap_around(c, q, o2, u, radius, cyl2, 0.0)
         s = frac * (l1 + l2)
         start = p
         stop = c

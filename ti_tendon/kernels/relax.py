@@ -47,10 +47,10 @@ CPU_GRAIN = 512  # see `relax`
 
 from .contact import capsule_gap, contact_forces, onto_crease
 from .node import capped, converged, nesterov_beta, project_to_plane, restrict_to_plane, tangential
+from .paths import shortest_path
 from .physics import (STRING, XX, YY, ZZ,
-                      capsule_surface_point, element_stiffness, element_tension,
-                      element_tension_and_stiffness, lever_weights, wrapped_segment,
-                      wrapped_segment_point,
+                      element_stiffness, element_tension,
+                      element_tension_and_stiffness, lever_weights,
                       solve_sym3, unpack_sym3, vec3)
 
 mat3 = ti.math.mat3
@@ -76,13 +76,6 @@ def _get3s(a: ti.template(), i):
 @ti.func
 def _get6(a: ti.template(), b, i):
     return ti.Vector([a[b, i, 0], a[b, i, 1], a[b, i, 2], a[b, i, 3], a[b, i, 4], a[b, i, 5]])
-
-
-@ti.func
-def _onto_surface(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
-    """Closest point to p on the surface of capsule c (p off its axis)."""
-    return capsule_surface_point(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]),
-                                 bone_r[c])
 
 
 @ti.func
@@ -147,129 +140,83 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
 
 
 @ti.func
-def _segment_path(x: ti.template(), b, e, ends: ti.template(), wraps: ti.template(),
-                  bones: ti.template(), bone_r: ti.template(), n_bones,
-                  has_bones: ti.template()):
-    """(length, dir_a, dir_b, bone, lever_t, straight_a, straight_b) of segment e
-    of network b at positions x: its chord, or — a segment of a frictionless
-    string (``wraps[e]``) whose chord cuts a bone — its `wrapped_segment` path
-    round the bone it bends most around (``bone`` -1: the chord)."""
-    pa = _get3(x, b, ends[e, 0])
-    pb = _get3(x, b, ends[e, 1])
-    d = pb - pa
-    length = d.norm()
-    dir_a = d / ti.max(length, 1e-30)
-    dir_b = -dir_a
-    bone = -1
-    lever = 0.0
-    sa = length
-    sb = length
-    if ti.static(has_bones):
-        if wraps[e] != 0:
-            for c in range(n_bones):
-                ia = bones[c, 0]
-                ib = bones[c, 1]
-                if (ends[e, 0] != ia and ends[e, 0] != ib and ends[e, 1] != ia
-                        and ends[e, 1] != ib):
-                    lw, da, db, lev, w, s_a, s_b = wrapped_segment(
-                        pa, pb, _get3(x, b, ia), _get3(x, b, ib), bone_r[c])
-                    if w and lw > length:
-                        length = lw
-                        dir_a = da
-                        dir_b = db
-                        bone = c
-                        lever = lev
-                        sa = s_a
-                        sb = s_b
-    return length, dir_a, dir_b, bone, lever, sa, sb
-
-
-@ti.func
-def _respace(x: ti.template(), v: ti.template(), y: ti.template(), b, ends: ti.template(),
-             wraps: ti.template(), seg_first: ti.template(), seg_count: ti.template(),
-             seg_len: ti.template(), seg_bone: ti.template(), bones: ti.template(),
-             bone_r: ti.template(), n_bones, has_bones: ti.template()):
-    """Re-space the particles of every frictionless string evenly (by length)
-    along its current path (issue 10).
-
-    With one tension per string nothing holds a particle's place along the
-    string (its energy depends on the path only), so particles drifted along
-    wraps and bunched until one segment had to span two bones.  Moving a
-    particle to another point of the same path does no work: each new segment
-    is the shortest path between its ends, never longer than the piece of the
-    old path it replaces (so the string's length never grows), and at an
-    equilibrium — a taut path of straight lines, helices and great circles —
-    it changes nothing.  The move is added to the particle's momentum.  The
-    particles are not contact nodes: the re-spacing is what keeps them on the
-    path (pushed out of a neighbouring capsule as contact nodes, they were
-    spaced 0.9–3 mm apart on a lateral band and its tension jumped by 100 N
-    from sweep to sweep)."""
-    for k in range(seg_first.shape[0]):
-        n_seg = seg_count[k]
-        e0 = seg_first[k]
-        if n_seg > 1:   # (only strings have segments)
-            total = 0.0
-            for j in range(n_seg):
-                length, da, db, c, lev, sa, sb = _segment_path(x, b, e0 + j, ends, wraps, bones,
-                                                               bone_r, n_bones, has_bones)
-                seg_len[b, e0 + j] = length
-                seg_bone[b, e0 + j] = c
-                total += length
-            j = 0
-            before = 0.0   # path length up to segment j
-            for i in range(1, n_seg):
-                s = total * i / n_seg
-                while j < n_seg - 1 and before + seg_len[b, e0 + j] < s:
-                    before += seg_len[b, e0 + j]
-                    j += 1
-                e = e0 + j
-                frac = ti.math.clamp((s - before) / ti.max(seg_len[b, e], 1e-30), 0.0, 1.0)
-                pa = _get3(x, b, ends[e, 0])
-                pb = _get3(x, b, ends[e, 1])
-                point = pa + frac * (pb - pa)
-                c = seg_bone[b, e]
-                if c >= 0:
-                    point = wrapped_segment_point(pa, pb, _get3(x, b, bones[c, 0]),
-                                                  _get3(x, b, bones[c, 1]), bone_r[c], frac)
-                    # a path from a particle inside its bone (the length counts it
-                    # on the surface) starts inside: put the point on the surface
-                    t, nrm, dist = _gap(x, b, point, bones, bone_r, c)
-                    if dist < bone_r[c]:
-                        point += (bone_r[c] - dist) * nrm
-                _set3(y, b, ends[e0 + i - 1, 1], point)
-            for i in range(1, n_seg):
-                node = ends[e0 + i - 1, 1]
-                p = _get3(y, b, node)
-                _set3(v, b, node, _get3(v, b, node) + p - _get3(x, b, node))
-                _set3(x, b, node, p)
+def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: ti.template(),
+                   toe_strain: ti.template(), toe_shape: ti.template(), bridge_x: ti.template(),
+                   bridge_n: ti.template(), trial: ti.template(), stick: ti.template(),
+                   pc_int: ti.template(), pc_n: ti.template(), pc_num: ti.template(),
+                   pc_dir: ti.template(), path_res: ti.template(), tension: ti.template(),
+                   fe: ti.template(), fe_end: ti.template(), ke: ti.template(),
+                   ke_end: ti.template(), bones: ti.template(), bone_r: ti.template(),
+                   straight_floor, path_iter, has_toe: ti.template()):
+    """String k (internal elements e0 … e0 + n_seg − 1) as one element: its path,
+    length and tension T; T along the path's tangent on its first node (fe of
+    e0) and on its last (fe_end of its last element), with the stiffness of
+    the straight piece at each end, ``k' t tᵀ + T/ℓ (I − t tᵀ)`` (ℓ floored at
+    ``straight_floor`` × the radius of a bone the piece wraps)."""
+    na = strs[k, 2]
+    nb = strs[k, 3]
+    total, gmax, n = shortest_path(y, b, k, na, nb, path_iter, bridge_x, bridge_n, trial, stick,
+                                   bones, bone_r, pc_num, pc_int, pc_dir)
+    pc_n[b, k] = n
+    path_res[b, k] = gmax
+    own[b, k, 2] = total
+    k_axial = own[b, k, 1]
+    t = 0.0
+    dt = k_axial
+    if ti.static(has_toe):
+        t, dt = element_tension_and_stiffness(total, own[b, k, 0], k_axial, True,
+                                              toe_strain[e0], toe_shape[e0])
+    else:
+        t = element_tension(total, own[b, k, 0], k_axial, True)
+    e_last = e0 + n_seg - 1
+    for e in range(e0, e_last + 1):
+        tension[b, e] = t
+        _set3(fe, b, e, vec3(0.0))
+        _set3(fe_end, b, e, vec3(0.0))
+        for c in ti.static(range(6)):
+            ke[b, e, c] = 0.0
+            ke_end[b, e, c] = 0.0
+    for end in ti.static(range(2)):
+        j = 0 if end == 0 else n
+        d = vec3(pc_dir[b, k, j, 3 * end], pc_dir[b, k, j, 3 * end + 1],
+                 pc_dir[b, k, j, 3 * end + 2])
+        ell = pc_num[b, k, j, 0]
+        c = pc_int[b, k, j, 0]
+        if c >= 0:
+            ell = ti.max(pc_num[b, k, j, 2 + end], straight_floor * bone_r[c])
+        kb = element_stiffness(d, ell, t, dt, t <= 0.0, 1.0, True)
+        if end == 0:
+            _set3(fe, b, e0, t * d)
+            for m in ti.static(range(6)):
+                ke[b, e0, m] = kb[m]
+        else:
+            _set3(fe_end, b, e_last, t * d)
+            for m in ti.static(range(6)):
+                ke_end[b, e_last, m] = kb[m]
 
 
 @ti.kernel
 def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray(),
           load: ti.types.ndarray(), rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
           k_floor: ti.types.ndarray(), toe_strain: ti.types.ndarray(),
-          toe_shape: ti.types.ndarray(),
-          ends: ti.types.ndarray(), kind: ti.types.ndarray(),
+          toe_shape: ti.types.ndarray(), ends: ti.types.ndarray(), kind: ti.types.ndarray(),
           inc_ptr: ti.types.ndarray(), inc_elem: ti.types.ndarray(),
-          inc_sign: ti.types.ndarray(),
-          fixed: ti.types.ndarray(), plane_n: ti.types.ndarray(), plane_p: ti.types.ndarray(),
-          can_contact: ti.types.ndarray(), bones: ti.types.ndarray(),
-          bone_r: ti.types.ndarray(), step_cap: ti.types.ndarray(),
+          inc_sign: ti.types.ndarray(), fixed: ti.types.ndarray(), plane_n: ti.types.ndarray(),
+          plane_p: ti.types.ndarray(), can_contact: ti.types.ndarray(),
+          bones: ti.types.ndarray(), bone_r: ti.types.ndarray(), step_cap: ti.types.ndarray(),
           tol: ti.types.ndarray(), iters: ti.types.ndarray(), residual: ti.types.ndarray(),
           done: ti.types.ndarray(), y: ti.types.ndarray(), fe: ti.types.ndarray(),
           ke: ti.types.ndarray(), tension: ti.types.ndarray(), force: ti.types.ndarray(),
           knode: ti.types.ndarray(), contact_force: ti.types.ndarray(),
           contact_bone: ti.types.ndarray(), contact_t: ti.types.ndarray(),
           contact_n: ti.types.ndarray(), contact_lam: ti.types.ndarray(),
-          owner: ti.types.ndarray(), own_rest: ti.types.ndarray(), own_len: ti.types.ndarray(),
-          wraps: ti.types.ndarray(), fe_end: ti.types.ndarray(), wrap_bone: ti.types.ndarray(),
-          wrap_lever: ti.types.ndarray(), seg_len: ti.types.ndarray(),
-          ke_end: ti.types.ndarray(), straight_a: ti.types.ndarray(),
-          straight_b: ti.types.ndarray(), seg_first: ti.types.ndarray(),
-          seg_count: ti.types.ndarray(), seg_bone: ti.types.ndarray(),
-          straight_floor: float, path_strings: ti.template(),
-          max_iter: ti.i32, final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32,
-          init_contacts: ti.i32, contact_eps: float,
+          own: ti.types.ndarray(), strs: ti.types.ndarray(), bridge_x: ti.types.ndarray(),
+          bridge_n: ti.types.ndarray(), trial: ti.types.ndarray(), stick: ti.types.ndarray(),
+          pc_int: ti.types.ndarray(), pc_n: ti.types.ndarray(), pc_num: ti.types.ndarray(),
+          pc_dir: ti.types.ndarray(), path_res: ti.types.ndarray(), fe_end: ti.types.ndarray(),
+          ke_end: ti.types.ndarray(), straight_floor: float, path_iter: ti.i32,
+          exact_strings: ti.template(), max_iter: ti.i32, final: ti.i32, alpha: float,
+          beta_max: float, momentum: ti.i32, init_contacts: ti.i32, contact_eps: float,
           has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
           grain: ti.template()):
     """Relax networks ``b`` with ``done[b] == 0`` for up to ``max_iter`` sweeps.
@@ -332,83 +279,52 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                        contact_bone, contact_t, contact_n, contact_eps)
                             _set3(y, b, i, p)
                 # ---- element pass ------------------------------------------
-                # lengths: a segment of a segmented string whose chord cuts a
-                # bone lies on it (`wrapped_segment`), and a string's length is
-                # its path's; fe / fe_end hold the unit directions the path
-                # leaves its two ends in, until the tension scales them
-                n_own = own_len.shape[1]
-                for k in range(n_own if ti.static(path_strings) else 0):
-                    own_len[b, k] = 0.0
-                for e in range(n_elem if ti.static(path_strings) else 0):
-                    length, dir_a, dir_b, c, lev, sa, sb = _segment_path(
-                        y, b, e, ends, wraps, bones, bone_r, n_bones, has_bones)
-                    wrap_bone[b, e] = c
-                    if c >= 0:
-                        wrap_lever[b, e] = lev
-                        # the geometric stiffness of its straight ends: T / their
-                        # length, capped at T / (straight_floor · r)
-                        straight_a[b, e] = ti.max(sa, straight_floor * bone_r[c])
-                        straight_b[b, e] = ti.max(sb, straight_floor * bone_r[c])
-                    _set3(fe, b, e, dir_a)
-                    _set3(fe_end, b, e, dir_b)
-                    own_len[b, owner[e]] += length
+                if ti.static(exact_strings):
+                    # every string one element: its shortest path (kernels/paths.py),
+                    # one tension from its length, pulling its two end nodes along
+                    # the path's tangents there (the length's gradient)
+                    for k in range(strs.shape[0]):
+                        e0 = strs[k, 0]
+                        if kind[e0] == STRING:
+                            _string_forces(y, b, k, e0, strs[k, 1], strs, own, toe_strain,
+                                           toe_shape, bridge_x, bridge_n, trial, stick, pc_int,
+                                           pc_n, pc_num, pc_dir, path_res, tension, fe, fe_end,
+                                           ke, ke_end, bones, bone_r, straight_floor, path_iter,
+                                           has_toe)
                 for e in range(n_elem):
-                    d = _get3(y, b, ends[e, 1]) - _get3(y, b, ends[e, 0])
-                    length = d.norm()
-                    n = d / ti.max(length, 1e-30)
-                    k_own = owner[e]
-                    # one tension per element: a segmented string's from its whole
-                    # path, EA/L0 (L − L0) with L0 its rest length (issue 10)
-                    share = 1.0   # a chain: each segment its own
-                    path_len = length
-                    path_rest = rest[b, e]
-                    if ti.static(path_strings):
-                        share = rest[b, e] / own_rest[b, k_own]
-                        path_len = own_len[b, k_own]
-                        path_rest = own_rest[b, k_own]
-                    k = k_axial[b, e] * share
-                    t = 0.0
-                    dt = k
-                    if ti.static(has_toe):
-                        t, dt = element_tension_and_stiffness(path_len, path_rest, k,
-                                                              kind[e] == STRING, toe_strain[e],
-                                                              toe_shape[e])
-                    else:
-                        t = element_tension(path_len, path_rest, k, kind[e] == STRING)
-                    tension[b, e] = t
-                    if ti.static(path_strings):
-                        _set3(fe, b, e, t * _get3(fe, b, e))
-                        _set3(fe_end, b, e, t * _get3(fe_end, b, e))
-                    else:
+                    if not (exact_strings and kind[e] == STRING):
+                        d = _get3(y, b, ends[e, 1]) - _get3(y, b, ends[e, 0])
+                        length = d.norm()
+                        n = d / ti.max(length, 1e-30)
+                        k = k_axial[b, e]
+                        t = 0.0
+                        dt = k
+                        if ti.static(has_toe):
+                            t, dt = element_tension_and_stiffness(length, rest[b, e], k,
+                                                                  kind[e] == STRING,
+                                                                  toe_strain[e], toe_shape[e])
+                        else:
+                            t = element_tension(length, rest[b, e], k, kind[e] == STRING)
+                        tension[b, e] = t
                         _set3(fe, b, e, t * n)
-                    # the step's stiffness: the segment's own (dT/dL × segments: the
-                    # chain bound on the string's rank-one material term) along its
-                    # chord; a slack string keeps it (slack_scale 1): no over-shoot
-                    # when it tightens, no slack↔taut limit cycles
-                    # (a wrapped segment: along the directions its path leaves its ends)
-                    kb = element_stiffness(n, ti.max(length, 1e-30), t, dt / share, t <= 0.0,
-                                           1.0, True)
-                    kb_end = kb
-                    if ti.static(has_bones and path_strings):
-                        if wrap_bone[b, e] >= 0:
-                            da = _get3(fe, b, e)
-                            db = _get3(fe_end, b, e)
-                            if t > 0.0:
-                                kb = element_stiffness(da / t, straight_a[b, e], t, dt / share,
-                                                       False, 1.0, True)
-                                kb_end = element_stiffness(db / t, straight_b[b, e], t,
-                                                           dt / share, False, 1.0, True)
-                    for c in ti.static(range(6)):
-                        ke[b, e, c] = kb[c]
-                        if ti.static(path_strings):
-                            ke_end[b, e, c] = kb_end[c]
+                        # the step's stiffness; a slack string keeps its material
+                        # part (slack_scale 1): no over-shoot when it tightens, no
+                        # slack↔taut limit cycles
+                        kb = element_stiffness(n, ti.max(length, 1e-30), t, dt, t <= 0.0,
+                                               1.0, True)
+                        for c in ti.static(range(6)):
+                            ke[b, e, c] = kb[c]
+                        if ti.static(exact_strings):
+                            _set3(fe_end, b, e, -t * n)
+                            for c in ti.static(range(6)):
+                                ke_end[b, e, c] = kb[c]
                 # ---- node pass: gather forces and stiffness ----------------
                 for i in range(n_nodes):
                     f = _get3(load, b, i)
                     kk = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
                     for s in range(inc_ptr[i], inc_ptr[i + 1]):
                         e = inc_elem[s]
-                        if ti.static(path_strings):
+                        if ti.static(exact_strings):
                             if inc_sign[s] > 0.0:
                                 f += _get3(fe, b, e)
                                 kk += _get6(ke, b, e)
@@ -423,16 +339,23 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     _set3(force, b, i, f)
                     for c in ti.static(range(6)):
                         knode[b, i, c] = kk[c]
-                if ti.static(has_bones and path_strings):  # a wrapped segment presses its bone
-                    for e in range(n_elem):
-                        c = wrap_bone[b, e]
-                        if c >= 0:
-                            push = _get3(fe, b, e) + _get3(fe_end, b, e)
-                            w = lever_weights(wrap_lever[b, e])
-                            ia = bones[c, 0]
-                            ib = bones[c, 1]
-                            _set3(force, b, ia, _get3(force, b, ia) - w[0] * push)
-                            _set3(force, b, ib, _get3(force, b, ib) - w[1] * push)
+                if ti.static(has_bones and exact_strings):
+                    # each wrapped piece presses its bone: −T (dir_p + dir_q), by the lever rule
+                    for k in range(strs.shape[0]):
+                        e0 = strs[k, 0]
+                        if kind[e0] == STRING:
+                            for j in range(pc_n[b, k] + 1):
+                                c = pc_int[b, k, j, 0]
+                                if c >= 0:
+                                    push = tension[b, e0] * vec3(
+                                        pc_dir[b, k, j, 0] + pc_dir[b, k, j, 3],
+                                        pc_dir[b, k, j, 1] + pc_dir[b, k, j, 4],
+                                        pc_dir[b, k, j, 2] + pc_dir[b, k, j, 5])
+                                    w = lever_weights(pc_num[b, k, j, 1])
+                                    ia = bones[c, 0]
+                                    ib = bones[c, 1]
+                                    _set3(force, b, ia, _get3(force, b, ia) - w[0] * push)
+                                    _set3(force, b, ib, _get3(force, b, ib) - w[1] * push)
                 # ---- node pass: frictionless contact -----------------------
                 if ti.static(has_bones):
                     for i in range(n_nodes):
@@ -530,11 +453,12 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                         _set3(v, b, i, vi)
                         _set3(x, b, i, p)
                 res = ti.sqrt(res)
-                if ti.static(path_strings):
-                    # the step is kept unless the network stops here (at y)
-                    if not (converged(res, tol_b) or (it == max_iter and final != 0)):
-                        _respace(x, v, y, b, ends, wraps, seg_first, seg_count, seg_len,
-                                 seg_bone, bones, bone_r, n_bones, has_bones)
+                if ti.static(exact_strings):
+                    # a bridge point off its shortest path is a massless point
+                    # with the unbalanced force T |∇L|: the network is not at rest
+                    for k in range(strs.shape[0]):
+                        if kind[strs[k, 0]] == STRING:
+                            res = ti.max(res, tension[b, strs[k, 0]] * path_res[b, k])
                 if it == max_iter and final == 0 and not converged(res, tol_b):
                     # the end of a chunk (a callback follows): keep the step and the
                     # momentum, so the next launch continues the same trajectory
@@ -568,3 +492,4 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                 else:
                     k_count += 1
                 n_iter += 1
+

@@ -10,6 +10,12 @@ from ..model import Model
 from ..results import Result
 from ..state import Params, State
 
+# Step factor and momentum cap of the block-Jacobi relaxation.  The node
+# stiffness includes every element's k n nᵀ, so λmax(D⁻¹K) ≤ 2 and a step of
+# 1/2 is safe for Nesterov on any network; 0.9 was 1.4× faster on GA lattices
+# but diverges on segmented (chain-like) strings.  Jacobi alone is stable to ~1.
+ALPHA = {True: 0.5, False: 0.7}
+BETA_MAX = 0.9995
 DEFAULT_TOL = {"f64": 1e-6, "f32": 1e-3}      # relative to the largest load
 DEFAULT_ABS_TOL = {"f64": 1e-9, "f32": 1e-5}  # N, for unloaded networks
 

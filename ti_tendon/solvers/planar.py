@@ -16,7 +16,7 @@ from ..model import Model
 from ..physics import tension_only
 from ..results import Result
 from ..state import Params, State
-from .common import contiguous, precision, stiffness_floor
+from .common import ALPHA, BETA_MAX, contiguous, precision, stiffness_floor
 
 _KERNELS: dict = {}
 
@@ -45,7 +45,6 @@ def kernel_for(model: Model):
 def relax_planar(solver, model: Model, params: Params, state: State) -> Result:
     """Relax with the planar kernel; ``solver`` is the `Relaxation` that chose it."""
     from ..kernels.relax import CPU_GRAIN
-    from .relaxation import ALPHA, BETA_MAX
 
     opts = solver.options
     batch, n, E = params.batch, model.n_nodes, model.n_internal

@@ -20,16 +20,14 @@ import numpy as np
 from .. import runtime
 from ..model import STRING, Model
 from ..results import Result
+from ..kernels.paths import MAX_BRIDGES, PIECE_SLOTS
 from ..state import Params, State
-from .common import SolverOptions, contiguous, precision, stiffness_floor
+from .common import ALPHA, BETA_MAX, SolverOptions, contiguous, precision, stiffness_floor
 
-# Step factor and momentum cap of the block-Jacobi relaxation.  The node
-# stiffness includes every element's k n nᵀ, so λmax(D⁻¹K) ≤ 2 and a step of
-# 1/2 is safe for Nesterov on any network; 0.9 was 1.4× faster on GA lattices
-# but diverges on segmented (chain-like) strings.  Jacobi alone is stable to ~1.
-ALPHA = {True: 0.5, False: 0.7}
-BETA_MAX = 0.9995
-STRING_MODELS = ("chain", "path")
+STRING_MODELS = ("exact", "chain")
+# Inner iterations of each string's path per sweep (kernels/paths.py): a warm
+# path needs one (an evaluation); a cold one converges over the first sweeps.
+PATH_ITER = 4
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
 # A wrapped segment's straight end of length s adds the geometric stiffness T/s
@@ -51,6 +49,96 @@ def planar_applies(model: Model, params: Params, state: State) -> bool:
             and bool(np.all(params.loads[..., 2] == 0.0)))
 
 
+def default_string_model() -> str:
+    """The string model a `Relaxation` uses unless told: ``TI_TENDON_STRINGS``
+    in the environment ('exact' or 'chain'), else 'chain'."""
+    import os
+    name = os.environ.get("TI_TENDON_STRINGS", "") or "chain"
+    if name not in STRING_MODELS:
+        raise ValueError(f"TI_TENDON_STRINGS={name!r}: choose one of {', '.join(STRING_MODELS)}")
+    return name
+
+
+def string_step_cap(model: Model) -> np.ndarray:
+    """(N,) mm: the largest relaxation step of each node with exact strings, a
+    quarter of its shortest named element (initial chord or rest length); a
+    string's segments are samples of its path, so they do not limit the step."""
+    cap = np.full(model.n_nodes, np.inf)
+    for el, path in zip(model.elements, model.paths):
+        a, b = path[0], path[-1]
+        length = min(float(np.linalg.norm(model.positions[b] - model.positions[a])),
+                     el.rest_length)
+        cap[a] = min(cap[a], length)
+        cap[b] = min(cap[b], length)
+    cap[~np.isfinite(cap)] = 1.0
+    cap = 0.25 * cap
+    if model.has_bones:
+        # a string's side of a bone is the side its chord passes: a node of a
+        # string moving by more than a bone's radius in one sweep could carry the
+        # path across to the other side (the wrap model's free end swung under
+        # its bone with a step of 20 mm); a quarter of the smallest radius keeps
+        # it on its side
+        strings = np.zeros(model.n_nodes, bool)
+        for el, path in zip(model.elements, model.paths):
+            if el.kind == STRING:
+                strings[[path[0], path[-1]]] = True
+        cap[strings] = np.minimum(cap[strings], 0.25 * float(model.bone_radius.min()))
+    return cap
+
+
+def place_particles(model: Model, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
+                    pc_n, pc_len, pc_bone, stick) -> None:
+    """Put every string's particles (the nodes between its segments) evenly by
+    length on its path, in place in x (B, N, 3): with exact strings they are
+    samples of the path (what a result reports and draws), not unknowns."""
+    from ..physics import wrapped_segment_point
+    for k, el in enumerate(model.elements):
+        if el.kind != STRING or seg_count[k] < 2:
+            continue
+        e0, n_seg = seg_first[k], seg_count[k]
+        nodes = model.ends[e0:e0 + n_seg - 1, 1]
+        for b in range(x.shape[0]):
+            n = int(pc_n[b, k])
+            chain = ([x[b, str_nodes[k, 0]]] + list(bridge_x[b, k, :int(bridge_n[b, k])][:n])
+                     + [x[b, str_nodes[k, 1]]])
+            lengths = pc_len[b, k, :n + 1]
+            if len(chain) != n + 2:   # the path changed shape after its last evaluation
+                chain = [chain[0], chain[-1]]
+                n, lengths = 0, [float(np.linalg.norm(chain[1] - chain[0]))]
+            ends = np.cumsum(lengths)
+            for i, node in enumerate(nodes, start=1):
+                s_along = ends[-1] * i / n_seg
+                j = min(int(np.searchsorted(ends, s_along)), n)
+                before = ends[j - 1] if j else 0.0
+                frac = min(max((s_along - before) / max(lengths[j], 1e-30), 0.0), 1.0)
+                p, q, c = chain[j], chain[j + 1], int(pc_bone[b, k, j])
+                if c >= 0 and n == int(pc_n[b, k]):
+                    a, z = model.bone_nodes[c]
+                    x[b, node] = wrapped_segment_point(p, q, x[b, a], x[b, z],
+                                                       model.bone_radius[c], frac,
+                                                       int(stick[b, k, j, 1]))
+                else:
+                    x[b, node] = p + frac * (q - p)
+
+
+def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir) -> np.ndarray:
+    """(B, n_bones, 3) N: the force the strings press onto each bone, summed over
+    the wrapped pieces of every string, −T (dir_p + dir_q) per piece (exact: the
+    pressure of a frictionless wrap integrates to it)."""
+    batch = tension.shape[0]
+    out = np.zeros((batch, len(model.bone_names), 3))
+    for k, el in enumerate(model.elements):
+        if el.kind != STRING:
+            continue
+        t = tension[:, seg_first[k]]
+        for j in range(MAX_BRIDGES + 1):
+            bones = pc_bone[:, k, j]
+            hit = (bones >= 0) & (j <= pc_n[:, k])
+            push = -(t[:, None] * (pc_dir[:, k, j, :3] + pc_dir[:, k, j, 3:]))
+            np.add.at(out, (np.nonzero(hit)[0], bones[hit]), push[hit])
+    return out
+
+
 class Relaxation:
     """The relaxation solver.
 
@@ -60,27 +148,27 @@ class Relaxation:
     ``callback(sweep, state, residual, internal_tension)`` is called every
     ``callback_every`` sweeps (the kernel is then launched in chunks).
 
-    ``string_model`` (issue 10): 'chain' (default) — a segmented string is a
-    chain of springs, one per segment, its particles held outside the bones;
-    'path' — a segmented string is one element with one tension from its whole
-    path length, ``EA/L0 · max(0, L − L0)``, every segment pulling its ends with
-    it, and a segment whose chord cuts a bone lies on that bone's surface
-    (`ti_tendon.physics.wrapped_segment`: tangent, helix or great circle,
-    tangent — the exact shortest path, so the discretisation does not change a
-    wrapped string's length; across the rim between a capsule's cylinder and
-    an end sphere at the shortest crossing), pressing the bone by the lever
-    rule; after every sweep its particles are re-spaced evenly along the path
-    (kernels/relax.py `_respace`), which also holds them on it in place of
-    contact.  'path' is exact on wraps over single capsules (tests/test_wrap.py)
-    but does not yet converge on most of the finger's cases (see the README),
-    so it is opt-in.
+    ``string_model``: 'chain' (the default, `default_string_model`) — a
+    segmented string is a chain of springs, one per segment, its particles
+    held outside the bones (the tension changes along a wrap: 2.4 % at 24
+    segments on the single wrap); 'exact' (issue 19) — every string is one
+    element with one tension T = law(L), L the length of its locally shortest
+    path over the bones (`ti_tendon.kernels.paths`: straight pieces and exact
+    wraps round single capsules joined by bridge points, solved per string,
+    warm-started, each sweep), pulling its two end nodes along the path's
+    tangents there; its particles are samples of the path, not unknowns, so
+    ``segments`` does not change the answer.  Known limit: on the flexed
+    finger the strings that need a bridge point (EE over the MCP, the lateral
+    bands over the PIP) stall at ~0.1–5 N (README), so 'exact' is opt-in.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
                  kernel: str = "general", callback=None, callback_every: int = 0,
-                 string_model: str = "chain"):
+                 string_model: str | None = None):
         if kernel not in KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}; choose {', '.join(KERNELS)}")
+        if string_model is None:
+            string_model = default_string_model()
         if string_model not in STRING_MODELS:
             raise ValueError(f"unknown string_model {string_model!r}; choose "
                              f"{' or '.join(STRING_MODELS)}")
@@ -147,45 +235,48 @@ class Relaxation:
         ct = np.zeros((batch, n, 2), x.dtype)
         cn = np.zeros((batch, n, 6), x.dtype)
         clam = np.zeros((batch, n, 2), x.dtype)
-        # one tension per named element: its rest length, and its path length
-        owner = np.ascontiguousarray(model.owner, np.int32)
-        own_rest = np.zeros((batch, model.n_elements))
+        # exact strings (issue 19): each named string one element from its first
+        # node to its last, its path's bridge points in the state (warm start);
+        # its particles (``segments``) are samples of the path, not unknowns
+        exact = self.string_model == "exact"
+        ns = model.n_elements
+        seg_count = np.ascontiguousarray([el.segments for el in model.elements], np.int32)
+        seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(ns)), np.int32)
+        str_nodes = np.ascontiguousarray([[p[0], p[-1]] for p in model.paths], np.int32)
+        own_rest = np.zeros((batch, ns))
         np.add.at(own_rest.T, model.owner, params.rest_length.T)
-        own_rest = c(own_rest)
-        own_len = np.zeros_like(own_rest)
-        # segments that lie on a bone where their chord cuts it: those of segmented strings
-        segs = np.array([el.segments for el in model.elements])
-        wraps = ((model.kind == STRING) & (segs[model.owner] > 1)).astype(np.int32)
+        # per named string: rest length (mm), EA/L0 (N/mm) and its path length (mm)
+        own = c(np.stack([own_rest, params.stiffness[:, seg_first] / own_rest,
+                          np.zeros_like(own_rest)], axis=-1))
+        strs = np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]), np.int32)
+        bridge_n, bridge_x = state.bridges(batch, ns, MAX_BRIDGES)
+        bridge_n, bridge_x = bridge_n.astype(np.int32), c(bridge_x)
+        stick = state.path_sticks(batch, ns, MAX_BRIDGES)
+        trial = np.zeros((batch, ns, MAX_BRIDGES, 6), x.dtype)   # line search: base, step
+        pc_n = np.zeros((batch, ns), np.int32)
+        # the piece scratch (kernels/paths.py): length, lever, straight ends; bone, side;
+        # the directions each piece leaves its two ends in
+        pc_num = np.zeros((batch, ns, PIECE_SLOTS, 4), x.dtype)
+        pc_int = np.zeros((batch, ns, PIECE_SLOTS, 2), np.int32)
+        pc_int[..., 0] = -1
+        pc_dir = np.zeros((batch, ns, PIECE_SLOTS, 6), x.dtype)
+        path_res = np.zeros((batch, ns), x.dtype)
         fe_end = np.zeros((batch, E, 3), x.dtype)
-        wrap_bone = np.full((batch, E), -1, np.int32)
-        wrap_lever = np.zeros((batch, E), x.dtype)
-        seg_len = np.zeros((batch, E), x.dtype)
         ke_end = np.zeros((batch, E, 6), x.dtype)
-        straight_a = np.ones((batch, E), x.dtype)
-        straight_b = np.ones((batch, E), x.dtype)
-        # each named element's internal elements are consecutive (Model): first, count
-        seg_count = np.ascontiguousarray(segs, np.int32)
-        seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(model.n_elements)),
-                                         np.int32)
-        seg_bone = np.full((batch, E), -1, np.int32)
-        if self.string_model == "path":
-            # a frictionless string's particles are not held by contact but put
-            # back on the string's path by the re-spacing after every sweep
-            # (kernels/relax.py `_respace`): held on the surface by contact, a
-            # particle where a chord meets a wrapped segment was pushed back and
-            # forth between the two (a string over a capsule's end: 1 of 6 cases
-            # converged with particle contact, 5 of 6 without; a wrap of 80
-            # segments: 50,000 sweeps unconverged → 548)
+        if exact and model.n_nodes > model.n_user_nodes:
+            # the particles are placed on the path, never stepped or held by contact
             # (the builder puts every particle after the user nodes)
-            can_contact = model.contact.copy()
-            can_contact[model.n_user_nodes:] = False
-            can_contact = can_contact.astype(np.int32)
+            fixed = fixed.copy()
+            fixed[model.n_user_nodes:] = 1
+            can_contact = can_contact.copy()
+            can_contact[model.n_user_nodes:] = 0
+        step_cap = model.step_cap if not exact else string_step_cap(model)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
         first = True
         inc_sign = c(model.incidence_sign)
-        step_cap = c(model.step_cap)
+        step_cap = c(step_cap)
         # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
         while True:
@@ -195,10 +286,10 @@ class Relaxation:
                   c(model.toe_shape), ends, kind, model.incidence_ptr,
                   model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
                   bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
-                  knode, cforce, cbone, ct, cn, clam, owner, own_rest, own_len, wraps,
-                  fe_end, wrap_bone, wrap_lever, seg_len, ke_end, straight_a, straight_b,
-                  seg_first, seg_count, seg_bone, STRAIGHT_FLOOR,
-                  self.string_model == "path", this if final else this - 1, 1 if final else 0,
+                  knode, cforce, cbone, ct, cn, clam, own, strs, bridge_x, bridge_n, trial,
+                  stick, pc_int, pc_n, pc_num, pc_dir, path_res, fe_end, ke_end, STRAIGHT_FLOOR,
+                  PATH_ITER, exact,
+                  this if final else this - 1, 1 if final else 0,
                   ALPHA[self.momentum], BETA_MAX,
                   1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   model.has_bones, model.has_planes, model.has_toe, grain)
@@ -213,15 +304,23 @@ class Relaxation:
                 break
             # A chunk that is not the last applies all its `this` sweeps and keeps
             # the momentum: the next launch continues the same trajectory.
+        press = None
+        if exact and model.has_segmented:
+            place_particles(model, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
+                            pc_n, pc_num[..., 0], pc_int[..., 0], stick)
+        if exact and model.has_bones:
+            press = bone_press(model, tension, seg_first, pc_n, pc_int[..., 0], pc_dir)
         return Result(model=model,
                       state=State(x.astype(float), vel.astype(float), kcount,
-                                  cbone[..., 0].copy(), cbone[..., 1].copy()),
+                                  cbone[..., 0].copy(), cbone[..., 1].copy(),
+                                  bridge_n.copy(), bridge_x.astype(float), stick.copy()),
                       rest_length=params.rest_length, stiffness=params.stiffness,
                       loads=params.loads, tension_internal=tension.astype(float),
                       node_force=force.astype(float), contact_force=cforce.astype(float),
                       contact_bone=cbone[..., 0].copy(), iterations=iters.astype(int),
                       contact_bone_second=cbone[..., 1].copy(),
                       contact_force_second=(clam[..., 1:2] * cn[..., 3:6]).astype(float),
-                      wrap_bone=wrap_bone.copy(), wrap_force=(fe + fe_end).astype(float),
+                      string_length=own[..., 2].astype(float) if exact else None,
+                      bone_press=press,
                       residual=residual.astype(float), tolerance=tol_b,
                       converged=done.astype(bool), method=self.name, precision=prec)

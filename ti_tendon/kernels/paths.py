@@ -1,0 +1,466 @@
+"""Exact strings (issue 19): each string's shortest path over the bones, per string.
+
+A string is one element: its path from end node A to end node B is the
+locally shortest curve outside every bone, and its tension is one number.
+Such a path is straight pieces and arcs on single convex obstacles, joined by
+straight *bridges* between obstacles.  We solve it as a chain
+A → P_1 → … → P_n → B of *bridge points* (n ≤ `MAX_BRIDGES`, adaptive), each
+piece between consecutive points being the exact shortest path round at most
+one bone (`piece`: the chord, or `wrapped_segment` round the bone the chord
+bends most around).  Per sweep of the relaxation, warm-started from the last
+path (the bridge points live in the solver's state):
+
+1. pieces — every piece of the chain evaluated once (`_evaluate`);
+2. structure — a bridge point whose two pieces merge into one valid piece
+   (cutting no other bone) is removed (lift-off: the merged path is never
+   longer); a piece whose straight part cuts another bone gets a new bridge
+   point there, pushed out of that bone (touch-down);
+3. bridge points — a Newton step of each point across its bridge (the
+   Hessian of the path length by central differences of its exact gradient,
+   the bridge's own direction — where the length does not change — stiffened
+   away), and the point re-centred halfway along its bridge, so it stays in
+   free space where the length is smooth.
+
+Prototype on the finger's 24 chain-model equilibria (NumPy, this module's
+twin `ti_tendon.physics.string_path`): every string needs at most one bridge
+point (the lateral bands over the flexed PIP); a wrap round one capsule is
+the closed form with none.  The bridge step uses the geometric stiffness of
+the two straight ends, (I − d dᵀ)/s each (linear convergence, ×0.6 per step
+on the prototype); central differences of the exact gradient converged
+quadratically there (|∇L| 1e-1 → 1e-3 → 2e-6 → 5e-9) but stalled on the
+flexed finger, where a piece crosses a capsule's rim and the crossing's
+search makes the gradient rough on the difference step's scale.
+
+Known limits: a piece cutting a second bone when all `MAX_BRIDGES` points
+are in use stays as it is.  On the flexed finger (draped variant) the
+relaxation with exact strings stalls at 0.06–6 N: the extensor's bridge
+point over the MCP keeps |∇L| ~1e-3 (T |∇L| ~0.1 N) while the junctions
+jitter at ~0.01 N.  Not yet found; the suspect is a bridge point lying on
+the metacarpal's end sphere, where the next piece leaves it into the sphere
+(a cut at a piece's very end is read as the end lying on the bone, for user
+nodes in contact) and the push back out undoes the line search's step.
+"""
+import taichi as ti
+
+from .physics import segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
+
+MAX_BRIDGES = 3         # bridge points per string; the finger needs at most 1
+PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
+LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
+PATH_TOL = 1e-9         # |∇L| (dimensionless) below which a path is shortest
+CUT_EPS = 1e-9          # a straight piece deeper than CUT_EPS · r in a bone cuts it
+FD_STEP = 1e-5          # mm, central differences of the length's gradient
+# A bridge point inserted where a piece cuts a bone starts this fraction of the
+# bone's radius off its surface: in free space, where the length is smooth (on
+# the surface the two-bone test case gathered points that never moved).
+TOUCH_MARGIN = 0.05
+
+
+@ti.func
+def _get3(a: ti.template(), b, i):
+    return vec3(a[b, i, 0], a[b, i, 1], a[b, i, 2])
+
+
+@ti.func
+def _get_bridge(bx: ti.template(), b, k, j):
+    return vec3(bx[b, k, j, 0], bx[b, k, j, 1], bx[b, k, j, 2])
+
+
+@ti.func
+def _set_bridge(bx: ti.template(), b, k, j, p):
+    for c in ti.static(range(3)):
+        bx[b, k, j, c] = p[c]
+
+
+@ti.func
+def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
+          bones: ti.template(), bone_r: ti.template()):
+    """(length, dir_p, dir_q, bone, lever_t, straight_p, straight_q, side) of the
+    shortest path p → q round at most one bone: the chord, or the
+    `wrapped_segment` round the bone it bends most around (bone -1: the chord).
+    A bone one of whose nodes is ``node_p`` or ``node_q`` (user node indices,
+    -1 for a bridge point) is no obstacle to it (a string tied to a bone).
+    ``stick_bone``/``stick_side``: the bone this piece wrapped last and its
+    sense of rotation about the bone's axis (±1), held while it stays wrapped
+    — "the shorter way round" flips when a wrap passes half a turn (a free end
+    hanging below its bone went round the other side).  ``side``: the sense
+    of the wrap found (0 for the chord)."""
+    d = q - p
+    length = d.norm()
+    dir_p = d / ti.max(length, 1e-30)
+    dir_q = -dir_p
+    bone = -1
+    lever = 0.0
+    sp = length
+    sq = length
+    side = 0
+    for c in range(bones.shape[0]):
+        ia = bones[c, 0]
+        ib = bones[c, 1]
+        if (bone_r[c] > 0.0 and length > 1e-9 and node_p != ia and node_p != ib
+                and node_q != ia and node_q != ib):
+            a = _get3(x, b, ia)
+            e = _get3(x, b, ib)
+            held = 0.0
+            if c == stick_bone:
+                held = ti.cast(stick_side, float)
+            lw, da, db, lev, w, s_a, s_b = wrapped_segment_side(p, q, a, e, bone_r[c], held)
+            if w and lw > length:
+                length = lw
+                dir_p = da
+                dir_q = db
+                bone = c
+                lever = lev
+                sp = s_a
+                sq = s_b
+                turn = (p - a).cross(da).dot((e - a).normalized())
+                side = ti.select(turn > 0.0, 1, -1)
+    return length, dir_p, dir_q, bone, lever, sp, sq, side
+
+
+@ti.func
+def deepest_cut(x: ti.template(), b, p, q, skip, node_p, node_q, bones: ti.template(),
+                bone_r: ti.template()):
+    """(bone, s): the bone other than ``skip`` that the straight segment p → q
+    enters deepest (-1: none) and the segment parameter s ∈ [0, 1] there."""
+    worst = -1
+    s_worst = 0.0
+    gap_worst = 0.0
+    for c in range(bones.shape[0]):
+        ia = bones[c, 0]
+        ib = bones[c, 1]
+        if (c != skip and bone_r[c] > 0.0 and node_p != ia and node_p != ib and node_q != ia
+                and node_q != ib):
+            a = _get3(x, b, ia)
+            e = _get3(x, b, ib)
+            s, t = segment_axis_parameters(p, q, a, e)
+            gap = (p + s * (q - p) - (a + t * (e - a))).norm() - bone_r[c]
+            # (a cut at an end is the end lying on the bone: a node in contact)
+            if gap < -CUT_EPS * bone_r[c] and gap < gap_worst and s > 1e-6 and s < 1.0 - 1e-6:
+                worst = c
+                s_worst = s
+                gap_worst = gap
+    return worst, s_worst
+
+
+@ti.func
+def push_out(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), margin):
+    """p moved radially out of every bone it is inside, to ``margin`` × the
+    radius beyond its surface (two passes)."""
+    for _ in range(2):
+        for c in range(bones.shape[0]):
+            a = _get3(x, b, bones[c, 0])
+            e = _get3(x, b, bones[c, 1])
+            ab = e - a
+            t = ti.math.clamp((p - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
+            d = p - (a + t * ab)
+            dist = d.norm()
+            if dist < bone_r[c] and dist > 1e-12 * bone_r[c]:   # (no bones: r = 0)
+                p += (bone_r[c] * (1.0 + margin) - dist) / dist * d
+    return p
+
+
+@ti.func
+def chain_point(x: ti.template(), b, k, j, n, na, nb, bx: ti.template()):
+    """Point j of string k's chain A, P_1 … P_n, B and its user node (-1: a bridge point)."""
+    p = _get3(x, b, na)
+    node = na
+    if j == n + 1:
+        p = _get3(x, b, nb)
+        node = nb
+    elif j > 0:
+        p = _get_bridge(bx, b, k, j - 1)
+        node = -1
+    return p, node
+
+
+@ti.func
+def _dir(pc_dir: ti.template(), b, k, j, end):
+    return vec3(pc_dir[b, k, j, 3 * end], pc_dir[b, k, j, 3 * end + 1],
+                pc_dir[b, k, j, 3 * end + 2])
+
+
+@ti.func
+def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.template(),
+             stick: ti.template(), bones: ti.template(), bone_r: ti.template()):
+    """(p, q, node_p, node_q, stick bone, stick side) of piece request r of string
+    k's chain with n bridge points.  Requests 0 … n: the chain's pieces j → j+1;
+    n+1 … 2n: the merged pieces j−1 → j+1 of bridge point j (lift-off);
+    2n+1 … 14n, twelve per bridge point j: its two pieces from P_j ± h e_m
+    towards P_{j−1} and P_{j+1} (central differences); 14n+1 … 24n, ten per
+    bridge point: its two pieces from the line search's trial points (base +
+    α step, ``trial``).  All pieces go through `piece` at this one place: Taichi
+    inlines every call, and each `wrapped_segment` is ~40 s of compile."""
+    p = vec3(0.0)
+    q = vec3(0.0)
+    node_p = -1
+    node_q = -1
+    sb = -1
+    ss = 0
+    if r <= n:
+        p, node_p = chain_point(x, b, k, r, n, na, nb, bx)
+        q, node_q = chain_point(x, b, k, r + 1, n, na, nb, bx)
+        sb = stick[b, k, r, 0]
+        ss = stick[b, k, r, 1]
+    elif r <= 2 * n:
+        j = r - n
+        p, node_p = chain_point(x, b, k, j - 1, n, na, nb, bx)
+        q, node_q = chain_point(x, b, k, j + 1, n, na, nb, bx)
+        sb = stick[b, k, j - 1, 0]
+        ss = stick[b, k, j - 1, 1]
+    else:
+        j = 0
+        side = 0
+        if r <= 14 * n:
+            f = r - 2 * n - 1          # 12 per bridge point: (m, sign, side)
+            j = f // 12 + 1
+            m = (f % 12) // 4
+            sign = 1.0 - 2.0 * ((f % 4) // 2)
+            side = f % 2
+            e = vec3(0.0)
+            e[m] = sign * FD_STEP
+            p = _get_bridge(bx, b, k, j - 1) + e
+        else:
+            f = r - 14 * n - 1         # 10 per bridge point: (trial, side)
+            j = f // 10 + 1
+            t = (f % 10) // 2
+            side = f % 2
+            alpha = 0.0
+            if t < LINE_STEPS - 1:
+                alpha = 0.5 ** t
+            p = push_out(x, b, vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1],
+                                    trial[b, k, j - 1, 2])
+                         + alpha * vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4],
+                                        trial[b, k, j - 1, 5]), bones, bone_r, 0.0)
+        q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
+        # towards P_{j−1}: piece j−1 run backwards (the other sense of rotation)
+        sb = stick[b, k, j - 1 + side, 0]
+        ss = stick[b, k, j - 1 + side, 1] * (2 * side - 1)
+    return p, q, node_p, node_q, sb, ss
+
+
+@ti.func
+def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template(),
+              trial: ti.template(), stick: ti.template(), bones: ti.template(),
+              bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
+              pc_dir: ti.template()):
+    """Piece requests first … first + count − 1 into the piece scratch: length,
+    bone (and, for the chain's pieces, their held bone and side), lever, the
+    directions it leaves its two ends in (pc_dir[…, 0:3] at its start, 3:6 at
+    its end) and its straight ends."""
+    for r in range(first, first + count):
+        p, q, node_p, node_q, sb, ss = _request(x, b, k, r, n, na, nb, bx, trial, stick,
+                                                bones, bone_r)
+        length, dp, dq, c, lev, sp, sq, side = piece(x, b, p, q, node_p, node_q, sb, ss,
+                                                     bones, bone_r)
+        pc_num[b, k, r, 0] = length
+        pc_int[b, k, r, 0] = c
+        pc_num[b, k, r, 1] = lev
+        for i in ti.static(range(3)):
+            pc_dir[b, k, r, i] = dp[i]
+            pc_dir[b, k, r, 3 + i] = dq[i]
+        pc_num[b, k, r, 2] = sp
+        pc_num[b, k, r, 3] = sq
+        pc_int[b, k, r, 1] = side
+        if r <= n:   # the chain's pieces hold the bone and side they wrap
+            stick[b, k, r, 0] = c
+            stick[b, k, r, 1] = side
+
+
+@ti.func
+def _piece_cut(x: ti.template(), b, k, r, p, q, node_p, node_q, bones: ti.template(),
+               bone_r: ti.template(), pc_int: ti.template(), pc_dir: ti.template(),
+               pc_num: ti.template()):
+    """(bone, u, v, s): a bone that a straight part u → v of piece r (from p to q)
+    cuts, -1 for none, and the part's parameter s there."""
+    c = pc_int[b, k, r, 0]
+    u = p
+    v = q
+    cut = -1
+    s = 0.0
+    if c < 0:
+        cut, s = deepest_cut(x, b, p, q, c, node_p, node_q, bones, bone_r)
+    else:
+        v = p + pc_num[b, k, r, 2] * _dir(pc_dir, b, k, r, 0)
+        cut, s = deepest_cut(x, b, u, v, c, node_p, -1, bones, bone_r)
+        if cut < 0:
+            u = q + pc_num[b, k, r, 3] * _dir(pc_dir, b, k, r, 1)
+            v = q
+            cut, s = deepest_cut(x, b, u, v, c, -1, node_q, bones, bone_r)
+    return cut, u, v, s
+
+
+@ti.func
+def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti.template(),
+                 stick: ti.template(), bones: ti.template(), bone_r: ti.template(),
+                 pc_num: ti.template(), pc_int: ti.template(), pc_dir: ti.template()):
+    """Remove one redundant bridge point or insert one where a piece cuts a
+    bone (requests 0 … 2n evaluated); returns the new count (n: no change).
+    The chain's held bones and sides move with its pieces."""
+    new_n = n
+    # lift-off: P_j whose neighbours' merged piece is valid and no longer
+    for j in range(1, n + 1):
+        if new_n == n:
+            p, q, node_p, node_q, sb, ss = _request(x, b, k, n + j, n, na, nb, bx, trial,
+                                                    stick, bones, bone_r)
+            cut, u, v, s = _piece_cut(x, b, k, n + j, p, q, node_p, node_q, bones, bone_r,
+                                      pc_int, pc_dir, pc_num)
+            # lift-off is a wrap shrinking to nothing: one of the two pieces
+            # straight (or both round one bone); a merge of two wraps round two
+            # bones could carry the path across to the other side of one
+            c0 = pc_int[b, k, j - 1, 0]
+            c1 = pc_int[b, k, j, 0]
+            lifts = c0 < 0 or c1 < 0 or c0 == c1
+            if lifts and cut < 0 and (pc_num[b, k, n + j, 0]
+                                      <= (pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0])
+                                      * (1.0 + 1e-12)):
+                stick[b, k, j - 1, 0] = pc_int[b, k, n + j, 0]
+                stick[b, k, j - 1, 1] = pc_int[b, k, n + j, 1]
+                for i in range(j, n):
+                    _set_bridge(bx, b, k, i - 1, _get_bridge(bx, b, k, i))
+                    stick[b, k, i, 0] = stick[b, k, i + 1, 0]
+                    stick[b, k, i, 1] = stick[b, k, i + 1, 1]
+                new_n = n - 1
+    # touch-down: a straight part of a piece cuts another bone
+    if new_n == n and n < MAX_BRIDGES:
+        for j in range(n + 1):
+            if new_n == n:
+                p, q, node_p, node_q, sb, ss = _request(x, b, k, j, n, na, nb, bx, trial,
+                                                        stick, bones, bone_r)
+                cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
+                                          pc_int, pc_dir, pc_num)
+                if cut >= 0:
+                    point = push_out(x, b, u + s * (v - u), bones, bone_r, TOUCH_MARGIN)
+                    i = n
+                    while i > j:    # P_{j+1} … P_n and their pieces move up one slot
+                        _set_bridge(bx, b, k, i, _get_bridge(bx, b, k, i - 1))
+                        stick[b, k, i + 1, 0] = stick[b, k, i, 0]
+                        stick[b, k, i + 1, 1] = stick[b, k, i, 1]
+                        i -= 1
+                    _set_bridge(bx, b, k, j, point)
+                    # the half towards the new bone starts free
+                    if pc_int[b, k, j, 0] >= 0 and (u - p).norm() == 0.0:
+                        stick[b, k, j + 1, 0] = stick[b, k, j, 0]
+                        stick[b, k, j + 1, 1] = stick[b, k, j, 1]
+                        stick[b, k, j, 0] = -1
+                        stick[b, k, j, 1] = 0
+                    else:
+                        stick[b, k, j + 1, 0] = -1
+                        stick[b, k, j + 1, 1] = 0
+                    new_n = n + 1
+    return new_n
+
+
+@ti.func
+def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti.template(),
+                 pc_dir: ti.template()):
+    """Bridge point j's Newton step across its bridge (requests 0 … 14n
+    evaluated) into ``trial`` (base, step): ∂L/∂P_j = −(d₁ + d₂) with d₁, d₂
+    the directions its pieces leave it in; the Hessian by central differences
+    of that gradient; along the bridge the length does not change, so that
+    direction is stiffened away and the base is the bridge's middle."""
+    P = _get_bridge(bx, b, k, j - 1)
+    d1 = _dir(pc_dir, b, k, j - 1, 1)
+    d2 = _dir(pc_dir, b, k, j, 0)
+    g = -(d1 + d2)
+    t1 = P + pc_num[b, k, j - 1, 3] * d1
+    t2 = P + pc_num[b, k, j, 2] * d2
+    # the geometric stiffness of its two straight ends, (I − d dᵀ)/s each: the
+    # Hessian of a piece's length in its end where the tangent point stays put.
+    # (Central differences of the exact gradient converged quadratically on
+    # the chain model's equilibria but stalled at |∇L| ~1e-3 on the flexed
+    # finger, where a piece crosses a capsule's rim and the crossing's search
+    # makes the gradient rough on the scale of the difference step.)
+    s1 = ti.max(pc_num[b, k, j - 1, 3], 1e-6)
+    s2 = ti.max(pc_num[b, k, j, 2], 1e-6)
+    eye = ti.Matrix.identity(float, 3)
+    H = (eye - d1.outer_product(d1)) / s1 + (eye - d2.outer_product(d2)) / s2
+    H = 0.5 * (H + H.transpose())
+    along = d2
+    if (t2 - t1).norm() > 1e-9:
+        along = (t2 - t1).normalized()
+    trace = ti.abs(H[0, 0]) + ti.abs(H[1, 1]) + ti.abs(H[2, 2])
+    H += trace * along.outer_product(along) + 1e-9 * trace * ti.Matrix.identity(float, 3)
+    step = -solve_sym3(H, g)
+    cap = 0.5 * ti.min(pc_num[b, k, j - 1, 0], pc_num[b, k, j, 0])
+    if step.norm() > cap:
+        step *= cap / step.norm()
+    mid = 0.5 * (t1 + t2)
+    for c in ti.static(range(3)):
+        trial[b, k, j - 1, c] = mid[c]
+        trial[b, k, j - 1, 3 + c] = step[c]
+
+
+@ti.func
+def _line_search(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.template(),
+                 bones: ti.template(), bone_r: ti.template(), pc_num: ti.template()):
+    """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
+    bridge's middle alone) that shortens its two pieces; else it stays."""
+    now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
+    first = 14 * n + 1 + 10 * (j - 1)
+    best = -1
+    for t in range(LINE_STEPS):
+        if best < 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
+                         < now * (1.0 - 1e-15)):
+            best = t
+    if best >= 0:
+        alpha = 0.0
+        if best < LINE_STEPS - 1:
+            alpha = 0.5 ** best
+        p = push_out(x, b, vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1],
+                                trial[b, k, j - 1, 2])
+                     + alpha * vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4],
+                                    trial[b, k, j - 1, 5]), bones, bone_r, 0.0)
+        _set_bridge(bx, b, k, j - 1, p)
+
+
+@ti.func
+def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn: ti.template(),
+                  trial: ti.template(), stick: ti.template(), bones: ti.template(),
+                  bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
+                  pc_dir: ti.template()):
+    """Up to ``n_iter`` iterations of string k's path (network b, ends na → nb),
+    from its bridge points ``bx``/``bn``; leaves the chain's pieces in scratch
+    slots 0 … n and returns (length, |∇L| max over bridge points, n)."""
+    total = 0.0
+    gmax = 0.0
+    n_eval = bn[b, k]
+    for it in range(n_iter):
+        n = bn[b, k]
+        n_eval = n
+        moving = 0
+        for phase in range(3):   # (one `_evaluate` call site: see `_request`)
+            first = 0
+            count = 2 * n + 1
+            if phase == 1:   # (the difference requests are not used: see `_newton_step`)
+                first = 2 * n + 1
+                count = 0
+            elif phase == 2:
+                first = 14 * n + 1
+                count = 10 * n * moving
+            _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, bones, bone_r, pc_num,
+                      pc_int, pc_dir)
+            if phase == 0:
+                total = 0.0
+                for j in range(n + 1):
+                    total += pc_num[b, k, j, 0]
+                gmax = 0.0
+                for j in range(1, n + 1):
+                    gmax = ti.max(gmax, (_dir(pc_dir, b, k, j - 1, 1)
+                                         + _dir(pc_dir, b, k, j, 0)).norm())
+                new_n = _restructure(x, b, k, n, na, nb, bx, trial, stick, bones, bone_r,
+                                     pc_num, pc_int, pc_dir)
+                if new_n != n:
+                    bn[b, k] = new_n
+                    gmax = 1.0
+                elif gmax > PATH_TOL:
+                    moving = 1
+            elif moving != 0:
+                for j in range(1, n + 1):
+                    if phase == 1:
+                        _newton_step(b, k, n, j, bx, trial, pc_num, pc_dir)
+                    else:
+                        _line_search(x, b, k, n, j, bx, trial, bones, bone_r, pc_num)
+        if gmax <= PATH_TOL:
+            break
+    return total, gmax, n_eval
