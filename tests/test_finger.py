@@ -450,7 +450,7 @@ def test_band_prestrain_sweep_written(study_dir):
     s = json.loads((study_dir / "summary.json").read_text())
     assert "rest_tone_shared" in s["variants"]
     bp = s["band_prestrain"]
-    assert bp["prestrain"] == list(sp.PRESTRAINS) and bp["units"]["relative_mean"] == "%"
+    assert bp["prestrain"] == list(sp.PRESTRAINS) and bp["units"]["relative_mean"] == "percent"
     assert set(bp["variants"]) == set(sp.VARIANTS)
     for entries in bp["variants"].values():
         assert [e["prestrain"] for e in entries] == list(sp.PRESTRAINS)

@@ -108,7 +108,7 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
     """The summary.json block ``band_prestrain``."""
     out = {"definition": __doc__.split("\n\n")[1].replace("\n", " "),
            "units": {"prestrain": "strain (dimensionless; percent where named _percent)",
-                     "relative_mean": "%", "relative_sd": "%", "absolute_mean": "N",
+                     "relative_mean": "percent", "relative_sd": "percent", "absolute_mean": "N",
                      "absolute_sd": "N", "band_tension": "N",
                      "band_tension_nominal": "N (E·A·s, the band's pull at the settled "
                                              "drawing before anything moves)"},
