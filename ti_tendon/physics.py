@@ -519,6 +519,12 @@ def _piece_cut(pc, p, q, capsules, skip_p, skip_q):
     return -1, p, q, 0.0
 
 
+def _positive_definite(h) -> bool:
+    """Sylvester's criterion for a symmetric 3×3."""
+    return bool(h[0, 0] > 0 and h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0] > 0
+                and np.linalg.det(h) > 0)
+
+
 def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100):
     """The locally shortest path of a string from a to b outside ``capsules``
     ((a, b, radius) each), the NumPy twin of `ti_tendon.kernels.paths`: a chain
@@ -592,14 +598,21 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
                 trace = float(np.sum(np.abs(np.diag(H))))
                 H = H + trace * np.outer(along, along) + 1e-9 * trace * np.eye(3)
+                if not _positive_definite(H):   # rough where a piece crosses a rim
+                    s1 = max(float(np.linalg.norm(P - t1)), 1e-6)
+                    s2 = max(float(np.linalg.norm(P - t2)), 1e-6)
+                    H = ((np.eye(3) - np.outer(d1, d1)) / s1 + (np.eye(3) - np.outer(d2, d2)) / s2
+                         + np.outer(along, along) / min(s1, s2))
                 step = -np.linalg.solve(H, g)
                 cap = 0.5 * min(pcs[j - 1][0], pcs[j][0])
                 if np.linalg.norm(step) > cap:
                     step *= cap / np.linalg.norm(step)
             # a line search: steps 1, 1/2, 1/4, 1/8, then the bridge's middle alone
             now = pcs[j - 1][0] + pcs[j][0]
+            along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
+            base = P + ((0.5 * (t1 + t2) - P) @ along) * along   # to the bridge's middle, along it
             for alpha in (1.0, 0.5, 0.25, 0.125, 0.0):
-                trial = _push_out(0.5 * (t1 + t2) + alpha * step, capsules)
+                trial = _push_out(base + alpha * step, capsules)
                 if (string_piece(trial, nodes[j - 1], capsules)[0]
                         + string_piece(trial, nodes[j + 1], capsules)[0]) < now * (1 - 1e-15):
                     pts[j - 1] = trial

@@ -24,21 +24,22 @@ path (the bridge points live in the solver's state):
 Prototype on the finger's 24 chain-model equilibria (NumPy, this module's
 twin `ti_tendon.physics.string_path`): every string needs at most one bridge
 point (the lateral bands over the flexed PIP); a wrap round one capsule is
-the closed form with none.  The bridge step uses the geometric stiffness of
-the two straight ends, (I − d dᵀ)/s each (linear convergence, ×0.6 per step
-on the prototype); central differences of the exact gradient converged
-quadratically there (|∇L| 1e-1 → 1e-3 → 2e-6 → 5e-9) but stalled on the
-flexed finger, where a piece crosses a capsule's rim and the crossing's
-search makes the gradient rough on the difference step's scale.
+the closed form with none.  The bridge step: Newton with the Hessian by
+central differences of the exact gradient (the geometric stiffness of the
+straight ends, (I − d dᵀ)/s each, where that is not positive definite),
+taken from the point moved to its bridge's middle *along the bridge only*
+(re-centred on the midpoint itself the step did not fit: |∇L| fell by ~0.6
+per step; now, from a flexed lateral band's kink of 0.41: 0.18, 0.04, 8.5e-3,
+1.7e-4, 6.5e-7, 5e-9), then a line search on the length.
 
 Known limits: a piece cutting a second bone when all `MAX_BRIDGES` points
 are in use stays as it is.  On the flexed finger (draped variant) the
-relaxation with exact strings stalls at 0.06–6 N: the extensor's bridge
-point over the MCP keeps |∇L| ~1e-3 (T |∇L| ~0.1 N) while the junctions
-jitter at ~0.01 N.  Not yet found; the suspect is a bridge point lying on
-the metacarpal's end sphere, where the next piece leaves it into the sphere
-(a cut at a piece's very end is read as the end lying on the bone, for user
-nodes in contact) and the push back out undoes the line search's step.
+relaxation with exact strings stalls at 0.3–11 N: every few thousand sweeps
+a lateral band's bridge point is found back at its insertion position (5 %
+of r off the middle phalanx, |∇L| 0.41), so the kernel's path keeps
+removing and re-inserting it, while the NumPy twin started from the same
+state keeps it and converges in 6 steps; where the two twins' restructuring
+differs (the held sides of the new pieces are the suspect) is not yet found.
 """
 import taichi as ti
 
@@ -365,29 +366,42 @@ def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti
     g = -(d1 + d2)
     t1 = P + pc_num[b, k, j - 1, 3] * d1
     t2 = P + pc_num[b, k, j, 2] * d2
-    # the geometric stiffness of its two straight ends, (I − d dᵀ)/s each: the
-    # Hessian of a piece's length in its end where the tangent point stays put.
-    # (Central differences of the exact gradient converged quadratically on
-    # the chain model's equilibria but stalled at |∇L| ~1e-3 on the flexed
-    # finger, where a piece crosses a capsule's rim and the crossing's search
-    # makes the gradient rough on the scale of the difference step.)
-    s1 = ti.max(pc_num[b, k, j - 1, 3], 1e-6)
-    s2 = ti.max(pc_num[b, k, j, 2], 1e-6)
-    eye = ti.Matrix.identity(float, 3)
-    H = (eye - d1.outer_product(d1)) / s1 + (eye - d2.outer_product(d2)) / s2
-    H = 0.5 * (H + H.transpose())
     along = d2
     if (t2 - t1).norm() > 1e-9:
         along = (t2 - t1).normalized()
+    # the Hessian by central differences of the exact gradient (requests
+    # 2n+1 … 14n); along the bridge the length does not change, so that
+    # direction is stiffened away
+    H = ti.Matrix.zero(float, 3, 3)
+    first = 2 * n + 1 + 12 * (j - 1)
+    for m in ti.static(range(3)):
+        for side in ti.static(range(2)):
+            plus = first + 4 * m + side
+            minus = plus + 2
+            for r in ti.static(range(3)):
+                H[r, m] -= (pc_dir[b, k, plus, r] - pc_dir[b, k, minus, r]) / (2.0 * FD_STEP)
+    H = 0.5 * (H + H.transpose())
     trace = ti.abs(H[0, 0]) + ti.abs(H[1, 1]) + ti.abs(H[2, 2])
-    H += trace * along.outer_product(along) + 1e-9 * trace * ti.Matrix.identity(float, 3)
+    eye = ti.Matrix.identity(float, 3)
+    H += trace * along.outer_product(along) + 1e-9 * trace * eye
+    if not (H[0, 0] > 0.0 and H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0] > 0.0
+            and H.determinant() > 0.0):
+        # rough where a piece crosses a rim: the geometric stiffness of the
+        # two straight ends, (I − d dᵀ)/s each, instead
+        s1 = ti.max(pc_num[b, k, j - 1, 3], 1e-6)
+        s2 = ti.max(pc_num[b, k, j, 2], 1e-6)
+        H = ((eye - d1.outer_product(d1)) / s1 + (eye - d2.outer_product(d2)) / s2
+             + along.outer_product(along) / ti.min(s1, s2))
     step = -solve_sym3(H, g)
     cap = 0.5 * ti.min(pc_num[b, k, j - 1, 0], pc_num[b, k, j, 0])
     if step.norm() > cap:
         step *= cap / step.norm()
-    mid = 0.5 * (t1 + t2)
+    # the base: moved to the bridge's middle along the bridge only (re-centred on
+    # the midpoint itself, the step taken at P did not fit it: |∇L| fell by
+    # ~0.6 a step on the flexed finger; along it only, quadratically)
+    base = P + (0.5 * (t1 + t2) - P).dot(along) * along
     for c in ti.static(range(3)):
-        trial[b, k, j - 1, c] = mid[c]
+        trial[b, k, j - 1, c] = base[c]
         trial[b, k, j - 1, 3 + c] = step[c]
 
 
@@ -432,9 +446,9 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
         for phase in range(3):   # (one `_evaluate` call site: see `_request`)
             first = 0
             count = 2 * n + 1
-            if phase == 1:   # (the difference requests are not used: see `_newton_step`)
+            if phase == 1:
                 first = 2 * n + 1
-                count = 0
+                count = 12 * n * moving
             elif phase == 2:
                 first = 14 * n + 1
                 count = 10 * n * moving

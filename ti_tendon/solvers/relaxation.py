@@ -27,7 +27,7 @@ from .common import ALPHA, BETA_MAX, SolverOptions, contiguous, precision, stiff
 STRING_MODELS = ("exact", "chain")
 # Inner iterations of each string's path per sweep (kernels/paths.py): a warm
 # path needs one (an evaluation); a cold one converges over the first sweeps.
-PATH_ITER = 4
+PATH_ITER = 8
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
 # A wrapped segment's straight end of length s adds the geometric stiffness T/s
@@ -159,7 +159,7 @@ class Relaxation:
     tangents there; its particles are samples of the path, not unknowns, so
     ``segments`` does not change the answer.  Known limit: on the flexed
     finger the strings that need a bridge point (EE over the MCP, the lateral
-    bands over the PIP) stall at ~0.1–5 N (README), so 'exact' is opt-in.
+    bands over the PIP) stall at 0.3–16 N (README), so 'exact' is opt-in.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
