@@ -182,6 +182,19 @@ def _dir(pc_dir: ti.template(), b, k, j, end):
 
 
 @ti.func
+def _trial_point(x: ti.template(), b, k, j, t, trial: ti.template(), bones: ti.template(),
+                 bone_r: ti.template()):
+    """Line-search trial t of bridge point j: base + α step (α = 1, 1/2, 1/4,
+    1/8, then 0: the base alone), outside every bone."""
+    alpha = 0.0
+    if t < LINE_STEPS - 1:
+        alpha = 0.5 ** t
+    base = vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1], trial[b, k, j - 1, 2])
+    step = vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4], trial[b, k, j - 1, 5])
+    return push_out(x, b, base + alpha * step, bones, bone_r, 0.0)
+
+
+@ti.func
 def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.template(),
              stick: ti.template(), bones: ti.template(), bone_r: ti.template()):
     """(p, q, node_p, node_q, stick bone, stick side) of piece request r of string
@@ -224,15 +237,8 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
         else:
             f = r - 14 * n - 1         # 10 per bridge point: (trial, side)
             j = f // 10 + 1
-            t = (f % 10) // 2
             side = f % 2
-            alpha = 0.0
-            if t < LINE_STEPS - 1:
-                alpha = 0.5 ** t
-            p = push_out(x, b, vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1],
-                                    trial[b, k, j - 1, 2])
-                         + alpha * vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4],
-                                        trial[b, k, j - 1, 5]), bones, bone_r, 0.0)
+            p = _trial_point(x, b, k, j, (f % 10) // 2, trial, bones, bone_r)
         q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
         # towards P_{j−1}: piece j−1 run backwards (the other sense of rotation)
         sb = stick[b, k, j - 1 + side, 0]
@@ -418,14 +424,7 @@ def _line_search(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.temp
                          < now * (1.0 - 1e-15)):
             best = t
     if best >= 0:
-        alpha = 0.0
-        if best < LINE_STEPS - 1:
-            alpha = 0.5 ** best
-        p = push_out(x, b, vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1],
-                                trial[b, k, j - 1, 2])
-                     + alpha * vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4],
-                                    trial[b, k, j - 1, 5]), bones, bone_r, 0.0)
-        _set_bridge(bx, b, k, j - 1, p)
+        _set_bridge(bx, b, k, j - 1, _trial_point(x, b, k, j, best, trial, bones, bone_r))
 
 
 @ti.func
