@@ -243,26 +243,31 @@ class Relaxation:
         seg_count = np.ascontiguousarray([el.segments for el in model.elements], np.int32)
         seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(ns)), np.int32)
         str_nodes = np.ascontiguousarray([[p[0], p[-1]] for p in model.paths], np.int32)
+        # the exact-string arrays are read only by the exact kernel (compile-time
+        # branches): a chain solve gets one-element placeholders (Taichi needs an
+        # array per argument; the piece scratch alone is ~0.5 GB for 2,000 lattices)
+        bb, sb, eb = (batch, ns, E) if exact else (1, 1, 1)
         own_rest = np.zeros((batch, ns))
         np.add.at(own_rest.T, model.owner, params.rest_length.T)
         # per named string: rest length (mm), EA/L0 (N/mm) and its path length (mm)
         own = c(np.stack([own_rest, params.stiffness[:, seg_first] / own_rest,
-                          np.zeros_like(own_rest)], axis=-1))
+                          np.zeros_like(own_rest)], axis=-1)[:bb, :sb])
         strs = np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]), np.int32)
-        bridge_n, bridge_x = state.bridges(batch, ns, MAX_BRIDGES)
+        warm = state if exact else State.at(x[:1])   # (a chain solve reads no path)
+        bridge_n, bridge_x = warm.bridges(bb, sb, MAX_BRIDGES)
         bridge_n, bridge_x = bridge_n.astype(np.int32), c(bridge_x)
-        stick = state.path_sticks(batch, ns, MAX_BRIDGES)
-        trial = np.zeros((batch, ns, MAX_BRIDGES, 6), x.dtype)   # line search: base, step
-        pc_n = np.zeros((batch, ns), np.int32)
+        stick = warm.path_sticks(bb, sb, MAX_BRIDGES)
+        trial = np.zeros((bb, sb, MAX_BRIDGES, 6), x.dtype)   # line search: base, step
+        pc_n = np.zeros((bb, sb), np.int32)
         # the piece scratch (kernels/paths.py): length, lever, straight ends; bone, side;
         # the directions each piece leaves its two ends in
-        pc_num = np.zeros((batch, ns, PIECE_SLOTS, 4), x.dtype)
-        pc_int = np.zeros((batch, ns, PIECE_SLOTS, 2), np.int32)
+        pc_num = np.zeros((bb, sb, PIECE_SLOTS, 4), x.dtype)
+        pc_int = np.zeros((bb, sb, PIECE_SLOTS, 2), np.int32)
         pc_int[..., 0] = -1
-        pc_dir = np.zeros((batch, ns, PIECE_SLOTS, 6), x.dtype)
-        path_res = np.zeros((batch, ns), x.dtype)
-        fe_end = np.zeros((batch, E, 3), x.dtype)
-        ke_end = np.zeros((batch, E, 6), x.dtype)
+        pc_dir = np.zeros((bb, sb, PIECE_SLOTS, 6), x.dtype)
+        path_res = np.zeros((bb, sb), x.dtype)
+        fe_end = np.zeros((bb, eb, 3), x.dtype)
+        ke_end = np.zeros((bb, eb, 6), x.dtype)
         if exact and model.n_nodes > model.n_user_nodes:
             # the particles are placed on the path, never stepped or held by contact
             # (the builder puts every particle after the user nodes)
@@ -313,7 +318,8 @@ class Relaxation:
         return Result(model=model,
                       state=State(x.astype(float), vel.astype(float), kcount,
                                   cbone[..., 0].copy(), cbone[..., 1].copy(),
-                                  bridge_n.copy(), bridge_x.astype(float), stick.copy()),
+                                  *((bridge_n.copy(), bridge_x.astype(float), stick.copy())
+                                    if exact else ())),
                       rest_length=params.rest_length, stiffness=params.stiffness,
                       loads=params.loads, tension_internal=tension.astype(float),
                       node_force=force.astype(float), contact_force=cforce.astype(float),
