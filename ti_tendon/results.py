@@ -38,10 +38,6 @@ class Result:
     # a node in a crease touches two bones: the second one and its part of contact_force
     contact_bone_second: np.ndarray | None = None    # (B, N), -1 if none
     contact_force_second: np.ndarray | None = None   # (B, N, 3) N
-    # a segment of a segmented string whose chord cuts a bone lies on it: which
-    # bone (-1: straight) and the force that bone exerts on the segment, N
-    wrap_bone: np.ndarray | None = None    # (B, E_internal)
-    wrap_force: np.ndarray | None = None   # (B, E_internal, 3)
     # exact strings (issue 19): each named string's path length, mm (B, n_elements;
     # rods and bones: their chord), and the force the strings press onto each
     # bone, N (B, n_bones, 3)
@@ -79,34 +75,17 @@ class Result:
             out[..., k] = how(values[..., owner == k], axis=-1)
         return out
 
-    def _wrap(self, b: int, e: int):
-        """`physics.wrapped_segment` of internal element e of network b around the
-        bone the solver wrapped it on (None when straight)."""
-        if self.wrap_bone is None or self.wrap_bone[b, e] < 0:
-            return None
-        from .physics import wrapped_segment
-        c = int(self.wrap_bone[b, e])
-        x, (i0, i1), (a, z) = self.positions[b], self.model.ends[e], self.model.bone_nodes[c]
-        return wrapped_segment(x[i0], x[i1], x[a], x[z], self.model.bone_radius[c])
-
     @cached_property
     def segment_length(self) -> np.ndarray:
-        """(B, E_internal) current length of each internal element, mm: the chord,
-        or the path on the bone for a segment wrapped on one."""
+        """(B, E_internal) current chord length of each internal element, mm."""
         e = self.model.ends
-        out = np.linalg.norm(self.positions[:, e[:, 1]] - self.positions[:, e[:, 0]], axis=2)
-        if self.wrap_bone is not None:
-            for b, k in zip(*np.nonzero(self.wrap_bone >= 0)):
-                out[b, k] = self._wrap(b, k)[0]
-        return out
+        return np.linalg.norm(self.positions[:, e[:, 1]] - self.positions[:, e[:, 0]], axis=2)
 
     def path(self, b: int, k: int) -> np.ndarray:
         """(P, 3) the points of named element k's path in network b, mm: its nodes
-        and, around each segment wrapped on a bone, the two tangent points where it
-        meets the surface (so the path leaves every node along its own line)."""
-        pos, pts = self.positions[b], []
-        path = self.model.paths[k]
-        m = self.model
+        (chain strings, rods, bones), or for an exact string over bones its
+        straight pieces and arcs sampled about every millimetre."""
+        pos, path, m = self.positions[b], self.model.paths[k], self.model
         if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
             # exact strings: straight pieces and arcs through the bridge points
             from .physics import path_points
@@ -120,14 +99,7 @@ class Result:
             sticks = st.path_stick[b, k] if st.path_stick is not None else None
             return path_points(pos[path[0]], pos[path[-1]], caps, bridges,
                                skip(path[0]), skip(path[-1]), sticks=sticks)
-        segs = np.nonzero(self.model.owner == k)[0]
-        for j, e in enumerate(segs):
-            pts.append(pos[path[j]])
-            w = self._wrap(b, e)
-            if w is not None:
-                pts += [w[4], w[5]]
-        pts.append(pos[path[-1]])
-        return np.array(pts)
+        return pos[path]
 
     @cached_property
     def tension(self) -> np.ndarray:
@@ -189,9 +161,6 @@ class Result:
                           -self.contact_force_second[b][second])
             touching = self.contact_bone[b] >= 0
             np.add.at(out[b], self.contact_bone[b][touching], -first[touching])
-            if self.wrap_bone is not None:
-                wrapped = self.wrap_bone[b] >= 0
-                np.add.at(out[b], self.wrap_bone[b][wrapped], -self.wrap_force[b][wrapped])
         if self.bone_press is not None:
             out += self.bone_press
         return out
