@@ -151,3 +151,45 @@ def test_examples_run_and_check_themselves(tmp_path, script, args):
     assert "checked:" in proc.stdout
     if script == "batch_random.py":
         assert (tmp_path / "fan.png").stat().st_size > 10_000
+
+
+def test_a_kernel_launched_before_init_raises_one_clear_line(tmp_path):
+    """A user's kernel launched before any start-up: our NotInitialisedError (one
+    line naming ti_tendon.kernels.init), not Taichi's AttributeError; after
+    tk.init the same kernel runs, with the flags given by keyword."""
+    code = r'''
+import taichi as ti
+import ti_tendon.kernels as tk
+from ti_tendon.errors import InputError
+
+@ti.kernel
+def tension(length: ti.f64) -> ti.f64:
+    t, dt = tk.element_tension_and_stiffness(length=length, rest_length=10.0, k_axial=2.0,
+                                             is_string=True, toe_strain=0.0,
+                                             toe_shape=tk.TOE_SHAPE)
+    kb = tk.element_stiffness(n=ti.math.vec3(1.0, 0.0, 0.0), length=length, tension=t,
+                              k_axial=dt, is_slack=t <= 0.0, slack_scale=1.0,
+                              positive_geometric=True)
+    return t + 1000.0 * kb[0]
+
+try:
+    tension(12.0)
+except tk.NotInitialisedError as err:
+    assert isinstance(err, InputError) and "\n" not in str(err), str(err)
+    print("ERROR", err)
+tk.init(arch="cpu", precision="f64")
+print("VALUE", tension(12.0))
+'''
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
+    script = tmp_path / "mine.py"        # Taichi reads a kernel's source from its file
+    script.write_text(code)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    errors = [ln for ln in lines if ln.startswith("ERROR ")]
+    assert len(errors) == 1 and "ti_tendon.kernels.init" in errors[0], proc.stdout
+    assert "AttributeError" not in proc.stderr
+    value = float([ln for ln in lines if ln.startswith("VALUE ")][0].split()[1])
+    # T = 2 N/mm × 2 mm = 4 N; packed XX = k = 2 N/mm → 4 + 1000·2
+    assert value == pytest.approx(4.0 + 2000.0)

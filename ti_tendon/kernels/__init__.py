@@ -3,14 +3,28 @@ package's kernels are made of (not copies), each tested against its NumPy
 twin in `ti_tendon.physics` or against its contract (tests/test_physics.py,
 tests/test_kernels_api.py).  Units: mm, N, MPa; N/mm for stiffness.
 
+Start-up:
+  init(arch="cpu", precision="f64")
+      start Taichi before launching a kernel of your own (the package's `solve` does
+      it for itself); the same start-up as ``ti_tendon.solve(..., arch=, precision=)``
+      (`ti_tendon.runtime.ensure`), quiet, with Taichi's offline kernel cache.  A
+      kernel launched before any start-up raises `NotInitialisedError`, one line.
+
 Element law (`ti_tendon.kernels.physics`):
   element_tension(L, L0, k, is_string) -> T
       linear law T = k (L − L0), k = EA/L0; 0 for a slack string.
-  element_tension_and_stiffness(L, L0, k, is_string, toe_strain, toe_shape) -> (T, dT/dL)
-      the linear law, or the toe law where toe_strain > 0.
+  element_tension_and_stiffness(length, rest_length, k_axial, is_string, toe_strain,
+                                toe_shape) -> (T, dT/dL)
+      the linear law, or the toe law where toe_strain > 0 (a strain, e.g. 0.03; 0.0 =
+      linear; toe_shape dimensionless, TOE_SHAPE = 3); is_string: tension-only (True)
+      or two-sided like a rod (False).  Keyword names work inside a kernel.
   element_energy(L, L0, k, is_string, toe_strain, toe_shape) -> ∫ T dL (N·mm)
-  element_stiffness(n, L, T, dT/dL, is_slack, slack_scale, positive_geometric) -> 6 numbers
-      the packed block k' n nᵀ + T/L (I − n nᵀ) in SYM3_SLOTS order (XX, YY, ZZ, XY, XZ, YZ).
+  element_stiffness(n, length, tension, k_axial, is_slack, slack_scale,
+                    positive_geometric) -> 6 numbers
+      the packed block k' n nᵀ + T/L (I − n nᵀ) in SYM3_SLOTS order (XX, YY, ZZ, XY, XZ, YZ);
+      k_axial is dT/dL (N/mm), k' = slack_scale·k_axial where is_slack (the relaxation
+      keeps a slack string's full stiffness: 1.0), positive_geometric (compile-time
+      bool) clamps T ≥ 0 in the geometric term.
   unpack_sym3(p) -> mat3;  solve_sym3(K, r) -> K⁻¹ r;  solve_sym2(kxx, kyy, kxy, r)
 Bones (capsules) and supports:
   capsule_parameter(p, a, b) -> t ∈ [0, 1] of the closest point of segment a–b
@@ -30,6 +44,7 @@ TOE_SHAPE (toe-law defaults).
 The package's own kernels (`relax`, `planar`, `newton`) are in the modules of the
 same names; examples/custom_kernel.py writes a relaxation of its own from these.
 """
+from ..errors import BackendError
 from .contact import capsule_gap, contact_forces, onto_crease
 from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,
                    project_to_plane, restrict_to_plane, tangential)
@@ -38,7 +53,58 @@ from .physics import (BONE, ROD, STRING, TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, 
                       element_stiffness, element_tension, element_tension_and_stiffness,
                       lever_weights, solve_sym2, solve_sym3, unpack_sym3)
 
+
+
+class NotInitialisedError(BackendError):
+    """A Taichi kernel was launched before Taichi was started: one line, telling
+    how (`init`, or ``ti.init``).  An `InputError`, so the CLI reports it with
+    exit status 2; also a ``RuntimeError``."""
+
+
+def init(arch: str = "cpu", precision: str = "f64") -> None:
+    """Start Taichi for your own kernels: ``arch`` one of 'cpu', 'cuda', 'vulkan',
+    'metal', 'gpu'; ``precision`` 'f64' or 'f32' (Taichi's default float: what ``float``
+    annotations and float literals in a kernel mean).  Does nothing when Taichi already
+    runs with these settings; an arch this machine does not have raises
+    `ti_tendon.errors.BackendError` (one line).  The same start-up `ti_tendon.solve`
+    uses (`ti_tendon.runtime.ensure`), so kernels of yours and the package's share
+    one Taichi runtime."""
+    from .. import runtime
+    runtime.ensure(arch, precision)
+
+
+_UNINIT_MESSAGE = ("a Taichi kernel was launched before Taichi was started: call "
+                   "ti_tendon.kernels.init(arch=\"cpu\", precision=\"f64\") (or ti.init) first")
+
+
+def _guard_uninitialised_launch() -> None:
+    """Make a kernel launched before ``ti.init`` raise `NotInitialisedError` (one
+    line) instead of Taichi 1.7's "Please call init() first" buried under an
+    AttributeError from its own error handler.  Wraps Taichi's
+    ``PyTaichi.materialize`` (called at every kernel launch) once per process."""
+    from ..runtime import import_taichi
+
+    import_taichi()
+    from taichi.lang import impl
+
+    original = impl.PyTaichi.materialize
+    if getattr(original, "_ti_tendon_guard", False):
+        return
+
+    def materialize(self, *args, **kwargs):
+        if getattr(self, "prog", None) is None:
+            raise NotInitialisedError(_UNINIT_MESSAGE)
+        return original(self, *args, **kwargs)
+
+    materialize._ti_tendon_guard = True
+    impl.PyTaichi.materialize = materialize
+
+
+_guard_uninitialised_launch()
+
 __all__ = [
+    # start-up
+    "init", "NotInitialisedError",
     # element law
     "element_tension", "element_tension_and_stiffness", "element_energy",
     "element_stiffness", "unpack_sym3", "solve_sym3", "solve_sym2",
