@@ -225,13 +225,15 @@ def test_derived_arrays_follow_rest_lengths():
 
 @ti.kernel
 def _wraps(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
-           b: ti.types.ndarray(), r: ti.types.ndarray(), out: ti.types.ndarray()):
+           b: ti.types.ndarray(), r: ti.types.ndarray(), side: ti.types.ndarray(),
+           out: ti.types.ndarray()):
     for i in range(p.shape[0]):
         pi = ti.Vector([p[i, 0], p[i, 1], p[i, 2]])
         qi = ti.Vector([q[i, 0], q[i, 1], q[i, 2]])
         ai = ti.Vector([a[i, 0], a[i, 1], a[i, 2]])
         bi = ti.Vector([b[i, 0], b[i, 1], b[i, 2]])
-        length, dp, dq, lever, w, sp, sq = tp.wrapped_segment(pi, qi, ai, bi, r[i])
+        length, dp, dq, lever, w, sp, sq = tp.wrapped_segment_side(pi, qi, ai, bi, r[i],
+                                                                   side[i])
         out[i, 9] = sp
         out[i, 10] = sq
         out[i, 0] = length
@@ -261,7 +263,7 @@ def test_wrapped_segment_twins_and_geometry():
         inside = dist < r
         x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
     out = np.zeros((n, 11))
-    _wraps(p, q, a, b, r, out)
+    _wraps(p, q, a, b, r, np.zeros(n), out)
     n_wrapped = 0
     for i in range(n):
         L, dp, dq, lev, tp_, tq_, w = physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
@@ -306,6 +308,45 @@ def test_wrapped_segment_twins_and_geometry():
             Lm = physics.wrapped_segment(p[i] - e, q[i], a[i], b[i], r[i])[0]
             assert (Lp - Lm) / (2 * h) == pytest.approx(-dp[k], abs=1e-4)
     assert n_wrapped > 40
+
+
+def test_held_side_is_the_paths_sense_either_way():
+    """A wrap held to the sense of rotation it has (`piece_side`) is the same
+    shortest path, and so is the path run backwards held to the other sense —
+    across a rim too, where the search for the crossing runs the cylinder from
+    whichever end is on it (it once ran a reversed piece the long way round).
+    Both twins."""
+    rng = np.random.default_rng(5)
+    n = 1000
+    a = rng.normal(size=(n, 3)) * 10
+    b = a + rng.normal(size=(n, 3)) * 30
+    r = rng.uniform(2, 8, n)
+    # ends either side of the capsule, near its ends (rim crossings)
+    mid = a + rng.uniform(-0.2, 1.2, (n, 1)) * (b - a)
+    off = rng.normal(size=(n, 3)) * 8
+    p = mid + off + rng.normal(size=(n, 3)) * 3
+    q = mid - off + rng.normal(size=(n, 3)) * 3
+    for x in (p, q):
+        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
+        inside = dist < r
+        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+    length = np.array([physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
+                       for i in range(n)])
+    side = np.array([physics.piece_side(p[i], physics.string_piece(
+        p[i], q[i], [(a[i], b[i], r[i])]), [(a[i], b[i], r[i])]) for i in range(n)], float)
+    wrapped = side != 0
+    crossing = np.array([len(physics._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
+                         for i in range(n)])
+    assert wrapped.sum() > 300 and (crossing & wrapped).sum() > 50
+    held = np.zeros((n, 11))
+    back = np.zeros((n, 11))
+    _wraps(p, q, a, b, r, side, held)
+    _wraps(q, p, a, b, r, -side, back)
+    for i in np.flatnonzero(wrapped):
+        for L in (physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i], int(side[i]))[0],
+                  physics.wrapped_segment(q[i], p[i], a[i], b[i], r[i], -int(side[i]))[0],
+                  held[i, 0], back[i, 0]):
+            assert L == pytest.approx(length[i], rel=1e-8)
 
 
 @ti.kernel

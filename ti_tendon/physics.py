@@ -316,9 +316,15 @@ def _capsule_wrap(p, q, a, b, r, side=0):
     def rim(phi):
         return end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
 
+    # the held sense of rotation is the path's, p → q: from q (swapped) the
+    # cylinder is run backwards, the other sense (held as it was, the crossing
+    # search sent a reversed piece the long way round: 58.8 mm for 30.6 mm on a
+    # flexed finger's lateral band, so its bridge point never moved)
+    side_c = -side if swap else side
+
     def through(phi):
         c = rim(phi)
-        return (_wrap_around(pc, c, a, u, r, True, side)[0]
+        return (_wrap_around(pc, c, a, u, r, True, side_c)[0]
                 + _wrap_around(c, ps, end, None, r, False)[0])
 
     # the crossing lies within a chord's length of the segment: bracket the rim

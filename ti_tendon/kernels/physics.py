@@ -292,10 +292,12 @@ def _capsule_wrap(p, q, a, b, r, side):
                 pc = p
                 ps = q
                 kind = 3
+                side_c = side   # the held sense, p → q: from q the cylinder runs backwards
                 if swap:
                     pc = q
                     ps = p
                     kind = 4
+                    side_c = -side
                 e1, e2 = _rim_basis(u)
                 mid = 0.5 * (pc + ps) - end
                 half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
@@ -338,7 +340,7 @@ def _capsule_wrap(p, q, a, b, r, side):
                             f1 = f2
                             x2 = lo + g * (hi - lo)
                             at = x2
-                    f = _through(pc, ps, a, u, end, e1, e2, r, at, side)
+                    f = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
                     if j < 0:
                         if k == 0 or f < f_best:
                             best = k
