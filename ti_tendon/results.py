@@ -43,6 +43,11 @@ class Result:
     # bone, N (B, n_bones, 3)
     string_length: np.ndarray | None = None
     bone_press: np.ndarray | None = None
+    bone_radius: np.ndarray | None = None       # (B, n_bones) mm; None: the model's
+
+    def radii(self, b: int) -> np.ndarray:
+        """(n_bones,) the bone radii of network ``b``, mm."""
+        return self.model.bone_radius if self.bone_radius is None else self.bone_radius[b]
 
     def method_of(self, b: int = 0) -> str:
         """The solver that produced network ``b``: 'relax', 'jacobi', 'newton', or
@@ -89,7 +94,7 @@ class Result:
         if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
             # exact strings: straight pieces and arcs through the bridge points
             from .physics import path_points
-            caps = [(pos[i], pos[j], r) for (i, j), r in zip(m.bone_nodes, m.bone_radius)]
+            caps = [(pos[i], pos[j], r) for (i, j), r in zip(m.bone_nodes, self.radii(b))]
             st = self.state
             n = int(st.bridge_count[b, k]) if st.bridge_count is not None else 0
             bridges = st.bridge_points[b, k, :n] if n else ()

@@ -4,7 +4,7 @@ The roles follow MuJoCo's mjModel / mjData and Warp's Model / State:
 
 * `Model` (ti_tendon.model) — topology and defaults, immutable;
 * `Params` — what differs between the B networks of one batch: rest lengths,
-  stiffnesses, loads and the positions of the supports;
+  stiffnesses, loads, the positions of the supports and the bone radii;
 * `State` — what a solve changes and a warm start needs: positions, velocity
   and momentum counter (relaxation), and the contact set (which bone each node
   touches).
@@ -26,6 +26,9 @@ class Params:
     stiffness: np.ndarray     # (B, E_internal) E·A, N
     loads: np.ndarray         # (B, N, 3) N
     supports: np.ndarray      # (B, N, 3) mm: positions that place the fixed nodes
+    # (B, n_bones) mm: each network's bone radii, so one batch can hold fingers of
+    # different sizes; None: the model's radii in every network
+    bone_radius: np.ndarray | None = None
 
     @property
     def batch(self) -> int:
@@ -40,10 +43,17 @@ class Params:
         """(B,) the largest load magnitude of each network, N."""
         return np.sqrt(np.einsum("bnc,bnc->bn", self.loads, self.loads).max(axis=1))
 
+    def radii(self, model) -> np.ndarray:
+        """(B, n_bones) each network's bone radii, mm (the model's where unset)."""
+        if self.bone_radius is not None:
+            return self.bone_radius
+        return np.broadcast_to(model.bone_radius, (self.batch, len(model.bone_radius)))
+
     def take(self, index) -> "Params":
         """The networks ``index`` (an index array or mask) as their own Params."""
         return Params(self.rest_length[index], self.stiffness[index], self.loads[index],
-                      self.supports[index])
+                      self.supports[index],
+                      None if self.bone_radius is None else self.bone_radius[index])
 
 
 @dataclass

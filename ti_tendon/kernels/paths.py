@@ -98,14 +98,14 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
     for c in range(bones.shape[0]):
         ia = bones[c, 0]
         ib = bones[c, 1]
-        if (bone_r[c] > 0.0 and length > 1e-9 and node_p != ia and node_p != ib
+        if (bone_r[b, c] > 0.0 and length > 1e-9 and node_p != ia and node_p != ib
                 and node_q != ia and node_q != ib):
             a = _get3(x, b, ia)
             e = _get3(x, b, ib)
             held = 0.0
             if c == stick_bone:
                 held = ti.cast(stick_side, float)
-            lw, da, db, lev, w, s_a, s_b = wrapped_segment_side(p, q, a, e, bone_r[c], held)
+            lw, da, db, lev, w, s_a, s_b = wrapped_segment_side(p, q, a, e, bone_r[b, c], held)
             if w and lw > length:
                 length = lw
                 dir_p = da
@@ -130,14 +130,14 @@ def deepest_cut(x: ti.template(), b, p, q, skip, node_p, node_q, bones: ti.templ
     for c in range(bones.shape[0]):
         ia = bones[c, 0]
         ib = bones[c, 1]
-        if (c != skip and bone_r[c] > 0.0 and node_p != ia and node_p != ib and node_q != ia
+        if (c != skip and bone_r[b, c] > 0.0 and node_p != ia and node_p != ib and node_q != ia
                 and node_q != ib):
             a = _get3(x, b, ia)
             e = _get3(x, b, ib)
             s, t = segment_axis_parameters(p, q, a, e)
-            gap = (p + s * (q - p) - (a + t * (e - a))).norm() - bone_r[c]
+            gap = (p + s * (q - p) - (a + t * (e - a))).norm() - bone_r[b, c]
             # (a cut at an end is the end lying on the bone: a node in contact)
-            if gap < -CUT_EPS * bone_r[c] and gap < gap_worst and s > 1e-6 and s < 1.0 - 1e-6:
+            if gap < -CUT_EPS * bone_r[b, c] and gap < gap_worst and s > 1e-6 and s < 1.0 - 1e-6:
                 worst = c
                 s_worst = s
                 gap_worst = gap
@@ -156,8 +156,8 @@ def push_out(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template()
             t = ti.math.clamp((p - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
             d = p - (a + t * ab)
             dist = d.norm()
-            if dist < bone_r[c] and dist > 1e-12 * bone_r[c]:   # (no bones: r = 0)
-                p += (bone_r[c] * (1.0 + margin) - dist) / dist * d
+            if dist < bone_r[b, c] and dist > 1e-12 * bone_r[b, c]:   # (no bones: r = 0)
+                p += (bone_r[b, c] * (1.0 + margin) - dist) / dist * d
     return p
 
 

@@ -81,15 +81,15 @@ def _get6(a: ti.template(), b, i):
 @ti.func
 def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
     """`capsule_gap` of point p and capsule c of network b."""
-    t, n, dist = capsule_gap(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]), bone_r[c])
+    t, n, dist = capsule_gap(p, _get3(x, b, bones[c, 0]), _get3(x, b, bones[c, 1]), bone_r[b, c])
     return t, n, dist
 
 
 @ti.func
 def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c0, c1):
     """`onto_crease` of point p and capsules c0, c1 of network b."""
-    return onto_crease(p, _get3(x, b, bones[c0, 0]), _get3(x, b, bones[c0, 1]), bone_r[c0],
-                       _get3(x, b, bones[c1, 0]), _get3(x, b, bones[c1, 1]), bone_r[c1])
+    return onto_crease(p, _get3(x, b, bones[c0, 0]), _get3(x, b, bones[c0, 1]), bone_r[b, c0],
+                       _get3(x, b, bones[c1, 0]), _get3(x, b, bones[c1, 1]), bone_r[b, c1])
 
 
 @ti.func
@@ -112,7 +112,7 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
     for c in range(n_bones):
         if c != a0 and c != a1:
             t, n, dist = _gap(x, b, p, bones, bone_r, c)
-            if dist < bone_r[c]:
+            if dist < bone_r[b, c]:
                 if a0 < 0:
                     a0 = c
                 elif a1 < 0:
@@ -121,16 +121,16 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
         p = _onto_crease(x, b, p, bones, bone_r, a0, a1)
     elif a0 >= 0:
         t, n, dist = _gap(x, b, p, bones, bone_r, a0)
-        p += (bone_r[a0] - dist) * n
+        p += (bone_r[b, a0] - dist) * n
     contact_bone[b, i, 0] = -1
     contact_bone[b, i, 1] = -1
     s = 0
     for c in range(n_bones):
         t, n, dist = _gap(x, b, p, bones, bone_r, c)
-        if dist < bone_r[c] and c != a0 and c != a1:
-            p += (bone_r[c] - dist) * n   # a third capsule: pushed out radially
-            dist = bone_r[c]
-        if dist <= bone_r[c] * (1.0 + eps) and s < 2:
+        if dist < bone_r[b, c] and c != a0 and c != a1:
+            p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
+            dist = bone_r[b, c]
+        if dist <= bone_r[b, c] * (1.0 + eps) and s < 2:
             contact_bone[b, i, s] = c
             contact_t[b, i, s] = t
             for k in ti.static(range(3)):
@@ -183,7 +183,7 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
         ell = pc_num[b, k, j, 0]
         c = pc_int[b, k, j, 0]
         if c >= 0:
-            ell = ti.max(pc_num[b, k, j, 2 + end], straight_floor * bone_r[c])
+            ell = ti.max(pc_num[b, k, j, 2 + end], straight_floor * bone_r[b, c])
         kb = element_stiffness(d, ell, t, dt, t <= 0.0, 1.0, True)
         if end == 0:
             _set3(fe, b, e0, t * d)

@@ -59,10 +59,11 @@ def default_string_model() -> str:
     return name
 
 
-def string_step_cap(model: Model) -> np.ndarray:
+def string_step_cap(model: Model, radii: np.ndarray) -> np.ndarray:
     """(N,) mm: the largest relaxation step of each node with exact strings, a
     quarter of its shortest named element (initial chord or rest length); a
-    string's segments are samples of its path, so they do not limit the step."""
+    string's segments are samples of its path, so they do not limit the step.
+    ``radii``: (B, n_bones) mm, the bone radii of the batch."""
     cap = np.full(model.n_nodes, np.inf)
     for el, path in zip(model.elements, model.paths):
         a, b = path[0], path[-1]
@@ -82,15 +83,16 @@ def string_step_cap(model: Model) -> np.ndarray:
         for el, path in zip(model.elements, model.paths):
             if el.kind == STRING:
                 strings[[path[0], path[-1]]] = True
-        cap[strings] = np.minimum(cap[strings], 0.25 * float(model.bone_radius.min()))
+        cap[strings] = np.minimum(cap[strings], 0.25 * float(radii.min()))
     return cap
 
 
-def place_particles(model: Model, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
+def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
                     pc_n, pc_len, pc_bone, stick) -> None:
     """Put every string's particles (the nodes between its segments) evenly by
     length on its path, in place in x (B, N, 3): with exact strings they are
-    samples of the path (what a result reports and draws), not unknowns."""
+    samples of the path (what a result reports and draws), not unknowns.
+    ``radii``: (B, n_bones) mm."""
     from ..physics import wrapped_segment_point
     for k, el in enumerate(model.elements):
         if el.kind != STRING or seg_count[k] < 2:
@@ -115,7 +117,7 @@ def place_particles(model: Model, x, seg_first, seg_count, str_nodes, bridge_n, 
                 if c >= 0 and n == int(pc_n[b, k]):
                     a, z = model.bone_nodes[c]
                     x[b, node] = wrapped_segment_point(p, q, x[b, a], x[b, z],
-                                                       model.bone_radius[c], frac,
+                                                       radii[b, c], frac,
                                                        int(stick[b, k, j, 1]))
                 else:
                     x[b, node] = p + frac * (q - p)
@@ -212,9 +214,10 @@ class Relaxation:
         k_axial = c(params.k_axial)
         k_floor = c(stiffness_floor(model, k_axial))
         bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
-        bone_r = c(model.bone_radius)
+        radii = params.radii(model)
+        bone_r = c(radii)
         if not model.has_bones:   # Taichi needs non-empty arrays
-            bones, bone_r = np.zeros((1, 2), np.int32), c(np.zeros(1))
+            bones, bone_r = np.zeros((1, 2), np.int32), c(np.zeros((batch, 1)))
         ends = np.ascontiguousarray(model.ends, np.int32)
         kind = np.ascontiguousarray(model.kind, np.int32)
         fixed = model.fixed.astype(np.int32)
@@ -275,7 +278,7 @@ class Relaxation:
             fixed[model.n_user_nodes:] = 1
             can_contact = can_contact.copy()
             can_contact[model.n_user_nodes:] = 0
-        step_cap = model.step_cap if not exact else string_step_cap(model)
+        step_cap = model.step_cap if not exact else string_step_cap(model, radii)
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -311,7 +314,7 @@ class Relaxation:
             # the momentum: the next launch continues the same trajectory.
         press = None
         if exact and model.has_segmented:
-            place_particles(model, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
+            place_particles(model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
                             pc_n, pc_num[..., 0], pc_int[..., 0], stick)
         if exact and model.has_bones:
             press = bone_press(model, tension, seg_first, pc_n, pc_int[..., 0], pc_dir)
@@ -327,6 +330,6 @@ class Relaxation:
                       contact_bone_second=cbone[..., 1].copy(),
                       contact_force_second=(clam[..., 1:2] * cn[..., 3:6]).astype(float),
                       string_length=own[..., 2].astype(float) if exact else None,
-                      bone_press=press,
+                      bone_press=press, bone_radius=params.bone_radius,
                       residual=residual.astype(float), tolerance=tol_b,
                       converged=done.astype(bool), method=self.name, precision=prec)
