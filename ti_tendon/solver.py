@@ -74,7 +74,8 @@ def _batched(value, shape_tail, name, batch):
 
 
 def make_params(model: Model, *, rest_length=None, modulus=None, loads=None, positions=None,
-                bone_radius=None, batch: int | None = None) -> tuple[Params, np.ndarray | None]:
+                bone_radius=None, step_cap=None,
+                batch: int | None = None) -> tuple[Params, np.ndarray | None]:
     """`Params` from per-named-element / per-node overrides (shapes as in `solve`),
     and the expanded start positions (B, N, 3) when ``positions`` was given.
     ``batch``: the batch size when no override has one (default 1)."""
@@ -109,6 +110,12 @@ def make_params(model: Model, *, rest_length=None, modulus=None, loads=None, pos
         batch = batch or radii.shape[0]
         if np.any(radii <= 0):
             raise ValueError("bone_radius must be positive")
+    caps = None
+    if step_cap is not None:
+        caps = _batched(step_cap, (n,), "step_cap", batch)
+        batch = batch or caps.shape[0]
+        if np.any(caps <= 0):
+            raise ValueError("step_cap must be positive")
     load_arr = nodal(loads, "loads") if loads is not None else None
     pos_arr = nodal(positions, "positions") if positions is not None else None
     batch = batch or default_batch or 1
@@ -128,7 +135,8 @@ def make_params(model: Model, *, rest_length=None, modulus=None, loads=None, pos
     start = None if pos_arr is None else full(expand_positions(model, pos_arr), model.positions)
     supports = start if start is not None else full(None, model.positions)
     return Params(rest, stiff, full(load_arr, model.loads), supports,
-                  None if radii is None else full(radii, model.bone_radius)), start
+                  None if radii is None else full(radii, model.bone_radius),
+                  None if caps is None else full(caps, model.step_cap)), start
 
 
 def make_state(model: Model, params: Params, start=None, state=None) -> State:
@@ -171,7 +179,7 @@ def choose_solver(model: Model, params: Params, state: State, method: str,
 
 
 def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions=None,
-          bone_radius=None, state=None, tol: float | None = None, abs_tol: float | None = None,
+          bone_radius=None, step_cap=None, state=None, tol: float | None = None, abs_tol: float | None = None,
           max_iter: int = 200_000, method: str | None = None, arch: str = "cpu",
           precision: str = "f64", callback=None, callback_every: int = 0) -> Result:
     """Solve one network or a batch for equilibrium.
@@ -185,6 +193,10 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
         also place the fixed nodes; particles are interpolated when omitted;
       bone_radius (B, n_bones) mm — each network's bone radii (`model.bone_names`
         order), so one batch can hold fingers of different sizes;
+      step_cap (B, n_nodes) mm — each network's largest relaxation step per node
+        (default `Model.step_cap`, from the model's own drawing): with several
+        fingers in one batch, each finger's own model's, so that each answer is
+        what the finger gives solved alone (general relaxation kernel only);
       state: a `Result` or `State` to warm-start from (positions, momentum,
         contact set); fixed nodes are then taken from ``positions`` if given;
       tol: relative tolerance on the unbalanced force (default 1e-6 in f64,
@@ -210,10 +222,11 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
     runtime.ensure(arch, precision)
     default_batch = None
     if state is not None and all(v is None for v in (rest_length, modulus, loads, positions,
-                                                     bone_radius)):
+                                                     bone_radius, step_cap)):
         default_batch = (state.state if isinstance(state, Result) else state).positions.shape[0]
     params, start = make_params(model, rest_length=rest_length, modulus=modulus, loads=loads,
                                 positions=positions, bone_radius=bone_radius,
+                                step_cap=step_cap,
                                 batch=default_batch)
     st = make_state(model, params, start, state)
     options = SolverOptions(tol=tol, abs_tol=abs_tol, max_iter=int(max_iter))

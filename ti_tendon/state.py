@@ -29,6 +29,10 @@ class Params:
     # (B, n_bones) mm: each network's bone radii, so one batch can hold fingers of
     # different sizes; None: the model's radii in every network
     bone_radius: np.ndarray | None = None
+    # (B, N) mm: each network's largest relaxation step per node (default: the
+    # model's `Model.step_cap`, the same in every network); a batch of several
+    # fingers passes each finger's own, so its answers equal the finger solved alone
+    step_cap: np.ndarray | None = None
 
     @property
     def batch(self) -> int:
@@ -49,11 +53,18 @@ class Params:
             return self.bone_radius
         return np.broadcast_to(model.bone_radius, (self.batch, len(model.bone_radius)))
 
+    def caps(self, default: np.ndarray) -> np.ndarray:
+        """(B, N) each network's step caps, mm (``default`` (N,) where unset)."""
+        if self.step_cap is not None:
+            return self.step_cap
+        return np.broadcast_to(default, (self.batch, len(default)))
+
     def take(self, index) -> "Params":
         """The networks ``index`` (an index array or mask) as their own Params."""
         return Params(self.rest_length[index], self.stiffness[index], self.loads[index],
                       self.supports[index],
-                      None if self.bone_radius is None else self.bone_radius[index])
+                      None if self.bone_radius is None else self.bone_radius[index],
+                      None if self.step_cap is None else self.step_cap[index])
 
 
 @dataclass

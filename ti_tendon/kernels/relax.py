@@ -268,7 +268,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                     if fixed[i] == 0:
                         # x and v lie in a node's plane: so does y.  Momentum is
                         # capped like the step, so no node runs away (mechanisms)
-                        p += capped(beta * _get3(v, b, i), step_cap[i])
+                        p += capped(beta * _get3(v, b, i), step_cap[b, i])
                     _set3(y, b, i, p)
                 if ti.static(has_bones):  # after every y is set: bone ends move too
                     for i in range(n_nodes):
@@ -437,7 +437,7 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
                                     step = vec3(0.0)
                         else:
                             step = solve_sym3(K, r)
-                        p = _get3(y, b, i) + alpha * capped(step, step_cap[i])
+                        p = _get3(y, b, i) + alpha * capped(step, step_cap[b, i])
                         if ti.static(has_planes):
                             pn = _get3s(plane_n, i)
                             if pn.dot(pn) > 0.0:

@@ -44,6 +44,8 @@ def kernel_for(model: Model):
 
 def relax_planar(solver, model: Model, params: Params, state: State) -> Result:
     """Relax with the planar kernel; ``solver`` is the `Relaxation` that chose it."""
+    if params.step_cap is not None:
+        raise ValueError("per-network step caps (step_cap=) need the general relaxation kernel")
     from ..kernels.relax import CPU_GRAIN
 
     opts = solver.options

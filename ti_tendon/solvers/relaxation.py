@@ -278,7 +278,7 @@ class Relaxation:
             fixed[model.n_user_nodes:] = 1
             can_contact = can_contact.copy()
             can_contact[model.n_user_nodes:] = 0
-        step_cap = model.step_cap if not exact else string_step_cap(model, radii)
+        step_cap = params.caps(model.step_cap if not exact else string_step_cap(model, radii))
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
