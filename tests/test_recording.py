@@ -116,3 +116,70 @@ def test_a_long_relaxation_gets_a_bounded_number_of_frames(tmp_path):
     assert sweeps[0] == 0 and sweeps[-1] == result.iterations[0]
     assert result.iterations[0] > FRAMES_MAX                 # more sweeps than frames
     assert FRAMES_MIN <= len(sweeps) <= FRAMES_MAX + 2       # + the start and the answer
+
+
+def test_the_mixed_model_records_each_bone_contact_force_as_a_scalar(tmp_path):
+    model = mixed_model()
+    loads = np.zeros((2, model.n_user_nodes, 3))
+    loads[:, model.node_index("hub"), 1] = [-10.0, -40.0]
+    result = tt.solve(model, loads=loads)
+    path = tmp_path / "contact.rrd"
+    rec = new_recording("test", path)
+    for b in range(2):
+        rec.set_time("case", sequence=b)
+        log_network(rec, result, b)
+    rec.flush()
+    rec.disconnect()
+    cases, values = series(read_rrd(path), "/contact/bone", "case")
+    assert cases.tolist() == [0, 1]
+    np.testing.assert_allclose([v[0] for v in values],
+                               np.linalg.norm(result.bone_contact_force[:, 0], axis=1),
+                               rtol=1e-12)
+
+
+def test_sensitivity_recording_gives_each_variant_its_own_series(tmp_path):
+    """Two variants of two cases each on the `case` timeline: each variant's
+    tension, slip and contact series live under its own path and only on its own
+    cases (no series runs across the boundary); the first variant's network is
+    cleared where the second begins."""
+    from ti_tendon.studies.sensitivity_output import record
+
+    b = ModelBuilder("slips")
+    b.add_node("anchor", [-40.0, 4.0, 0.0], fixed=True)
+    b.add_node("end", [40.0, 4.0, 0.0])
+    b.add_node("ts", [40.0, 40.0, 0.0], fixed=True)
+    b.add_node("b1", [0.0, 0.0, -20.0], fixed=True)
+    b.add_node("b2", [0.0, 0.0, 20.0], fixed=True)
+    b.add_bone("cylinder", "b1", "b2", radius=8.0)
+    b.add_string("proximal_slip", "anchor", "end", modulus=1000.0, radius=0.5, segments=12)
+    b.add_string("terminal_slip", "end", "ts", modulus=1000.0, radius=0.5)
+    b.add_load("end", [0.0, -20.0, 0.0])
+    model = b.finalize()
+    loads = np.zeros((2, model.n_user_nodes, 3))
+    loads[:, model.node_index("end"), 1] = [-20.0, -30.0]
+    result = tt.solve(model, loads=loads)
+    assert result.converged.all()
+    cases = [dict(topology="t", insertion="proximal", posture="extended", loading=ld)
+             for ld in ("extensor", "full")]
+    views = {"first": [(cases, result)], "second": [(cases, result)]}
+    path = tmp_path / "s.rrd"
+    record(path, ["first", "second"], views, float(result.tension.max()))
+    chunks = read_rrd(path)
+    k_ps = model.element_index("proximal_slip")
+    for v, expect in (("first", [0, 1]), ("second", [2, 3])):
+        t, vals = series(chunks, f"/tension/{v}/proximal_slip", "case")
+        assert t.tolist() == expect
+        np.testing.assert_allclose([x[0] for x in vals], result.tension[:, k_ps], rtol=1e-12)
+        t, _ = series(chunks, f"/slips/{v}/terminal", "case")
+        assert t.tolist() == expect
+        t, vals = series(chunks, f"/contact/{v}/cylinder", "case")
+        assert t.tolist() == expect
+        np.testing.assert_allclose([x[0] for x in vals],
+                                   np.linalg.norm(result.bone_contact_force[:, 0], axis=1))
+        assert max(x[0] for x in vals) > 0.0      # N: the string presses on the bone
+        assert any(e.startswith(f"/network/{v}/strings/") for e in chunks)
+    assert not any(e.startswith("/tension/proximal_slip") for e in chunks)
+    cleared = [e for e in chunks if e == "/network/first"]
+    assert cleared, sorted(chunks)[:20]
+    t = [x for rb in chunks["/network/first"] for x in rb.column("case").to_pylist()]
+    assert t == [2]

@@ -10,8 +10,14 @@ Entity layout (``prefix`` default ``network``; element names escaped):
   {prefix}/nodes            Points3D at free user nodes
   {prefix}/loads            Arrows3D (1 mm per `arrow_scale` N)
   tension/<name>            Scalars, the element's tension (N) — for the default
-                            prefix; ``tension_<prefix>/<name>`` for any other
+                            prefix; ``tension_<prefix>/<name>`` for any other (or
+                            the caller's ``tension_path``)
+  contact/<bone>            Scalars, the magnitude of the force the strings press
+                            onto the bone (N; `Result.bone_contact_force`) — for the
+                            default prefix; ``contact_<prefix>/<bone>`` for any
+                            other (or the caller's ``contact_path``)
   legend/<prefix>           EncodedImage, the colour bar (N) of that prefix's scale
+                            (or of the caller's ``legend``)
   residual                  Scalars (N), `record_solve` only
 Timelines: ``sweep`` (relaxation sweeps, `record_solve`) and whatever the
 caller sets (``case``, ``generation``, ``sample`` …): every scalar is logged on
@@ -40,6 +46,11 @@ _STOPS = np.array([[40, 90, 220], [0, 175, 190], [250, 210, 40], [220, 30, 30]],
 def tension_root(prefix: str = "network") -> str:
     """Where `log_network` puts the tension series of ``prefix``'s elements."""
     return "tension" if prefix == "network" else f"tension_{prefix}"
+
+
+def contact_root(prefix: str = "network") -> str:
+    """Where `log_network` puts the bone contact-force series (N) of ``prefix``."""
+    return "contact" if prefix == "network" else f"contact_{prefix}"
 
 
 def tension_views(prefix: str = "network", name: str = "tension (N)") -> list:
@@ -142,7 +153,9 @@ def _log_legend(rec, prefix: str, tmax: float) -> None:
 def log_network(rec, result, b: int = 0, *, prefix: str = "network",
                 tension_max: float | None = None, positions: np.ndarray | None = None,
                 tension: np.ndarray | None = None, string_radius: float = 0.4,
-                arrow_scale: float = 2.0, tension_series: bool = True) -> None:
+                arrow_scale: float = 2.0, tension_series: bool = True,
+                tension_path: str | None = None, contact_path: str | None = None,
+                legend: str | None = None) -> None:
     """Log network ``b`` of a `Result` at the recording's current time (see the
     module docstring for the entities).
 
@@ -151,7 +164,11 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
     the result's (for snapshots during relaxation).  ``tension_max`` (N): the
     colour scale (default: this network's largest tension).  Strip radius grows
     with tension.  ``tension_series``: also log each element's tension as a
-    scalar under `tension_root` (prefix).
+    scalar under ``tension_path`` (default `tension_root` (prefix)), each bone's
+    contact force magnitude (N) under ``contact_path`` (default `contact_root`
+    (prefix); only for the result's own positions, not for ``positions``
+    snapshots, and only when the result has ``bone_contact_force``) and the
+    colour legend under ``legend/<legend or prefix>``.
     """
     import rerun as rr
 
@@ -178,11 +195,17 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
             lengths=[np.linalg.norm(d)], radii=[m.bone_radius[j]], translations=[a],
             quaternions=_quat_z_to(d[None]), colors=[[230, 220, 200, 120]], labels=[bname]))
     if tension_series:
-        root = tension_root(prefix)
+        root = tension_path or tension_root(prefix)
         for k, e in enumerate(m.elements):
             if e.kind != BONE:
                 rec.log(f"{root}/{esc(e.name)}", rr.Scalars(float(ten[k])))
-        _log_legend(rec, prefix, tmax)
+        contact = getattr(result, "bone_contact_force", None) if positions is None else None
+        if contact is not None and len(m.bone_names):
+            croot = contact_path or contact_root(prefix)
+            force = np.linalg.norm(np.asarray(contact[b], float), axis=1)
+            for j, bname in enumerate(m.bone_names):
+                rec.log(f"{croot}/{esc(bname)}", rr.Scalars(float(force[j])))
+        _log_legend(rec, legend or prefix, tmax)
     fixed = np.nonzero(m.fixed[: m.n_user_nodes])[0]
     free = np.nonzero(~m.fixed[: m.n_user_nodes])[0]
     if fixed.size:

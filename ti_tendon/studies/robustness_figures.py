@@ -49,27 +49,56 @@ def _change_panels(axes, samples, variants, colors) -> None:
     axes[0, 0].legend(fontsize=8)
 
 
+RATIO_TICKS = [0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]
+
+
 def _ratio_panels(axes, samples, variants, colors) -> None:
-    """Flexed, extensor loading: the smallest and largest slip ratio of the networks."""
+    """Flexed, extensor loading: the smallest and largest proximal / terminal slip
+    tension ratio of the four networks.  A slack terminal slip (ratio ∞) is drawn
+    off-scale, as a ▶ in its own column right of the axis break, labelled ∞."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
 
-    for j, (ax, which) in enumerate(zip(axes, ("smallest", "largest"))):
-        for k, v in enumerate(variants):
+    per_panel = []
+    for j in range(2):
+        rows = []
+        for v in variants:
             vals = []
             for st in _converged(samples, v):
                 lo, hi = ratio_extremes(st["slip_ratio"]["flexed"]["extensor"])
-                vals.append(min(lo if j == 0 else hi, 100.0))
-            _dots(ax, k, vals, colors[k])
+                vals.append(lo if j == 0 else hi)
+            rows.append(vals)
+        per_panel.append(rows)
+    finite = [x for rows in per_panel for vals in rows for x in vals
+              if x is not None and math.isfinite(x)]
+    top = max(finite + [20.0])
+    x_inf = 10 ** (math.log10(top) + 0.45)     # the ∞ column, off the scale
+    x_break = 10 ** (math.log10(top) + 0.2)
+    ticks = [t for t in RATIO_TICKS if t <= top * 1.05] + [x_inf]
+    for j, (ax, which) in enumerate(zip(axes, ("smallest", "largest"))):
+        n_inf = 0
+        for k, vals in enumerate(per_panel[j]):
+            fin = [x for x in vals if x is not None and math.isfinite(x)]
+            inf = len(vals) - len(fin)
+            _dots(ax, k, fin, colors[k])
+            if inf:
+                n_inf += inf
+                jitter = np.random.default_rng(100 + k).uniform(-0.15, 0.15, inf)
+                ax.plot([x_inf] * inf, k + jitter, ">", color=colors[k], ms=5, mec="k",
+                        mew=0.4, alpha=0.8, clip_on=False)
         ax.axvline(1.0, color="#d62728", ls="--", lw=1.5,
                    label="1 (paper: ratios on both sides)")
+        ax.axvline(x_break, color="#999", lw=0.8, ls="-")
         ax.set_xscale("log")
-        ax.xaxis.set_major_locator(FixedLocator([0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]))
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.set_xlim(min([0.4] + [x / 1.3 for x in finite]), x_inf * 1.5)
+        ax.xaxis.set_major_locator(FixedLocator(ticks))
+        ax.xaxis.set_major_formatter(FuncFormatter(
+            lambda x, _: "∞" if abs(x - x_inf) < 1e-9 * x_inf else f"{x:g}"))
         ax.xaxis.set_minor_locator(NullLocator())
         _rows(ax, variants, j == 0)
-        ax.set_title(f"flexed, extensor: {which} slip ratio of the 4 networks", fontsize=9)
-        ax.set_xlabel("proximal / terminal slip tension (100 = slack terminal slip)",
-                      fontsize=8)
+        ax.set_title(f"flexed, extensor: {which} proximal / terminal slip tension ratio "
+                     "of the 4 networks", fontsize=9)
+        ax.set_xlabel("proximal / terminal slip tension ratio (log; ▶ at ∞: slack terminal "
+                      "slip, off-scale)", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
 
@@ -82,10 +111,10 @@ def _check_panels(axes, samples, variants, colors) -> None:
                 if st["checks"]["terminal_to_central_mean"] is not None]
         _dots(ax, k, vals, colors[k])
     ax.axvline(LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", ls=":", lw=1.5,
-               label="Lee et al. 2008 ≈ 1.7")
+               label=f"Lee et al. 2008: terminal / central ≈ {LEE_2008_TERMINAL_TO_CENTRAL:g}")
     _rows(ax, variants, False)
-    ax.set_title("validity: mean terminal : central slip ratio", fontsize=9)
-    ax.set_xlabel("terminal / proximal slip tension", fontsize=8)
+    ax.set_title("validity: mean terminal / central (proximal) slip tension ratio", fontsize=9)
+    ax.set_xlabel("terminal / central (proximal) slip tension ratio", fontsize=8)
     ax.set_xlim(left=0)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -20,6 +20,15 @@ def _png(fig, path) -> None:
 
 
 SLACK_TENSION = 1e-6   # N: at or below this a present string counts as slack
+ZERO_BAR = 1 / 200     # a mean change below this share of its axis is drawn as a ≈ 0 marker
+
+
+FIG6_KEY = ("EE: extrinsic extensor tendon (input).  DI / PI: dorsal / palmar interosseous "
+            "tendon (inputs; the bar is DI, PI mirrors it on the ulnar side).  (r/u): radial "
+            "element, its ulnar (u) mirror not drawn.  Cross strings: offshoot (extensor → "
+            "lateral band), diagonal (interosseous → central band); transverse: the optional "
+            "band.  Slips insert on the middle (proximal slip) and distal (terminal slip) "
+            "phalanx.")
 
 
 def fig6(table: dict, postures, path, title: str = "") -> None:
@@ -64,7 +73,10 @@ def fig6(table: dict, postures, path, title: str = "") -> None:
                bbox_to_anchor=(0.5, 0.955))
     fig.suptitle("Fig. 6 — tension per element across the four networks "
                  f"(ulnar elements mirror the radial ones){title}", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    import textwrap
+    fig.text(0.5, 0.008, "\n".join(textwrap.wrap(FIG6_KEY, 170)), ha="center", va="bottom",
+             fontsize=8)
+    fig.tight_layout(rect=(0, 0.055, 1, 0.93))
     _png(fig, path)
 
 
@@ -90,7 +102,7 @@ def _slip_axes(ax, loadings, title, first: bool) -> None:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     if first:
-        ax.set_ylabel("proximal slip / terminal slip tension (log scale)")
+        ax.set_ylabel("proximal slip / terminal slip tension ratio (log scale)")
 
 def fig7(summary_cases: list, postures, path, title: str = "") -> None:
     """Proximal/terminal slip tension ratio per loading and posture, four networks."""
@@ -131,39 +143,69 @@ def fig7(summary_cases: list, postures, path, title: str = "") -> None:
 
 
 def fig_changes(variants: dict, postures, path) -> None:
-    """The change-in-tension statistics (floor_1N relative and absolute, mean ±
-    SD) of every variant beside the paper's values."""
+    """The change-in-tension statistics (floor_1N relative, %, and absolute, N) of
+    every variant beside the paper's values: bars mean ± SD; beside each bar its
+    median (◆) and quartiles (thin line), since the data are skewed; a bar too
+    small to see (mean below `ZERO_BAR` of the axis) is marked by an open circle
+    on the axis, so zero does not look like missing."""
     plt = pyplot()
+    from matplotlib.lines import Line2D
     names = list(variants)
     colors = plt.get_cmap("tab10")(np.arange(len(names)))
     groups = [(f, p) for f in ("topology", "insertion") for p in postures]
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.8))
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5.6))
     what = {"topology": "adding the band", "insertion": "distal insertion"}
-    for ax, (mean_key, sd_key, unit) in zip(axes, (("relative_mean", "relative_sd", "%"),
-                                                   ("absolute_mean", "absolute_sd", "N"))):
+    for ax, kind, unit in zip(axes, ("relative", "absolute"), ("%", "N")):
         w = 0.8 / (len(names) + 1)
+        # a bar below 1/200 of the axis cannot be seen: marked as ≈ 0 instead
+        tops = [variants[v]["changes"][f][p][f"{kind}_mean"]
+                + np.nan_to_num(variants[v]["changes"][f][p][f"{kind}_sd"])
+                for f, p in groups for v in names]
+        tops += [(pp[0] + pp[1]) if unit == "%" else (pp[2] + pp[3])
+                 for f, p in groups if (pp := PAPER[f].get(p))]
+        tiny = ZERO_BAR * max([t for t in tops if np.isfinite(t)] + [1e-12])
         for gi, (f, p) in enumerate(groups):
             for k, v in enumerate(names):
                 s = variants[v]["changes"][f][p]
-                ax.bar(gi + (k - len(names) / 2) * w, s[mean_key], w, yerr=s[sd_key],
-                       color=colors[k], capsize=2, ecolor="#555",
-                       label=v if gi == 0 else None)
+                x = gi + (k - len(names) / 2) * w
+                mean = s[f"{kind}_mean"]
+                ax.bar(x, mean, w, yerr=s[f"{kind}_sd"], color=colors[k], capsize=2,
+                       ecolor="#555", label=v if gi == 0 else None)
+                if np.isfinite(mean) and abs(mean) < tiny:
+                    # |Δ| ≥ 0, so a mean this small means every change is about 0:
+                    # the marker says so (median and quartiles are as small)
+                    ax.plot(x, 0, "o", mfc="white", mec=colors[k], mew=1.6, ms=6,
+                            clip_on=False, zorder=5)
+                    continue
+                med, q1, q3 = (s.get(f"{kind}_median"), s.get(f"{kind}_q1"),
+                               s.get(f"{kind}_q3"))
+                if med is not None and np.isfinite(med):
+                    xm = x + 0.3 * w
+                    if q1 is not None and q3 is not None and np.isfinite(q1) and np.isfinite(q3):
+                        ax.plot([xm, xm], [q1, q3], "-", color="k", lw=1, zorder=4)
+                    ax.plot(xm, med, "D", color="k", mfc=colors[k], ms=3.5, mew=0.6, zorder=5)
             pp = PAPER[f].get(p)
             if pp:
                 m, sd = (pp[0], pp[1]) if unit == "%" else (pp[2], pp[3])
                 ax.bar(gi + (len(names) / 2) * w, m, w, yerr=sd, color="white", ec="k",
-                       hatch="//", capsize=2, label="paper" if gi == 0 else None)
+                       hatch="//", capsize=2, label="paper (mean ± SD)" if gi == 0 else None)
         ax.set_xticks(range(len(groups)))
         ax.set_xticklabels([f"{what[f]}\n{p}" for f, p in groups], fontsize=9)
-        ax.set_ylabel(f"change in element tension ({unit}), mean ± SD")
+        ax.set_ylabel(f"change in element tension ({unit})")
         ax.set_ylim(bottom=0)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_title("relative (|Δ| / T0, T0 ≥ 1 N)", fontsize=10)
-    axes[1].set_title("absolute (|Δ|, N)", fontsize=10)
-    axes[1].legend(fontsize=8, loc="upper left")
-    fig.suptitle("Change in element tension: every variant beside the paper (§III)",
-                 fontsize=11)
-    fig.tight_layout()
+    axes[0].set_title("relative (|Δ| / T0, T0 ≥ 1 N), %", fontsize=10)
+    axes[1].set_title("absolute (|Δ|), N", fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    handles += [Line2D([], [], ls="-", marker="D", color="k", mfc="#bbb", ms=4, lw=1),
+                Line2D([], [], ls="none", marker="o", mfc="white", mec="#444", ms=6, mew=1.6)]
+    labels += ["median ◆ and quartiles (line), beside each bar",
+               "mean ≈ 0 (below 1/200 of the axis: no change)"]
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=5,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle("Change in element tension: every variant beside the paper (§III); "
+                 "bars mean ± SD", fontsize=11)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     _png(fig, path)
 
 
@@ -188,8 +230,12 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
                             label=v if j == 0 else None)
                     ax.plot([x] * len(rs), rs, "o", color=colors[k], ms=4, mec="k", mew=0.5)
         ax.axhline(1.0, color="k", lw=1, ls="--")
+        # Lee et al. measured terminal : central ≈ 1.7; on this proximal (= central
+        # slip) / terminal axis that is 1 / 1.7
         ax.axhline(1 / LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", lw=1, ls=":",
-                   label="Lee et al. 2008 (terminal : central ≈ 1.7)" if i == 0 else None)
+                   label=(f"Lee et al. 2008: proximal (central) / terminal ≈ 1 / "
+                          f"{LEE_2008_TERMINAL_TO_CENTRAL:g} ≈ "
+                          f"{1 / LEE_2008_TERMINAL_TO_CENTRAL:.2f}") if i == 0 else None)
         _ratio_axis(ax, min(allr + [1.0]), max(allr + [1.0]))
         top = ax.get_ylim()[1] / 1.12
         for k, v in enumerate(names):
@@ -201,9 +247,11 @@ def fig_variant_ratios(variants: dict, postures, path) -> None:
                     ax.annotate(f"{n_slack}×∞", (x, top), xytext=(0, -13),
                                 textcoords="offset points", ha="center", fontsize=7)
         _slip_axes(ax, loadings, p, first=i == 0)
-    axes[0, 0].legend(fontsize=7, loc="upper left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=4,
+               bbox_to_anchor=(0.5, 0.0))
     fig.suptitle("Slip tension ratio in every variant (bar: range over the four networks; "
                  "▲ n×∞: n networks with a slack terminal slip)",
                  fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.13, 1, 1))
     _png(fig, path)

@@ -64,12 +64,17 @@ def changes(table: dict, factor: str, postures, definition: str = "floor_1N",
                 elif a >= floor:
                     rel.append(100.0 * d / a)
         sd = lambda x: float(np.std(x, ddof=1)) if len(x) > 1 else float("nan")
+        quartile = lambda x, q: float(np.percentile(x, q)) if x else float("nan")
         out[posture] = {"relative_mean": float(np.mean(rel)) if rel else float("nan"),
                         "relative_sd": sd(rel),
                         "absolute_mean": float(np.mean(ab)) if ab else float("nan"),
                         "absolute_sd": sd(ab),
                         "relative_median": float(np.median(rel)) if rel else float("nan"),
                         "absolute_median": float(np.median(ab)) if ab else float("nan"),
+                        # first and third quartiles (skewed data: 113 ± 239 % reads
+                        # better with its median and quartiles beside it)
+                        "relative_q1": quartile(rel, 25), "relative_q3": quartile(rel, 75),
+                        "absolute_q1": quartile(ab, 25), "absolute_q3": quartile(ab, 75),
                         "n_absolute": len(ab), "n_relative": len(rel)}
     return out
 

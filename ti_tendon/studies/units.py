@@ -22,6 +22,7 @@ _BASE = {"length": "mm", "force": "N", "modulus": "MPa", "angle": "degree", "tim
 _CHANGES = {
     "relative_mean": "percent", "relative_sd": "percent", "relative_median": "percent",
     "absolute_mean": "N", "absolute_sd": "N", "absolute_median": "N",
+    "relative_q1": "percent", "relative_q3": "percent", "absolute_q1": "N", "absolute_q3": "N",
     "n_absolute": "count", "n_relative": "count",
 }
 
