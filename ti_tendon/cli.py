@@ -158,6 +158,37 @@ def _columns(rows) -> list[str]:
     return ["  ".join(str(v).ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
 
 
+STILL_FALLING = 0.9     # the unbalanced force fell below this share over the last half
+
+
+def _why_not_converged(data: dict, model, kw: dict) -> None:
+    """A mechanism diagnosed after a run stopped by ``--max-iter``: the strings
+    may be slack only because the run was cut short (``--max-iter 5``).  If the
+    unbalanced force was still falling — after all the sweeps below
+    `STILL_FALLING` × what it was after half of them — say so ("not converged in
+    N sweeps") instead of "mechanism".  The half-length run is made only for
+    runs of at most `RECHECK_MAX` sweeps (it costs half the run again)."""
+    diag = data.get("diagnostics", {})
+    n = int(data.get("iterations", 0))
+    if "mechanism" not in diag or kw.get("max_iter") is None or n < kw["max_iter"]:
+        return
+    if n > RECHECK_MAX:
+        return
+    from .solver import solve
+
+    half = solve(model, **dict(kw, max_iter=n // 2))
+    before, after = float(half.residual[0]), float(data["residual"])
+    if after < STILL_FALLING * before:
+        unit = "Newton iterations" if data.get("method") == "newton" else "sweeps"
+        diag.pop("mechanism")
+        diag["why"] = (f"not converged in {n} {unit}: the unbalanced force was still falling "
+                       f"({before:.3g} N after {n // 2}, {after:.3g} N after {n}); "
+                       "raise --max-iter")
+
+
+RECHECK_MAX = 20_000   # sweeps: longer runs keep the solver's own diagnosis
+
+
 def _cmd_solve(args) -> int:
     from .artifacts import (JSON_SIGNIFICANT_F32, JSON_SIGNIFICANT_F64, check_output_file,
                             largest_magnitude, write_json, zero_negligible)
@@ -179,6 +210,8 @@ def _cmd_solve(args) -> int:
         from .solver import solve
         result = solve(model, **kw)
     data = result.to_dict(0)
+    if not data["converged"]:
+        _why_not_converged(data, model, kw)
     # forces below 1e-12 of the case's largest (loads included) are round-off: written 0
     import numpy as np
     loads = np.abs(np.asarray(getattr(model, "loads", 0.0), float))
@@ -356,7 +389,7 @@ def _add_infer(command) -> None:
     inf.add_argument("--workers", type=_positive_int, default=None,
                      help="with --seeds: worker processes (default: one per CPU)")
     inf.add_argument("--scheduler", default=None, metavar="HOST:PORT",
-                     help="with --seeds: run on this Dask scheduler (see the README)")
+                     help="with --seeds: run on this Dask scheduler (see docs/eea.md)")
     inf.set_defaults(func=_cmd_infer)
 
 
@@ -401,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     _inference_options(ex)                     # --force, --refine (issue 12)
     ex.add_argument("--scheduler", default=None, metavar="HOST:PORT",
                     help="run the cycles on this Dask scheduler instead of local workers "
-                         "(Dask, installed with ti-tendon; see the README)")
+                         "(Dask, installed with ti-tendon; see docs/eea.md)")
     ex.add_argument("--test-space", choices=["declared", "vertical"], default=None,
                     help="candidate, random and held-out tests: the target's declared random "
                          "ranges, or the paper's vertical tension at the input nodes "

@@ -153,16 +153,25 @@ def main(argv=None) -> int:
     """``python -m ti_tendon.finger [--out PATH] [--posture extended|flexed]``:
     draw the network figure (default ``winslow_network.png`` in the current
     folder; the repository's ``docs/winslow_network.png`` is only rewritten
-    when asked for with ``--out``).  A bad path: one line, exit 2."""
+    when asked for with ``--out``).  A bad path or a usage mistake (an unknown
+    option, a bad ``--posture``): one line on stderr, exit 2."""
     import argparse
     import sys
 
     from ..artifacts import check_output_file
     from ..errors import InputError
 
-    p = argparse.ArgumentParser(prog="python -m ti_tendon.finger",
-                                description="Draw the finger's Winslow network (PNG).",
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    class OneLineParser(argparse.ArgumentParser):
+        """A usage mistake is one line on stderr and exit 2 (as `ti-tendon`'s)."""
+
+        def error(self, message):
+            message = " ".join(str(message).split())
+            sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+            sys.exit(2)
+
+    p = OneLineParser(prog="python -m ti_tendon.finger",
+                      description="Draw the finger's Winslow network (PNG).",
+                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default="winslow_network.png", help="where to write the PNG")
     p.add_argument("--posture", default="extended", choices=sorted(POSTURES),
                    help="finger posture drawn")
