@@ -49,7 +49,7 @@ def _change_panels(axes, samples, variants, colors) -> None:
     axes[0, 0].legend(fontsize=8)
 
 
-RATIO_TICKS = [0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]
+RATIO_TICKS = [0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]   # then decades up to the largest ratio
 
 
 def _ratio_panels(axes, samples, variants, colors) -> None:
@@ -73,7 +73,15 @@ def _ratio_panels(axes, samples, variants, colors) -> None:
     top = max(finite + [20.0])
     x_inf = 10 ** (math.log10(top) + 0.45)     # the ∞ column, off the scale
     x_break = 10 ** (math.log10(top) + 0.2)
-    ticks = [t for t in RATIO_TICKS if t <= top * 1.05] + [x_inf]
+    decades = [10.0 ** k for k in range(3, int(math.floor(math.log10(top))) + 1)]
+    base = RATIO_TICKS if not decades else [1, 10, 100]   # a wide axis: fewer ticks
+    ticks = [t for t in base if t <= top * 1.05] + decades + [x_inf]
+
+    def label(x, _):
+        if abs(x - x_inf) < 1e-9 * x_inf:
+            return "∞"
+        return f"$10^{{{round(math.log10(x))}}}$" if x >= 1000 else f"{x:g}"
+
     for j, (ax, which) in enumerate(zip(axes, ("smallest", "largest"))):
         n_inf = 0
         for k, vals in enumerate(per_panel[j]):
@@ -91,14 +99,13 @@ def _ratio_panels(axes, samples, variants, colors) -> None:
         ax.set_xscale("log")
         ax.set_xlim(min([0.4] + [x / 1.3 for x in finite]), x_inf * 1.5)
         ax.xaxis.set_major_locator(FixedLocator(ticks))
-        ax.xaxis.set_major_formatter(FuncFormatter(
-            lambda x, _: "∞" if abs(x - x_inf) < 1e-9 * x_inf else f"{x:g}"))
+        ax.xaxis.set_major_formatter(FuncFormatter(label))
         ax.xaxis.set_minor_locator(NullLocator())
         _rows(ax, variants, j == 0)
-        ax.set_title(f"flexed, extensor: {which} proximal / terminal slip tension ratio "
-                     "of the 4 networks", fontsize=9)
-        ax.set_xlabel("proximal / terminal slip tension ratio (log; ▶ at ∞: slack terminal "
-                      "slip, off-scale)", fontsize=8)
+        ax.set_title(f"{which} proximal / terminal slip tension ratio\n"
+                     "of the 4 networks (flexed, extensor loading)", fontsize=9)
+        ax.set_xlabel("proximal / terminal slip tension ratio (log)\n"
+                      "▶ at ∞: slack terminal slip, off the scale", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
 
@@ -113,7 +120,8 @@ def _check_panels(axes, samples, variants, colors) -> None:
     ax.axvline(LEE_2008_TERMINAL_TO_CENTRAL, color="#2a2", ls=":", lw=1.5,
                label=f"Lee et al. 2008: terminal / central ≈ {LEE_2008_TERMINAL_TO_CENTRAL:g}")
     _rows(ax, variants, False)
-    ax.set_title("validity: mean terminal / central (proximal) slip tension ratio", fontsize=9)
+    ax.set_title("validity: terminal / central (proximal) slip\ntension ratio, mean of "
+                 "the cases", fontsize=9)
     ax.set_xlabel("terminal / central (proximal) slip tension ratio", fontsize=8)
     ax.set_xlim(left=0)
     ax.legend(fontsize=8)
@@ -124,7 +132,7 @@ def _check_panels(axes, samples, variants, colors) -> None:
                       for st in _converged(samples, v)], colors[k])
     ax.axvline(0.0, color="k", lw=1)
     _rows(ax, variants, False)
-    ax.set_title("validity: palmar shift of the lateral band at the PIP", fontsize=9)
+    ax.set_title("validity: palmar shift of the lateral band\nat the PIP", fontsize=9)
     ax.set_xlabel("flexed − extended angle from dorsal (°; > 0 palmar)", fontsize=8)
     ax.grid(alpha=0.3)
 
