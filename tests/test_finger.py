@@ -41,11 +41,7 @@ def solved():
     """{(variant, topology): (cases, models, view)} for every variant."""
     built = sensitivity.build_cases(list(finger.VARIANTS), POSTURES)
     results = sensitivity.solve_cases(built)
-    out = {}
-    for key, (cases, models) in built.items():
-        r, b0 = results[id(built[key])]
-        out[key] = (cases, models, sensitivity.ResultSlice(r, b0, len(models)))
-    return out
+    return {key: (cases, models, results[key]) for key, (cases, models) in built.items()}
 
 
 def _each_case(solved, variants=None):
@@ -210,7 +206,7 @@ def test_transverse_band_c1_i_changes_tensions(solved):
     assert [(c["insertion"], c["posture"], c["loading"]) for c in c0] == \
            [(c["insertion"], c["posture"], c["loading"]) for c in c1]
     worst = 0.0
-    for b in range(r0.n):
+    for b in range(r0.batch):
         for k, e in enumerate(names0):
             if e in finger.string_names(False):
                 worst = max(worst, abs(r1.tension[b, names1.index(e)] - r0.tension[b, k]))
@@ -432,7 +428,9 @@ def test_rerun_recording_verifies(study_dir):
     stats = subprocess.run([str(exe), "rrd", "stats", str(rrd)], capture_output=True,
                            text=True, timeout=120)
     text = stats.stdout + stats.stderr
-    for entity in ("/network/strings", "/network/bones", "/case", "/slips/proximal"):
+    v = finger.DEFAULT_VARIANT             # each variant under its own entity paths
+    for entity in (f"/network/{v}/strings", f"/network/{v}/bones", "/case",
+                   f"/slips/{v}/proximal"):
         assert entity in text
 
 

@@ -6,6 +6,7 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
@@ -130,3 +131,107 @@ def test_cli_refuses_bad_input(tmp_path, capsys):
     with pytest.raises(Exception):
         robustness.run(tmp_path / "p", samples=0)
     assert not (tmp_path / "p").exists()
+
+
+# --- batched across fingers (issue 22) -------------------------------------------------
+def test_batched_fingers_equal_per_finger_solves():
+    """Three sampled fingers' cases in one batched call per structure (bone radii and
+    step caps per network) give each finger's tensions as that finger solved alone,
+    as the study did before radii were batched: its own form-finding, then one plain
+    `ti_tendon.solve` per structure with its own first model (its own bone radii
+    and step caps) — to 1e-9 relative (in fact bit for bit)."""
+    from ti_tendon import solve
+    from ti_tendon.studies import sensitivity
+    postures = dict(finger.named_postures(("extended", "flexed")))
+    variants = [finger.DEFAULT_VARIANT, "transverse_c1_i"]
+    idx = [0, 1, 2]
+    params = [robustness.sample_parameters(SEED, i) for i in idx]
+    geoms = {name: [robustness.geometry_from(p, base) for p in params]
+             for name, base in finger.LAYOUTS.items()}
+    assert len({tuple(g.bone_radius.values()) for g in geoms["schematic"]}) == 3
+    built = sensitivity.build_cases(variants, postures, geoms)
+    batched = sensitivity.solve_cases(built, max_iter=robustness.MAX_ITER)
+    per = len(finger.INSERTIONS) * len(postures) * len(finger.LOADINGS)
+    worst, compared = 0.0, 0
+    for k in idx:
+        alone = sensitivity.build_cases(variants, postures,
+                                        {name: [g[k]] for name, g in geoms.items()})
+        groups = {}
+        for lst, keys in sensitivity.distinct_lists(alone):
+            groups.setdefault(sensitivity.structure_key(*keys[0][:2]), []).append((lst, keys))
+        for g in groups.values():
+            models = [m for lst, _ in g for m in lst[1]]
+            r = solve(models[0], positions=np.stack([m.positions for m in models]),
+                      rest_length=np.stack([m.named_rest_lengths() for m in models]),
+                      loads=np.stack([m.loads for m in models]), max_iter=robustness.MAX_ITER)
+            assert r.converged.all()
+            start = 0
+            for lst, keys in g:
+                want = r.tension[start:start + per]
+                got = batched[keys[0]].tension[k * per:(k + 1) * per]
+                worst = max(worst, float(np.max(np.abs(got - want)
+                                                / np.maximum(np.abs(want), 1.0))))
+                start += per
+                compared += per
+    assert compared == 3 * 4 * per          # 3 fingers × 4 case lists (2 per topology)
+    assert worst <= 1e-9, worst
+
+
+def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
+    """Issue 21: a real SIGINT to ``ti-tendon study robustness`` between chunks
+    leaves summary.json valid (complete: false, the finished samples) and a
+    checkpoint; one plain progress line per finished chunk (stderr is a pipe);
+    ``--resume`` finishes the run, its new samples as solved afresh; a resume
+    with another seed is refused in one line."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from ti_tendon import cli
+    from ti_tendon.checkpoint import load_checkpoint
+
+    out = tmp_path / "rob"
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
+    cmd = [sys.executable, "-m", "ti_tendon.cli", "study", "robustness", "--samples", "4",
+           "--chunk", "1", "--seed", str(SEED), "--out", str(out), "--no-rerun"]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=env)
+    summary_path = out / "summary.json"
+    deadline = time.monotonic() + 600
+    n_done = 0
+    while time.monotonic() < deadline and child.poll() is None and n_done < 1:
+        time.sleep(0.2)
+        try:
+            n_done = json.loads(summary_path.read_text())["n_done"]
+        except (OSError, ValueError, KeyError):
+            pass
+    assert child.poll() is None, child.communicate()
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=300)
+    assert child.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("robustness: ")]
+    assert lines and lines[0].startswith("robustness: 1/4 samples"), err   # a plain line
+    first = json.loads(summary_path.read_text())              # valid JSON
+    assert first["complete"] is False and 1 <= first["n_done"] < 4
+    assert [s["index"] for s in first["samples"]] == list(range(first["n_done"]))
+    meta, _ = load_checkpoint(out / robustness.CHECKPOINT)
+    assert len(meta["samples"]) == first["n_done"]
+
+    assert cli.main(["study", "robustness", "--samples", "4", "--seed", str(SEED + 1),
+                     "--out", str(out), "--no-rerun", "--resume"]) == 2     # another run
+
+    summary = robustness.run(out, samples=4, seed=SEED, chunk=2, rerun=False,
+                             progress=False, resume=True)
+    again = json.loads(summary_path.read_text())
+    assert again["complete"] is True and again["n_done"] == 4
+    assert [s["index"] for s in again["samples"]] == [0, 1, 2, 3]
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN
+    assert same(again["samples"][: first["n_done"]], first["samples"])   # kept as they were
+    assert again["seconds"] > first["seconds"]
+    # the last sample (solved after the resume) is what it is solved afresh
+    alone, _ = robustness.solve_chunk([3], SEED, list(finger.VARIANTS),
+                                      dict(finger.named_postures(("extended", "flexed"))),
+                                      robustness.MAX_ITER, progress=False)
+    assert same(alone[0], summary["samples"][3])

@@ -3,7 +3,8 @@
   ti-tendon solve MODEL [--json OUT.json] [--rerun OUT.rrd] [--tol] [--max-iter]
                   [--arch] [--precision] [--method]
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
-  ti-tendon study robustness [--samples N] [--seed S] [--out DIR] [--no-rerun]
+  ti-tendon study robustness [--samples N] [--seed S] [--chunk C] [--out DIR] [--resume]
+                             [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
                   [--force] [--refine K] [--seeds S ... [--workers N | --scheduler HOST:PORT]]
   ti-tendon explore TARGET [--runs 10] [--tests 20] [--seed S] [--workers N] [--out DIR] [--resume]
@@ -369,6 +370,10 @@ def _add_studies(command) -> None:
                      help="sampled fingers (default 10)")
     rob.add_argument("--seed", type=int, default=0,
                      help="seed; sample i is drawn from (seed, i) (default 0)")
+    rob.add_argument("--chunk", type=_positive_int, default=None,
+                     help="samples solved together in one batch (default 25)")
+    rob.add_argument("--resume", action="store_true",
+                     help="continue from the checkpoint in --out")
 
 
 def _add_infer(command) -> None:

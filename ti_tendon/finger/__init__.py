@@ -7,8 +7,8 @@ Figs. 3 and 4), with the study's variants (issue 11).  One job per module:
 * `network` — kinematics (`finger`: joints and bone frames in a posture) and
   drafting (the network drawn on the bones, `drape`, `loads_for`,
   `with_loading`);
-* `form` — form-finding under the muscle tone (`form_find`) and the batched
-  settling;
+* `form` — form-finding under the muscle tone (`form_find`), the batched
+  settling, and `solve_networks` (one batched solve of networks of any fingers);
 * `build` — the study's networks (`networks`, `winslow`): drafts given rest
   lengths by the variant's rule;
 * `analysis` — reading a solution (`lateral_band_angle_at_pip`,
@@ -27,7 +27,8 @@ from .anatomy import (ANATOMICAL, BANDS, BONE_RADIUS, BONES, DEFAULT_VARIANT, EX
                       Geometry, Variant, get_variant)
 from .build import networks, winslow
 from .draw import draw_network, main
-from .form import FORM_REGULARISATION, SETTLE_MAX_ITER, bone_gap, form_find, same_bones
+from .form import (FORM_REGULARISATION, SETTLE_MAX_ITER, bone_gap, finger_step_caps, form_find,
+                   solve_networks)
 from .network import (Finger, draft, drape, finger, input_directions, loads_for, named_postures,
                       path_lengths, posture_angles, string_names, with_loading)
 
@@ -38,7 +39,7 @@ __all__ = [
     "PS_OFFSET", "REFERENCE_POSTURE", "REST_RULES", "SCHEMATIC", "SEGMENT_LENGTH", "SEGMENTS",
     "SETTLE_MAX_ITER", "SIDES", "TENDON_MODULUS", "TENDON_RADIUS", "TONE", "TOPOLOGIES",
     "TS_OFFSET", "VARIANTS", "Finger", "Geometry", "Variant", "bone_gap", "draft", "drape",
-    "draw_network", "finger", "form_find", "get_variant", "input_directions", "inside_bones",
+    "draw_network", "finger", "finger_step_caps", "form_find", "get_variant", "input_directions", "inside_bones",
     "lateral_band_angle_at_pip", "loads_for", "main", "mirror_name", "named_postures", "networks",
-    "path_lengths", "posture_angles", "same_bones", "string_names", "winslow", "with_loading",
+    "path_lengths", "posture_angles", "solve_networks", "string_names", "winslow", "with_loading",
 ]

@@ -212,35 +212,55 @@ def _tone_loads(model: Model, g: Geometry) -> np.ndarray:
     return full
 
 
-def same_bones(models: list) -> list:
-    """Indices of ``models`` grouped by their bone radii: a batched solve takes
-    the bones' capsules from its first model (radii are not a batched override),
-    so only networks with equal radii may share a batch."""
-    groups: dict = {}
-    for i, m in enumerate(models):
-        groups.setdefault(tuple(np.round(m.bone_radius, 12)), []).append(i)
-    return list(groups.values())
+def finger_step_caps(models: list) -> np.ndarray:
+    """(len(models), N) mm: the relaxation step caps of each network — those of
+    the first network in ``models`` with the same bone radii (the same finger):
+    what each network had when every finger was solved in a call of its own
+    (a call takes its step caps from its first model)."""
+    first: dict = {}
+    return np.stack([first.setdefault(tuple(m.bone_radius), m.step_cap) for m in models])
+
+
+def solve_networks(models: list, *, rest_length=None, loads=None, max_iter: int):
+    """One batched `ti_tendon.solve` of networks of one structure (the same nodes
+    and elements), of any fingers: each network starts from its model's
+    positions (which also place its fixed nodes), with its model's rest lengths,
+    loads and bone radii (``rest_length`` (B, n_elements) mm and ``loads``
+    (B, N, 3) N replace them) and its finger's step caps (`finger_step_caps`),
+    so each answer is the one its finger gives solved alone.  Networks whose
+    inputs are equal bit for bit (e.g. a variant's extended cases that another
+    variant shares) are solved once — a network's answer depends on its own
+    inputs only.  Returns the `Result`, network b being ``models[b]``."""
+    from ..solver import solve
+    pos = np.stack([m.positions for m in models])
+    rest = (np.stack([m.named_rest_lengths() for m in models]) if rest_length is None
+            else np.asarray(rest_length, float))
+    load = np.stack([m.loads for m in models]) if loads is None else np.asarray(loads, float)
+    radii = np.stack([m.bone_radius for m in models])
+    caps = finger_step_caps(models)
+    first: dict = {}
+    inverse = np.array([first.setdefault(b"".join(np.ascontiguousarray(a[b]).tobytes()
+                                                  for a in (pos, rest, load, radii, caps)),
+                                         len(first)) for b in range(len(models))])
+    unique = np.unique(inverse, return_index=True)[1]     # first of each, in id order
+    r = solve(models[0], positions=pos[unique], rest_length=rest[unique],
+              loads=load[unique], bone_radius=radii[unique], step_cap=caps[unique],
+              max_iter=max_iter)
+    return r if len(unique) == len(models) else r.take(inverse)
 
 
 def form_found(drafts: list, geoms: list, rule: str = "least_norm") -> list:
-    """Form-find a list of drafts of one structure: `form_find` at each drawing,
-    then a batched relaxation under the tone, one batch per set of bone radii
-    (the drawing is in general not exactly balanced; the settled network is the
+    """Form-find a list of drafts of one structure (any fingers): `form_find` at
+    each drawing, then one batched relaxation under the tone (`solve_networks`;
+    the drawing is in general not exactly balanced; the settled network is the
     variant's drawn network)."""
-    from ..solver import solve
     forms = [form_find(d, rule=rule) for d in drafts]
     rest = np.stack([f["rest_length"] for f in forms])
     tone = np.stack([_tone_loads(d, g) for d, g in zip(drafts, geoms)])
-    settled = [None] * len(drafts)
-    for idx in same_bones(drafts):
-        r = solve(drafts[idx[0]], positions=np.stack([drafts[i].positions for i in idx]),
-                  rest_length=rest[idx], loads=tone[idx], max_iter=SETTLE_MAX_ITER)
-        for j, i in enumerate(idx):
-            settled[i] = (r, j)
+    r = solve_networks(drafts, rest_length=rest, loads=tone, max_iter=SETTLE_MAX_ITER)
     out = []
     nu = drafts[0].n_user_nodes
-    for i, (d, f) in enumerate(zip(drafts, forms)):
-        r, b = settled[i]
+    for b, (d, f) in enumerate(zip(drafts, forms)):
         moved = np.linalg.norm(r.positions[b, :nu] - d.positions[:nu], axis=1)
         moved[d.fixed[:nu]] = 0.0
         form = {"tension": f["tension"], "residual": f["residual"],
@@ -248,5 +268,5 @@ def form_found(drafts: list, geoms: list, rule: str = "least_norm") -> list:
                 "settle_move": float(moved.max()),
                 "settle_move_node": d.node_names[int(np.argmax(moved))],
                 "tone_tension": r.tension[b].copy()}
-        out.append(remodel(d, rest=rest[i], positions=r.positions[b], extras={"_form": form}))
+        out.append(remodel(d, rest=rest[b], positions=r.positions[b], extras={"_form": form}))
     return out

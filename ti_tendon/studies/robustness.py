@@ -6,26 +6,34 @@ beyond the paper, whose conclusions rest on one hand-drawn geometry).
 interossei's line of action — each uniform within a stated range, with its
 source or reason), builds every variant of the sensitivity study
 (`finger.VARIANTS`) on each, and solves each variant's 24 cases.  Samples are
-processed in chunks.  On each sampled finger every structure (a topology, and
-with the transverse band the band's ends) is one `ti_tendon.solve` call whose
-batch holds every variant, insertion, posture and loading of that structure.
-Fingers cannot share a call: a batch takes its bone capsules from its first
-model (radii are not a batched override of the solver), and the radii are
-sampled (`finger.same_bones`).
+processed in chunks (``--chunk``, default `CHUNK`), and bone radii are a batched
+parameter of the solver: per chunk, every structure (a topology, and with the
+transverse band the band's ends) is one `ti_tendon.solve` call whose batch holds
+every sampled finger, variant, insertion, posture and loading of that structure
+(`finger.solve_networks`; the form-found variants' settling likewise, one call
+per variant and topology).  Each network keeps its own finger's bone radii and
+step caps, so every answer is bit for bit the one its finger gives solved alone
+(tests/test_robustness.py).
 
 Sample ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so
 any sample can be rebuilt from (seed, i) (`sample_geometry`) whatever N is.
 
-Outputs in DIR (written atomically after every chunk, so an interruption loses
-at most one chunk): ``summary.json`` — ``samples`` (each sample's parameters
-and, per variant, its statistics: the sensitivity study's ``changes``, slip
-ratios and validity checks, and whether all 24 cases converged), ``ranges``,
-``converged_fraction`` (per variant), ``conclusions`` (the default variant's;
-``conclusions_by_variant`` for all), each ``{"fraction", "definition", "n"}``
-over the samples whose variant converged; ``fig_robustness.png``; and
-``robustness.rrd`` (one sample per step of the ``sample`` timeline: the
-default variant's flexed, extensor-loaded networks, via
-`ti_tendon.recording.log_network`).
+Outputs in DIR, written atomically after every chunk, so an interruption
+(Ctrl-C) loses at most the chunk being solved: ``summary.json`` —
+``complete`` (false until the last sample is done), ``n_done``, ``samples``
+(each sample's parameters and, per variant, its statistics: the sensitivity
+study's ``changes``, slip ratios and validity checks, and whether all 24 cases
+converged), ``ranges``, ``converged_fraction`` (per variant), ``conclusions``
+(the default variant's; ``conclusions_by_variant`` for all), each
+``{"fraction", "definition", "n"}`` over the samples whose variant converged;
+``checkpoint.npz`` (`ti_tendon.checkpoint`: the finished samples and the run's
+identity — seed, variants, postures, sweeps, ranges), from which ``--resume``
+continues (with another ``--samples`` too: sample i depends on (seed, i) only);
+``fig_robustness.png`` (at the end); and ``robustness.rrd`` (one sample per
+step of the ``sample`` timeline: the default variant's flexed, extensor-loaded
+networks, via `ti_tendon.recording.log_network`; a resumed run's recording
+starts at its first new sample).  Progress: one line per finished chunk on
+stderr when it is not a terminal, a bar when it is.
 """
 from __future__ import annotations
 
@@ -36,12 +44,16 @@ from pathlib import Path
 
 import numpy as np
 
+import dataclasses
+
 from .. import finger
 from ..artifacts import write_json
+from ..checkpoint import load_study_checkpoint, save_study_checkpoint
+from ..progress import progress as progress_bar
 from .units import ROBUSTNESS as UNITS
 from ..errors import UsageError
 from .robustness_figures import fig_robustness, log_samples, new_recording
-from .sensitivity import ResultSlice, build_cases, merge_topologies, solve_cases, variant_summary
+from .sensitivity import build_cases, merge_topologies, solve_cases, variant_summary
 from .sensitivity_statistics import PAPER, STAT_KEYS, public_summary, ratio_extremes
 
 # name: (low, high, what it scales, source or reason).  Uniform draws.
@@ -91,6 +103,8 @@ RANGES = {
 # flexed ones the most); a network stuck at a crease would otherwise hold its
 # batch for 200,000.
 MAX_ITER = 10_000
+CHUNK = 25           # samples per chunk: 25 × 60 networks in the largest solve call
+CHECKPOINT = "checkpoint.npz"
 BAND = ("transverse_r", "transverse_u")
 BAND_TAUT = 0.01   # N: above this the transverse band carries tension
 BAND_DEFINITION = ("the transverse band (either side) carries more than 0.01 N in at least one "
@@ -207,8 +221,10 @@ def _sample_stats(public: dict) -> dict:
 
 
 def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, progress):
-    """Build and solve every variant for the samples ``indices``: (list of
-    per-sample dicts, {variant: [(cases, view) per topology]} for recording)."""
+    """Build and solve every variant for the samples ``indices``, all in the same
+    batched calls: (list of per-sample dicts, {(variant, k): [(cases, models,
+    Result) per topology]} for recording, k the sample's place in ``indices``,
+    each Result holding that sample's networks with the sample's own model)."""
     params = [sample_parameters(seed, i) for i in indices]
     geoms = {name: [geometry_from(p, base) for p in params]
              for name, base in finger.LAYOUTS.items()}
@@ -221,11 +237,11 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
         v = finger.get_variant(vname)
         for k in range(len(indices)):
             parts = []
+            sl = slice(k * per, (k + 1) * per)
             for topology in finger.TOPOLOGIES:
                 cases, models = built[(vname, topology)]
-                result, b0 = solved[id(built[(vname, topology)])]
-                view = ResultSlice(result, b0 + k * per, per)
-                sl = slice(k * per, (k + 1) * per)
+                view = dataclasses.replace(solved[(vname, topology)].take(sl),
+                                           model=models[k * per])
                 parts.append(variant_summary(vname, cases[sl], models[sl], view, postures))
                 views.setdefault((vname, k), []).append((cases[sl], models[sl], view))
             public = public_summary(merge_topologies(parts), vname, list(postures))
@@ -234,8 +250,8 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
             stats["band_tension_max"] = float(max(band))
             stats["band_carries_tension"] = bool(max(band) > BAND_TAUT)
             if v.rest != "draped":
-                forms = [m.extras.get("_form", {}) for _, ms in
-                         (built[(vname, t)] for t in finger.TOPOLOGIES) for m in ms[k * per:(k + 1) * per]]
+                forms = [m.extras.get("_form", {}) for t in finger.TOPOLOGIES
+                         for m in built[(vname, t)][1][sl]]
                 stats["form_residual_max"] = float(max(f.get("residual", 0.0) for f in forms))
                 stats["settle_move_max"] = float(max(f.get("settle_move", 0.0) for f in forms))
                 stats["settled"] = bool(all(f.get("settled", True) for f in forms))
@@ -243,17 +259,27 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
     return out, views
 
 
+def identity(seed: int, variants, postures: dict, max_iter: int) -> dict:
+    """What a run is (a checkpoint of another identity is refused on resume):
+    seed, variants, postures (degrees), sweeps per network and the ranges."""
+    return {"study": "robustness", "seed": int(seed), "variants": list(variants),
+            "postures": {k: list(v) for k, v in postures.items()}, "max_iter": int(max_iter),
+            "ranges": {k: [lo, hi] for k, (lo, hi, _, _) in RANGES.items()}}
+
+
 # --- the study -----------------------------------------------------------------------
 def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=None,
-        chunk: int = 4, max_iter: int = MAX_ITER, rerun: bool = True,
-        progress: bool = True) -> dict:
+        chunk: int = CHUNK, max_iter: int = MAX_ITER, rerun: bool = True,
+        progress: bool = True, resume: bool = False) -> dict:
     """Sample ``samples`` fingers from ``seed`` and solve every variant's 24 cases on
-    each (``chunk`` samples per batch); write DIR/summary.json, fig_robustness.png
-    and robustness.rrd.  Returns the summary dict."""
+    each (``chunk`` samples per batch); write DIR/summary.json and checkpoint.npz
+    after every chunk, fig_robustness.png at the end, and robustness.rrd.
+    ``resume``: continue from DIR/checkpoint.npz (same seed, variants, postures,
+    sweeps and ranges; any ``samples``).  Returns the summary dict."""
     if not isinstance(samples, (int, np.integer)) or samples < 1:
         raise UsageError(f"--samples must be a whole number ≥ 1, got {samples!r}")
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise UsageError(f"chunk must be a whole number ≥ 1, got {chunk!r}")
+        raise UsageError(f"--chunk must be a whole number ≥ 1, got {chunk!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
@@ -262,34 +288,53 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
         finger.get_variant(v)
     if finger.DEFAULT_VARIANT not in variants:
         variants.insert(0, finger.DEFAULT_VARIANT)
-    out.mkdir(parents=True, exist_ok=True)
     postures = dict(finger.named_postures(("extended", "flexed")))
+    ident = identity(seed, variants, postures, max_iter)
+    done, before = [], 0.0
+    ckpt = out / CHECKPOINT
+    if resume and ckpt.exists():
+        meta, _ = load_study_checkpoint(ckpt, ident, what="robustness run")
+        done, before = list(meta["samples"])[:samples], float(meta["seconds"])
+    elif resume and progress:
+        print(f"ti-tendon study robustness: no checkpoint in {out}, starting afresh",
+              file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
     ranges = {k: {"low": lo, "high": hi, "what": w, "source": src}
               for k, (lo, hi, w, src) in RANGES.items()}
-    rec = new_recording(out / "robustness.rrd") if rerun else None
-    done: list = []
+    rec = new_recording(out / "robustness.rrd") if rerun and len(done) < samples else None
     t0 = time.perf_counter()
-    summary = {}
-    for start in range(0, samples, chunk):
-        idx = list(range(start, min(samples, start + chunk)))
-        chunk_samples, views = solve_chunk(idx, seed, variants, postures, max_iter,
-                                           progress=False)
-        done += chunk_samples
-        if rec is not None:
-            log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
-        elapsed = time.perf_counter() - t0
-        summary = _summary(done, samples, seed, variants, ranges, elapsed,
-                           complete=len(done) == samples)
+    bar = progress_bar(total=samples, desc="robustness", unit="sample", initial=len(done),
+                       enabled=progress)
+
+    def write(complete: bool) -> dict:
+        elapsed = before + time.perf_counter() - t0
+        summary = _summary(done, samples, seed, variants, ranges, elapsed, complete)
+        save_study_checkpoint(ckpt, ident, {"samples": done, "seconds": elapsed}, {})
         write_json(out / "summary.json", summary)
-        if progress:
-            left = elapsed / len(done) * (samples - len(done))
+        return summary
+
+    n0 = len(done)
+    try:
+        summary = write(len(done) == samples) if done else {}
+        for start in range(len(done), samples, chunk):
+            idx = list(range(start, min(samples, start + chunk)))
+            chunk_samples, views = solve_chunk(idx, seed, variants, postures, max_iter,
+                                               progress=False)
+            done += chunk_samples
+            if rec is not None:
+                log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
+            del views
+            summary = write(len(done) == samples)
+            left = (time.perf_counter() - t0) / (len(done) - n0) * (samples - len(done))
             conv = ", ".join(f"{v} {summary['converged_fraction'][v]:.0%}" for v in variants)
-            print(f"robustness: {len(done)}/{samples} samples in {elapsed:.0f} s "
-                  f"(~{left:.0f} s left); converged: {conv}", file=sys.stderr, flush=True)
+            bar.set_postfix_str(f"~{left:.0f} s left; converged: {conv}")
+            bar.update(len(idx))
+    finally:
+        bar.close()
+        if rec is not None:
+            rec.flush()
+            rec.disconnect()
     fig_robustness(done, variants, out / "fig_robustness.png")
-    if rec is not None:
-        rec.flush()
-        rec.disconnect()
     return summary
 
 
@@ -338,7 +383,9 @@ def main(args) -> int:
     """``ti-tendon study robustness``: exit 0, or 3 if a sample of the default
     variant did not converge."""
     summary = run(args.out, samples=args.samples, seed=args.seed,
-                  rerun=not getattr(args, "no_rerun", False), progress=True)
+                  chunk=getattr(args, "chunk", None) or CHUNK,
+                  rerun=not getattr(args, "no_rerun", False), progress=True,
+                  resume=getattr(args, "resume", False))
     print(report(summary))
     print(f"\n{summary['n_done']} samples in {summary['seconds']:.1f} s; outputs in {args.out}",
           file=sys.stderr)

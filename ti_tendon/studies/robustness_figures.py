@@ -186,7 +186,7 @@ def log_samples(rec, samples_chunk, views, variant: str, tension_max: float) -> 
         for cases, models, view in views[(variant, k)]:
             for b, c in enumerate(cases):
                 if c["posture"] == "flexed" and c["loading"] == "extensor":
-                    log_network(rec, *view.result_at(b), tension_max=tension_max,
+                    log_network(rec, view, b, tension_max=tension_max,
                                 prefix=f"network/{c['topology']}/{c['insertion']}")
         st = s["variants"][variant]
         text = (f"**sample {s['index']}**, variant {variant} (flexed, extensor loading)\n\n"

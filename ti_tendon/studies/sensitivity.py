@@ -12,7 +12,8 @@ symmetric loadings (extensor: EE 100 N, DI 10 N, PI 10 N; interosseous: 10,
 where the transverse band runs, how rest lengths are set, where the nodes
 sit).  Every string has E = 1 GPa and radius 0.5 mm.  All networks of one
 structure (a topology and, with the band, the band's ends) — every variant,
-insertion, posture and loading — are solved in one batch.
+insertion, posture and loading (and in the robustness study every sampled
+finger: bone radii are a batched parameter) — are solved in one batch.
 
 We report every element's tension, the proximal (central) and terminal slip
 tensions and their ratio, and the paper's statistics: the mean ± SD, per
@@ -58,8 +59,8 @@ from .sensitivity_output import record, tension_rows, write_models, write_tensio
 from .sensitivity_statistics import (DEFINITIONS, NETWORKS, PAPER, STAT_KEYS, changes,
                                      public_summary, statistics)
 
-__all__ = ["DEFINITIONS", "NETWORKS", "PAPER", "STAT_KEYS", "ResultSlice", "build_cases",
-           "case_name", "changes", "main", "merge_topologies", "report",
+__all__ = ["DEFINITIONS", "NETWORKS", "PAPER", "STAT_KEYS", "build_cases",
+           "case_name", "changes", "distinct_lists", "main", "merge_topologies", "report",
            "run", "solve_cases", "statistics", "structure_key", "variant_summary"]
 
 
@@ -108,85 +109,47 @@ def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
     return out
 
 
-class _Joined:
-    """Per-network arrays of several Results (one per set of bone radii) in
-    the order of their networks: the parts of `Result` the studies read."""
-
-    FIELDS = ("tension", "tension_internal", "positions", "reaction", "loads", "residual",
-              "converged", "iterations", "tolerance", "node_residual", "strain")
-
-    def __init__(self, parts):
-        self.parts = parts            # [(Result, [network index, ...]), ...]
-        self.model = parts[0][0].model
-        self._where = {}
-        for p, (r, idx) in enumerate(parts):
-            for j, i in enumerate(idx):
-                self._where[i] = (r, j)
-        self._cache = {}
-
-    def locate(self, i: int):
-        """(Result, batch index) of network ``i``."""
-        return self._where[i]
-
-    def __getattr__(self, name):
-        if name not in _Joined.FIELDS:
-            raise AttributeError(name)
-        if name not in self._cache:
-            self._cache[name] = np.stack([getattr(r, name)[j] for r, j in
-                                          (self._where[i] for i in range(len(self._where)))])
-        return self._cache[name]
+def distinct_lists(built: dict) -> list:
+    """The distinct case lists of `build_cases` (keys sharing one list object
+    share one entry): [(cases, models), [keys]], in the order of ``built``."""
+    out: list = []
+    for key, cm in built.items():
+        for entry in out:
+            if entry[0] is cm:
+                entry[1].append(key)
+                break
+        else:
+            out.append((cm, [key]))
+    return out
 
 
 def solve_cases(built: dict, progress=None, max_iter: int = 200_000) -> dict:
     """Solve every distinct case list of `build_cases`, one `solve` call per
-    structure and set of bone radii (`finger.same_bones`: a batch takes its
-    capsules from its first model): {id(case list): (joined results, first index)}."""
-    groups = {}
-    for key, cm in built.items():        # (variant, topology[, extra...])
-        g = groups.setdefault(structure_key(*key[:2]), {})
-        g[id(cm)] = cm
+    structure (`finger.solve_networks`: every variant, insertion, posture,
+    loading and finger of the structure in one batch, each network with its own
+    bone radii): {key of ``built``: its `Result`} (keys sharing a list share
+    one Result)."""
+    groups: dict = {}
+    for entry in distinct_lists(built):
+        groups.setdefault(structure_key(*entry[1][0][:2]), []).append(entry)
     out = {}
     done = 0
-    total = sum(len(cm[1]) for g in groups.values() for cm in g.values())
+    total = sum(len(cm[1]) for g in groups.values() for cm, _ in g)
     for key, g in groups.items():
         t0 = time.perf_counter()
-        models = [m for cm in g.values() for m in cm[1]]
-        parts = []
-        for idx in finger.same_bones(models):
-            sub = [models[i] for i in idx]
-            parts.append((solve(sub[0], positions=np.stack([m.positions for m in sub]),
-                                rest_length=np.stack([m.named_rest_lengths() for m in sub]),
-                                loads=np.stack([m.loads for m in sub]), max_iter=max_iter),
-                          idx))
-        result = _Joined(parts)
+        models = [m for cm, _ in g for m in cm[1]]
+        result = finger.solve_networks(models, max_iter=max_iter)
         start = 0
-        for k, cm in g.items():
-            out[k] = (result, start)
+        for cm, keys in g:
+            part = result.take(slice(start, start + len(cm[1])))
+            out.update({k: part for k in keys})
             start += len(cm[1])
         done += len(models)
         _say(progress, f"{done}/{total} networks solved ({key[0]}"
                        f"{', band ' + key[1] if key[1] else ''}: {len(models)} in "
-                       f"{len(parts)} call(s), {time.perf_counter() - t0:.1f} s, "
+                       f"{time.perf_counter() - t0:.1f} s, "
                        f"{int(np.sum(~result.converged))} not converged)")
     return out
-
-
-class ResultSlice:
-    """Slice b0:b0+n of a batched Result (tension, positions, residual ...)."""
-
-    def __init__(self, result, b0: int, n: int):
-        self.r, self.b0, self.n = result, b0, n
-        self.model = result.model
-
-    def __getattr__(self, name):
-        if name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(self.r, name)[self.b0: self.b0 + self.n]
-
-    def result_at(self, b: int):
-        """(`Result`, batch index) of network ``b`` of this slice."""
-        return self.r.locate(self.b0 + b)
-
 
 
 def variant_summary(vname: str, cases, models, view, postures) -> dict:
@@ -223,8 +186,7 @@ def _summaries(variants, built, solved, postures, out: Path):
         parts, vparts = [], []
         for topology in finger.TOPOLOGIES:
             cm = built[(vname, topology)]
-            result, b0 = solved[id(cm)]
-            view = ResultSlice(result, b0, len(cm[1]))
+            view = solved[(vname, topology)]
             vparts.append((cm[0], view))
             parts.append(variant_summary(vname, cm[0], cm[1], view, postures))
             rows += tension_rows(vname, cm[0], view)

@@ -47,9 +47,8 @@ def taut_lengths(models: list) -> np.ndarray:
     shortest path over the bones.  A slack band's own particles need not lie on
     that path (in the settled extended network of transverse_c2_l the path
     through them is 0.5 mm longer), so its path length through its particles is
-    no measure of the length at which it becomes taut.  One batched solve per
-    set of bone radii."""
-    from ..solver import solve
+    no measure of the length at which it becomes taut.  One batched solve
+    (`finger.solve_networks`)."""
     held, rests = [], []
     for m in models:
         fixed = m.fixed.copy()
@@ -62,13 +61,11 @@ def taut_lengths(models: list) -> np.ndarray:
             rest[k] = 0.95 * float(np.linalg.norm(h.positions[p[-1]] - h.positions[p[0]]))
         held.append(h)
         rests.append(rest)
+    r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=TAUT_MAX_ITER)
     out = np.zeros((len(models), len(BAND)))
-    for idx in finger.same_bones(held):
-        r = solve(held[idx[0]], positions=np.stack([held[i].positions for i in idx]),
-                  rest_length=np.stack([rests[i] for i in idx]), max_iter=TAUT_MAX_ITER)
-        for j, i in enumerate(idx):
-            lengths = finger.path_lengths(held[i], r.positions[j])
-            out[i] = [lengths[held[i].element_names.index(n)] for n in BAND]
+    for b, h in enumerate(held):
+        lengths = finger.path_lengths(h, r.positions[b])
+        out[b] = [lengths[h.element_names.index(n)] for n in BAND]
     return out
 
 
@@ -121,9 +118,8 @@ def summarise(built: dict, solved: dict, keys, per_variant: dict, postures) -> d
     for key in keys:
         v, topology, _, s = key
         cases, models = built[key]
-        result, b0 = solved[id(built[key])]
-        tension = result.tension[b0: b0 + len(models)]       # the joined batch's rows
-        converged = result.converged[b0: b0 + len(models)]
+        result = solved[key]
+        tension, converged = result.tension, result.converged
         names = result.model.element_names
         strings = [k for k, e in enumerate(result.model.elements) if e.kind == STRING]
         table = {k: t for k, t in per_variant[v]["table"].items()
