@@ -67,6 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model import STRING, Model, ModelBuilder
+from ..physics import capsule_surface_point
 from .anatomy import (BANDS, BONE_RADIUS, BONES, EXTENSOR_LINE, JOINTS, LOADINGS, MIDLINE,
                       POSTURES, SCHEMATIC, SEGMENTS, SIDES, TENDON_MODULUS, TENDON_RADIUS,
                       Geometry, Variant)
@@ -229,30 +230,21 @@ def _node_positions(f: Finger, insertion: str, lift: float, g: Geometry,
 
 
 def drape(model: Model, user_positions=None) -> np.ndarray:
-    """All node positions (N, 3) as the solver starts from them: particles on
-    the straight line between their string's ends, then every contact node
-    pushed radially out of every bone capsule (two passes, as the kernel does).
-
-    The push is `ti_tendon.physics.capsule_surface_point` written out: that
-    function rounds differently in the last bit (a 4e-15 mm different start),
-    which moves the sensitivity study's tolerance-limited answers by up to
-    6e-4 N.  Switch to it when the study's numbers are next re-baselined."""
+    """All node positions (N, 3) as the solver starts from them, mm: particles
+    on the straight line between their string's ends, then every contact node
+    inside a bone capsule put on its surface (`ti_tendon.physics.
+    capsule_surface_point`, radially from the axis; two passes over the bones,
+    as the kernel does)."""
     from ..solver import expand_positions
     up = model.positions[: model.n_user_nodes] if user_positions is None else user_positions
     x = expand_positions(model, np.asarray(up, float))
-    bones, radius = model.bone_nodes, model.bone_radius
     idx = np.nonzero(model.contact)[0]
     p = x[idx]
     for _ in range(2):
-        for c in range(len(bones)):
-            a, b = x[bones[c, 0]], x[bones[c, 1]]
-            ab = b - a
-            t = np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0)
-            q = a + t[:, None] * ab
-            d = p - q
-            dist = np.linalg.norm(d, axis=1)
-            inside = (dist < radius[c]) & (dist > 1e-12 * radius[c])
-            p[inside] = q[inside] + d[inside] * (radius[c] / dist[inside])[:, None]
+        for (ia, ib), r in zip(model.bone_nodes, model.bone_radius):
+            surface, _, dist = capsule_surface_point(p, x[ia], x[ib], r)
+            inside = dist < r          # (a point on the axis has no normal: it stays)
+            p[inside] = surface[inside]
     x[idx] = p
     return x
 
