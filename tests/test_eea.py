@@ -18,7 +18,7 @@ from ti_tendon.inference import build_lattice, load_target, target_from_model
 from ti_tendon.inference.eea import (ARMS, EEAConfig, EEARun, Heldout, Observation,
                                      choose_test, disagreement,
                                      evaluate_population, gaussian_crossover, generation,
-                                     make_heldout, objective_error, objective_from, observe, pair_errors, Pairs,
+                                     make_heldout, objective_error, objective_from, observe, pair_errors, Solved,
                                      pick_candidate,
                                      restart, solve_pairs, stage_bounds, tangent_response)
 from ti_tendon.studies import eea as study
@@ -189,11 +189,11 @@ def test_fitness_error_by_hand():
                       location=np.array([[[0.0, -2.0, 0]], [[0.0, -1.0, 0]]]),
                       displacement=np.array([[[0.0, -2.0, 0]], [[0.0, -1.0, 0]]]))
     assert obs.fitness_scales() == (5.0, 2.0)
-    pairs = Pairs(reaction=np.array([[[3.0, 4.0, 0]], [[0.0, 10.0, 0]], [[0.0, 10.0, 0]]]),
-                  location=np.array([[[0.0, -2.0, 0]], [[0.0, -2.0, 0]], [[0.0, -1.0, 0]]]),
-                  positions=np.zeros((3, 1, 3)), converged=np.array([True, True, False]),
-                  residual=np.array([0.0, 0.0, 0.5]), iterations=np.zeros(3, int),
-                  peak=np.array([1.0, 1.0, 2.0]))
+    pairs = Solved(reaction=np.array([[[3.0, 4.0, 0]], [[0.0, 10.0, 0]], [[0.0, 10.0, 0]]]),
+                   location=np.array([[[0.0, -2.0, 0]], [[0.0, -2.0, 0]], [[0.0, -1.0, 0]]]),
+                   positions=np.zeros((3, 1, 3)), converged=np.array([True, True, False]),
+                   residual=np.array([0.0, 0.0, 0.5]), iterations=np.zeros(3, int),
+                   peak=np.array([1.0, 1.0, 2.0]))
     x0 = np.zeros((1, 3))
     eps = pair_errors(pairs, obs, [0, 1, 1], 1.0, x0)
     # test 2: d = (0, 2 | 0, −0.5); pair 2 predicts u = −2: Δd = 0.5 → 0.5 / √4.25

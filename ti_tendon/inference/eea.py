@@ -98,9 +98,8 @@ from .tangent import tangent_response, tangent_stiffness
 from .targets import Target
 
 ARMS = ("disagreement", "random")   # the default arms: test choosers by name (choosers.py)
-Pairs = Solved                      # v1 name
 
-__all__ = ["ARMS", "EEAConfig", "EEARun", "Heldout", "Observation", "Pairs", "Population",
+__all__ = ["ARMS", "EEAConfig", "EEARun", "Heldout", "Observation", "Population",
            "choose_test", "disagreement", "evaluate_population", "gaussian_crossover",
            "generation", "json_ready", "make_heldout", "objective_error", "objective_from",
            "observe", "pair_errors", "pick_candidate", "restart", "solve_pairs",
