@@ -235,3 +235,24 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
                                       dict(finger.named_postures(("extended", "flexed"))),
                                       robustness.MAX_ITER, progress=False)
     assert same(alone[0], summary["samples"][3])
+
+
+def test_per_network_radii_in_the_readers():
+    """A batched result of two fingers of different sizes: `Result.radii` gives
+    each network its own radii, and `finger.inside_bones` uses them when given
+    (a node 0.1 mm outside the small finger's bone is inside the large finger's)."""
+    small, large = (finger.winslow("extended", geometry=robustness.sample_geometry(SEED, i))
+                    for i in (0, 1))
+    if small.bone_radius[0] > large.bone_radius[0]:
+        small, large = large, small
+    r = finger.solve_networks([small, large], max_iter=robustness.MAX_ITER)
+    assert np.array_equal(r.radii(0), small.bone_radius)
+    assert np.array_equal(r.radii(1), large.bone_radius)
+    x = small.positions.copy()
+    i = small.node_index("C1")
+    a, b = (x[n] for n in small.bone_nodes[1])              # the proximal phalanx
+    q = a + 0.5 * (b - a)
+    x[i] = q + (small.bone_radius[1] + 0.1) * np.array([0.0, 1.0, 0.0])   # bones in y = 0
+    assert finger.inside_bones(small, x)[i] == 0.0
+    assert finger.inside_bones(small, x, radii=large.bone_radius)[i] > 0.0
+    assert finger.inside_bones(small, x, radii=r.radii(1))[i] > 0.0

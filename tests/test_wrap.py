@@ -371,3 +371,18 @@ def test_exact_string_against_its_numpy_twin_and_the_oracle():
     ref = oracle.solve_network(model)
     assert ref["tension"][0] == pytest.approx(r.tension[0, 0], rel=2e-3)
     np.testing.assert_allclose(ref["positions"][z], x[z], atol=2e-2)
+
+
+def test_reference_solver_takes_per_network_radii():
+    """`solve_reference_contact(..., bone_radius=)` (one network of a batch whose
+    radii differ from its model's) is the model drawn with those radii."""
+    import dataclasses
+    m12 = crease_model(r_b=12.0)
+    m10 = dataclasses.replace(m12, bone_radius=np.array([10.0, 10.0]))
+    drawn = solve_reference_contact(m12)
+    given = solve_reference_contact(m10, bone_radius=m12.bone_radius)
+    own = solve_reference_contact(m10)
+    assert drawn["converged"] and given["converged"] and own["converged"]
+    np.testing.assert_allclose(given["positions"], drawn["positions"], rtol=0, atol=1e-9)
+    hub = m12.node_index("hub")
+    assert np.linalg.norm(given["positions"][hub] - own["positions"][hub]) > 0.1

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .model import BONE, Model
-from .physics import (element_energy, element_stiffness, element_tension_and_stiffness,
-                      tension_only)
+from .physics import (capsule_closest_point, element_energy, element_stiffness,
+                      element_tension_and_stiffness, tension_only)
 
 
 def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
@@ -95,7 +95,7 @@ def solve_reference(model: Model, rest_length=None, loads=None, start=None,
 
 
 def solve_reference_contact(model: Model, rest_length=None, loads=None, start=None,
-                            tol: float = 1e-9, max_iter: int = 500):
+                            tol: float = 1e-9, max_iter: int = 500, bone_radius=None):
     """Equilibrium of one network *with bones* by constrained energy minimisation.
 
     Π(x) (as `energy_parts`, bones included as stiff rods) is minimised by
@@ -107,7 +107,9 @@ def solve_reference_contact(model: Model, rest_length=None, loads=None, start=No
     It shares only the element law and the energy with the solver, and finds
     the equilibrium by a different principle (a constrained minimum).
 
-    ``rest_length`` per named element, ``loads`` (N, 3), ``start`` (N, 3).
+    ``rest_length`` per named element, ``loads`` (N, 3), ``start`` (N, 3),
+    ``bone_radius`` (n_bones,) mm (default the model's: one network of a batch
+    whose radii differ, e.g. `Result.radii(b)`).
     Returns a dict: ``positions`` (N, 3) mm; ``contact`` {(node, bone):
     force (3,) N the bone exerts on the node} for active contacts;
     ``reaction`` (N, 3) N at fixed nodes (the supports' force on the network,
@@ -123,7 +125,8 @@ def solve_reference_contact(model: Model, rest_length=None, loads=None, start=No
     x0 = (model.positions if start is None else np.asarray(start, float)).copy()
     free = np.nonzero(~model.fixed)[0]
     flat = (free[:, None] * 3 + np.arange(3)).reshape(-1)
-    bones, radius = model.bone_nodes, model.bone_radius
+    bones = model.bone_nodes
+    radius = model.bone_radius if bone_radius is None else np.asarray(bone_radius, float)
     pairs = [(int(i), c) for i in np.nonzero(model.contact)[0] for c in range(len(radius))]
     planes = [int(i) for i in np.nonzero(np.any(model.plane_normal != 0, axis=1))[0]]
 
@@ -133,12 +136,10 @@ def solve_reference_contact(model: Model, rest_length=None, loads=None, start=No
         return x.reshape(-1, 3)
 
     def gap(x, i, c):
-        a, b = x[bones[c, 0]], x[bones[c, 1]]
-        ab = b - a
-        t = float(np.clip((x[i] - a) @ ab / (ab @ ab), 0.0, 1.0))
-        d = x[i] - (a + t * ab)
+        q, t = capsule_closest_point(x[i], x[bones[c, 0]], x[bones[c, 1]])
+        d = x[i] - q
         dist = float(np.linalg.norm(d))
-        return dist - radius[c], d / max(dist, 1e-300), t
+        return dist - radius[c], d / max(dist, 1e-300), float(t)
 
     def gaps(u):
         x = unpack(u)

@@ -47,13 +47,17 @@ def mirror_name(element: str) -> str:
     return element
 
 
-def inside_bones(model: Model, positions: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+def inside_bones(model: Model, positions: np.ndarray, tol: float = 1e-6,
+                 radii=None) -> np.ndarray:
     """Depth (mm) by which each contact node lies inside its deepest bone
-    capsule (0 when outside every bone), for positions (N, 3)."""
+    capsule (0 when outside every bone), for positions (N, 3).  ``radii``
+    (n_bones,) mm: the network's bone radii where they are not the model's
+    (network b of a batch of several fingers: `Result.radii` (b))."""
+    radius = model.bone_radius if radii is None else np.asarray(radii, float)
     depth = np.zeros(model.n_nodes)
     for c, (ia, ib) in enumerate(model.bone_nodes):
         axis_point, _ = capsule_closest_point(positions, positions[ia], positions[ib])
         dist = np.linalg.norm(positions - axis_point, axis=1)
-        depth = np.maximum(depth, model.bone_radius[c] * (1 - tol) - dist)
+        depth = np.maximum(depth, radius[c] * (1 - tol) - dist)
     depth[~model.contact] = 0.0
     return np.maximum(depth, 0.0)
