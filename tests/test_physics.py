@@ -268,13 +268,13 @@ def test_wrapped_segment_twins_and_geometry():
     for i in range(n):
         L, dp, dq, lev, tp_, tq_, w = physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
         assert out[i, 8] == float(w)
-        # across a rim the crossing point is a golden-section minimum of a flat
-        # function: the lengths agree to 1e-9, the directions to 1e-4 (measured
-        # 3e-5 at worst over these 400)
+        # across a rim the crossing point is a golden section polished by secant
+        # steps on the exact slope: the directions agree to 1e-6 (measured 1.3e-8
+        # at worst over these 400; 3e-5 with the golden section alone)
         crossing = len(physics._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
-        assert out[i, 0] == pytest.approx(L, rel=1e-9 if crossing else 1e-11)
+        assert out[i, 0] == pytest.approx(L, rel=1e-11)
         assert np.allclose(out[i, 1:8], [*dp, *dq, lev], rtol=1e-9,
-                           atol=1e-4 if crossing else 1e-9)
+                           atol=1e-6 if crossing else 1e-9)
         chord = np.linalg.norm(q[i] - p[i])
         assert L >= chord * (1 - 1e-12)
         if not w:

@@ -247,7 +247,9 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     Q = np.array([qp @ e1, qp @ e2])
     rp, rq = max(float(np.linalg.norm(P)), r), max(float(np.linalg.norm(Q)), r)
     lp, lq = np.sqrt(rp * rp - r * r), np.sqrt(rq * rq - r * r)
-    gp, gq = np.arccos(min(r / rp, 1.0)), np.arccos(min(r / rq, 1.0))
+    # the tangent half-angles, atan2(l, r): acos(r/ρ) loses half the digits for
+    # an end near the surface (its slope is 1/γ), ~1e-8 mm of noise in the length
+    gp, gq = np.arctan2(lp, r), np.arctan2(lq, r)
     # round the axis the short way, from P's angle by Δ to Q's; the chord cuts
     # the circle when |Δ| exceeds the two tangent half-angles (else straight)
     delta = float(np.arctan2(P[0] * Q[1] - P[1] * Q[0], P @ Q))
@@ -262,8 +264,12 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     H = lp + r * theta + lq
     length = float(np.hypot(H, dz))
     Tp2, Tq2 = r * np.array([np.cos(tp), np.sin(tp)]), r * np.array([np.cos(tq), np.sin(tq)])
-    hp = (Tp2 - P) / lp if lp > 1e-12 else side * np.array([-P[1], P[0]]) / rp
-    hq = (Tq2 - Q) / lq if lq > 1e-12 else -side * np.array([-Q[1], Q[0]]) / rq
+    # the straight ends run along the circle's tangents at the tangent points:
+    # exact for any lp (as (T − P)/lp, an end within ~1e-15 of the surface gave
+    # a direction of length 1.02 — a difference of two nearly equal vectors
+    # over lp ~ 1e-7 — and the rim crossing's slope jumped by 2e-4)
+    hp = side * np.array([-np.sin(tp), np.cos(tp)])
+    hq = -side * np.array([-np.sin(tq), np.cos(tq)])
     hp3, hq3 = hp[0] * e1 + hp[1] * e2, hq[0] * e1 + hq[1] * e2
     dir_p = (H * hp3 + dz * u) / length
     dir_q = (H * hq3 - dz * u) / length
@@ -281,6 +287,44 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
 CROSSING_MARGIN = 0.25
 CROSSING_SCAN = 17
 CROSSING_STEPS = 40
+# then CROSSING_SECANT secant steps on the length's derivative in the crossing
+# angle, −(dir_q₁ + dir_p₂)·dc/dφ: the golden section compares lengths, which are
+# flat at the minimum (equal to 1e-14 within ~1e-7 rad), so its crossing left
+# the path's end directions ~1e-6 off and a flexed finger's extensor path never
+# converged (|∇L| stuck at 1e-5 to 1e-4, ~1 N of a 100 N tension); the slope is
+# exact, and the secant reaches ~1e-13 rad in 3–5 steps (8 allowed: once the
+# ends' directions were exact too, see `_wrap_around`)
+CROSSING_SECANT = 8
+CROSSING_SECANT_BASE = 1e-6   # rad: the secant's first two points either side
+# rad: the secant polishes the golden section's point and stays this close to it
+# (where the slope is nearly flat, a step from a minimum once jumped 1.25 rad)
+CROSSING_POLISH = 1e-3
+
+
+def _crossing_slope(pc, ps, a, u, end, r, e1, e2, phi, side):
+    """d/dφ of the length pc → rim point c(φ) (cylinder, held to ``side``) → ps
+    (sphere): −(dir_q of the first + dir_p of the second) · dc/dφ."""
+    c = end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    first = _wrap_around(pc, c, a, u, r, True, side)
+    second = _wrap_around(c, ps, end, None, r, False)
+    return float(-(first[2] + second[1]) @ (r * (-np.sin(phi) * e1 + np.cos(phi) * e2)))
+
+
+def _secant_crossing(slope, phi):
+    """The crossing angle where ``slope`` vanishes, by `CROSSING_SECANT` secant
+    steps from ``phi`` ± `CROSSING_SECANT_BASE`; ``phi`` itself where a step
+    leaves ``phi`` ± `CROSSING_POLISH`."""
+    lo, hi = phi - CROSSING_POLISH, phi + CROSSING_POLISH
+    x0, x1 = phi - CROSSING_SECANT_BASE, phi + CROSSING_SECANT_BASE
+    f0, f1 = slope(x0), slope(x1)
+    for _ in range(CROSSING_SECANT):
+        if f1 == f0:
+            break
+        x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
+        if not lo <= x1 <= hi:
+            return phi
+        f1 = slope(x1)
+    return x1
 
 
 def _capsule_wrap(p, q, a, b, r, side=0):
@@ -352,7 +396,9 @@ def _capsule_wrap(p, q, a, b, r, side=0):
             lo, x1, f1 = x1, x2, f2
             x2 = lo + g * (hi - lo)
             f2 = through(x2)
-    c = rim(0.5 * (lo + hi))
+    phi = _secant_crossing(lambda f: _crossing_slope(pc, ps, a, u, end, r, e1, e2, f, side_c),
+                           0.5 * (lo + hi))
+    c = rim(phi)
     pieces = [(pc, c, a, u, True), (c, ps, end, None, False)]
     if swap:
         pieces = [(ps, c, end, None, False), (c, pc, a, u, True)]
@@ -379,12 +425,14 @@ def wrapped_segment(p, q, a, b, radius, side=0):
     on the sphere a direction tangent to the cylinder: the finger's particles
     over a joint never balanced.)
 
-    Known limits: across a rim the length as a function of the crossing point
-    can have two near-equal minima; the search takes the lower, so the path may
-    switch between them (a kink of ~1e-4 in the length's gradient in 1 of 400
-    random cases; the directions agree with the kernel's to 1e-4 there, to 1e-9
-    elsewhere).  A segment reaching past both ends of a bone is wrapped round
-    one end only.
+    The crossing point: a coarse scan over the rim, golden section, then secant
+    steps on the exact slope of the length (the golden section alone left the
+    directions ~1e-6 off: the length is flat at its minimum); the twins agree to
+    1.3e-8 in direction over 400 random segments.
+
+    Known limits: where the length over the rim has two near-equal minima the
+    scan takes the lower, so the path may switch between them.  A segment
+    reaching past both ends of a bone is wrapped round one end only.
 
     Returns ``(length, dir_p, dir_q, lever_t, tangent_p, tangent_q, wraps)``:
     length (mm); the unit directions in which the path leaves p and q (a

@@ -6,7 +6,8 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, CROSSING_MARGIN, CROSSING_SCAN, CROSSING_STEPS,  # noqa: F401
+from ..physics import (BONE, CROSSING_MARGIN, CROSSING_SCAN, CROSSING_SECANT,  # noqa: F401
+                       CROSSING_POLISH, CROSSING_SECANT_BASE, CROSSING_STEPS,
                        LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,
                        XX, XY, XZ, YY, YZ, ZZ)  # named constants
 
@@ -213,8 +214,8 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in):
     rq = ti.max(Q.norm(), r)
     lp = ti.sqrt(rp * rp - r * r)
     lq = ti.sqrt(rq * rq - r * r)
-    gp = ti.acos(ti.min(r / rp, 1.0))
-    gq = ti.acos(ti.min(r / rq, 1.0))
+    gp = ti.atan2(lp, r)   # (not acos(r/ρ): ill-conditioned at the surface, see the twin)
+    gq = ti.atan2(lq, r)
     delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
     if cylinder and side_in * delta < 0.0:
         delta += side_in * 2.0 * ti.math.pi
@@ -229,12 +230,10 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in):
         tq = phip + delta - side * gq
         H = lp + r * theta + lq
         length = ti.sqrt(H * H + dz * dz)
-        hp = vec2(-P[1], P[0]) * (side / rp)
-        if lp > 1e-12:
-            hp = (vec2(r * ti.cos(tp), r * ti.sin(tp)) - P) / lp
-        hq = vec2(-Q[1], Q[0]) * (-side / rq)
-        if lq > 1e-12:
-            hq = (vec2(r * ti.cos(tq), r * ti.sin(tq)) - Q) / lq
+        # the straight ends run along the circle's tangents at the tangent
+        # points (exact for any lp, also an end on the surface; see the twin)
+        hp = vec2(-ti.sin(tp), ti.cos(tp)) * side
+        hq = vec2(-ti.sin(tq), ti.cos(tq)) * (-side)
         dir_p = (H * (hp[0] * e1 + hp[1] * e2) + dz * ax) / length
         dir_q = (H * (hq[0] * e1 + hq[1] * e2) - dz * ax) / length
         straight_p = lp * length / H
@@ -315,9 +314,30 @@ def _capsule_wrap(p, q, a, b, r, side):
                 # a coarse scan, then golden section between the best point's
                 # neighbours; one evaluation per step (one call site: Taichi
                 # inlines every call, and each costs compile time)
-                for k in range(CROSSING_SCAN + 2 + CROSSING_STEPS):
+                lo_scan = lo
+                hi_scan = hi
+                phi_g = 0.0
+                x0 = 0.0
+                s0 = 0.0
+                xs = 0.0
+                phi_sec = 0.0
+                sec_ok = 1
+                # then secant steps on the slope from the golden section's point
+                # (`ti_tendon.physics._secant_crossing`)
+                n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
+                for k in range(n_golden + 2 + CROSSING_SECANT):
                     at = lo + k * step
                     j = k - CROSSING_SCAN
+                    js = k - n_golden
+                    if js == 0:
+                        phi_g = 0.5 * (lo + hi)
+                        lo_scan = phi_g - CROSSING_POLISH
+                        hi_scan = phi_g + CROSSING_POLISH
+                        at = phi_g - CROSSING_SECANT_BASE
+                    elif js == 1:
+                        at = phi_g + CROSSING_SECANT_BASE
+                    elif js >= 2:
+                        at = xs
                     if j == 0:   # the scan is done: bracket its best point
                         lo0 = lo
                         lo = lo0 + ti.max(best - 1, 0) * step
@@ -325,9 +345,9 @@ def _capsule_wrap(p, q, a, b, r, side):
                         x1 = hi - g * (hi - lo)
                         x2 = lo + g * (hi - lo)
                         at = x1
-                    elif j == 1:
+                    elif j == 1 and js < 0:
                         at = x2
-                    elif j >= 2:
+                    elif j >= 2 and js < 0:
                         if f1 <= f2:
                             hi = x2
                             x2 = x1
@@ -340,8 +360,20 @@ def _capsule_wrap(p, q, a, b, r, side):
                             f1 = f2
                             x2 = lo + g * (hi - lo)
                             at = x2
-                    f = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
-                    if j < 0:
+                    f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
+                    if js >= 0:
+                        if sec_ok == 1:
+                            phi_sec = at
+                            if js >= 1 and js <= CROSSING_SECANT:
+                                if slope == s0:
+                                    sec_ok = 2     # a flat slope: this point
+                                else:
+                                    xs = at - slope * (at - x0) / (slope - s0)
+                                    if xs < lo_scan or xs > hi_scan:
+                                        sec_ok = 0   # left phi_g ± CROSSING_POLISH
+                            x0 = at
+                            s0 = slope
+                    elif j < 0:
                         if k == 0 or f < f_best:
                             best = k
                             f_best = f
@@ -349,18 +381,21 @@ def _capsule_wrap(p, q, a, b, r, side):
                         f1 = f
                     else:
                         f2 = f
-                phi = 0.5 * (lo + hi)
+                phi = phi_sec
+                if sec_ok == 0:
+                    phi = phi_g
                 c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
     return kind, end, c, lever
 
 
 @ti.func
 def _through(pc, ps, a, u, end, e1, e2, r, phi, side):
-    """Length of the path pc → rim point at angle phi (cylinder) → ps (sphere)."""
+    """(length, d/dφ of it) of the path pc → rim point c(φ) (cylinder) → ps
+    (sphere); the slope −(dir_q₁ + dir_p₂) · dc/dφ (`physics._crossing_slope`)."""
     c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
     l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True, side)
     l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False, 0.0)
-    return l1 + l2
+    return l1 + l2, -(d2 + d3).dot(r * (-ti.sin(phi) * e1 + ti.cos(phi) * e2))
 
 
 @ti.func
