@@ -28,7 +28,7 @@ from .anatomy import (ANATOMICAL, BANDS, BONE_RADIUS, BONES, DEFAULT_VARIANT, EX
 from .build import networks, winslow
 from .draw import draw_network, main
 from .form import (FORM_REGULARISATION, SETTLE_MAX_ITER, bone_gap, finger_step_caps, form_find,
-                   solve_networks)
+                   network_key, solve_networks)
 from .network import (Finger, draft, drape, finger, input_directions, loads_for, named_postures,
                       path_lengths, posture_angles, string_names, with_loading)
 
@@ -39,7 +39,9 @@ __all__ = [
     "PS_OFFSET", "REFERENCE_POSTURE", "REST_RULES", "SCHEMATIC", "SEGMENT_LENGTH", "SEGMENTS",
     "SETTLE_MAX_ITER", "SIDES", "TENDON_MODULUS", "TENDON_RADIUS", "TONE", "TOPOLOGIES",
     "TS_OFFSET", "VARIANTS", "Finger", "Geometry", "Variant", "bone_gap", "draft", "drape",
-    "draw_network", "finger", "finger_step_caps", "form_find", "get_variant", "input_directions", "inside_bones",
-    "lateral_band_angle_at_pip", "loads_for", "main", "mirror_name", "named_postures", "networks",
+    "draw_network", "finger", "finger_step_caps", "form_find", "get_variant", "input_directions",
+    "inside_bones",
+    "lateral_band_angle_at_pip", "loads_for", "main", "mirror_name", "named_postures", "network_key",
+    "networks",
     "path_lengths", "posture_angles", "solve_networks", "string_names", "winslow", "with_loading",
 ]

@@ -14,12 +14,13 @@ from .network import draft, named_postures, posture_angles, remodel, with_loadin
 
 def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
              postures=("extended", "flexed"), insertions=INSERTIONS, geometries=(None,),
-             lift: float = 0.05) -> list:
+             lift: float = 0.05, memo=None) -> list:
     """Unloaded models of one structure for every geometry × insertion × posture
     (that order, postures as names or (name, (MCP, PIP, DIP)) pairs), with rest
     lengths and start positions by ``variant.rest``; form-found networks are
     settled in one batched solve.  Each model's ``extras['case']`` names its
-    factors; `with_loading` loads it."""
+    factors; `with_loading` loads it.  ``memo``: a dict shared by several calls
+    (`form.form_found`: settlings already solved are not solved again)."""
     v = get_variant(variant)
     v_name = variant if isinstance(variant, str) else "custom"
     if topology not in TOPOLOGIES:
@@ -36,14 +37,14 @@ def networks(variant=DEFAULT_VARIANT, topology: str = "without_transverse",
         return drafts
     if v.rest in ("tone", "tone_shared"):
         return form_found(drafts, [geoms[k[0]] for k in keys],
-                          rule="shared" if v.rest == "tone_shared" else "least_norm")
+                          rule="shared" if v.rest == "tone_shared" else "least_norm", memo=memo)
     # reference: the form-found networks of the reference posture keep their rest
     # lengths in every posture
     ref_angles = POSTURES[REFERENCE_POSTURE]
     ref_keys = [(gi, ins) for gi in range(len(geoms)) for ins in insertions]
     ref = form_found([draft(v, v_name, ref_angles, topology, ins, geoms[gi], lift, None,
                             REFERENCE_POSTURE) for gi, ins in ref_keys],
-                     [geoms[gi] for gi, _ in ref_keys])
+                     [geoms[gi] for gi, _ in ref_keys], memo=memo)
     ref = dict(zip(ref_keys, ref))
     out = []
     for (gi, ins, pname, angles), d in zip(keys, drafts):

@@ -221,27 +221,36 @@ def finger_step_caps(models: list) -> np.ndarray:
     return np.stack([first.setdefault(tuple(m.bone_radius), m.step_cap) for m in models])
 
 
-def solve_networks(models: list, *, rest_length=None, loads=None, max_iter: int):
+def network_key(model: Model, *arrays) -> bytes:
+    """The bytes of a network's inputs to a solve — its structure (element ends),
+    start positions and ``arrays`` (its rest lengths, loads, bone radii, step
+    caps ...): equal keys, equal answers (a network's answer depends on its own
+    inputs only)."""
+    return b"".join(np.ascontiguousarray(a).tobytes()
+                    for a in (model.ends, model.positions) + arrays)
+
+
+def solve_networks(models: list, *, rest_length=None, loads=None, step_cap=None,
+                   max_iter: int):
     """One batched `ti_tendon.solve` of networks of one structure (the same nodes
     and elements), of any fingers: each network starts from its model's
     positions (which also place its fixed nodes), with its model's rest lengths,
     loads and bone radii (``rest_length`` (B, n_elements) mm and ``loads``
-    (B, N, 3) N replace them) and its finger's step caps (`finger_step_caps`),
-    so each answer is the one its finger gives solved alone.  Networks whose
-    inputs are equal bit for bit (e.g. a variant's extended cases that another
-    variant shares) are solved once — a network's answer depends on its own
-    inputs only.  Returns the `Result`, network b being ``models[b]``."""
+    (B, N, 3) N replace them) and its finger's step caps (`finger_step_caps`, or
+    ``step_cap`` (B, N) mm), so each answer is the one its finger gives solved
+    alone.  Networks whose inputs are equal bit for bit (`network_key`: e.g. a
+    variant's extended cases that another variant shares) are solved once.
+    Returns the `Result`, network b being ``models[b]``."""
     from ..solver import solve
     pos = np.stack([m.positions for m in models])
     rest = (np.stack([m.named_rest_lengths() for m in models]) if rest_length is None
             else np.asarray(rest_length, float))
     load = np.stack([m.loads for m in models]) if loads is None else np.asarray(loads, float)
     radii = np.stack([m.bone_radius for m in models])
-    caps = finger_step_caps(models)
+    caps = finger_step_caps(models) if step_cap is None else np.asarray(step_cap, float)
     first: dict = {}
-    inverse = np.array([first.setdefault(b"".join(np.ascontiguousarray(a[b]).tobytes()
-                                                  for a in (pos, rest, load, radii, caps)),
-                                         len(first)) for b in range(len(models))])
+    inverse = np.array([first.setdefault(network_key(m, rest[b], load[b], radii[b], caps[b]),
+                                         len(first)) for b, m in enumerate(models)])
     unique = np.unique(inverse, return_index=True)[1]     # first of each, in id order
     r = solve(models[0], positions=pos[unique], rest_length=rest[unique],
               loads=load[unique], bone_radius=radii[unique], step_cap=caps[unique],
@@ -249,24 +258,37 @@ def solve_networks(models: list, *, rest_length=None, loads=None, max_iter: int)
     return r if len(unique) == len(models) else r.take(inverse)
 
 
-def form_found(drafts: list, geoms: list, rule: str = "least_norm") -> list:
+def form_found(drafts: list, geoms: list, rule: str = "least_norm", memo=None) -> list:
     """Form-find a list of drafts of one structure (any fingers): `form_find` at
     each drawing, then one batched relaxation under the tone (`solve_networks`;
     the drawing is in general not exactly balanced; the settled network is the
-    variant's drawn network)."""
+    variant's drawn network).  ``memo``: a dict shared by several calls (e.g. by
+    the variants of one study) — a settling whose inputs another call already
+    solved bit for bit (`network_key`) is taken from it, not solved again."""
     forms = [form_find(d, rule=rule) for d in drafts]
     rest = np.stack([f["rest_length"] for f in forms])
     tone = np.stack([_tone_loads(d, g) for d, g in zip(drafts, geoms)])
-    r = solve_networks(drafts, rest_length=rest, loads=tone, max_iter=SETTLE_MAX_ITER)
+    caps = finger_step_caps(drafts)
+    memo = {} if memo is None else memo
+    keys = [network_key(d, rest[b], tone[b], d.bone_radius, caps[b], SETTLE_MAX_ITER)
+            for b, d in enumerate(drafts)]
+    todo = [b for b, k in enumerate(keys) if k not in memo]
+    if todo:
+        r = solve_networks([drafts[b] for b in todo], rest_length=rest[todo], loads=tone[todo],
+                           step_cap=caps[todo], max_iter=SETTLE_MAX_ITER)
+        for j, b in enumerate(todo):
+            memo.setdefault(keys[b], (r.positions[j], bool(r.converged[j]),
+                                      int(r.iterations[j]), r.tension[j].copy()))
     out = []
     nu = drafts[0].n_user_nodes
     for b, (d, f) in enumerate(zip(drafts, forms)):
-        moved = np.linalg.norm(r.positions[b, :nu] - d.positions[:nu], axis=1)
+        positions, settled, sweeps, tone_tension = memo[keys[b]]
+        moved = np.linalg.norm(positions[:nu] - d.positions[:nu], axis=1)
         moved[d.fixed[:nu]] = 0.0
         form = {"tension": f["tension"], "residual": f["residual"],
-                "settled": bool(r.converged[b]), "settle_sweeps": int(r.iterations[b]),
+                "settled": settled, "settle_sweeps": sweeps,
                 "settle_move": float(moved.max()),
                 "settle_move_node": d.node_names[int(np.argmax(moved))],
-                "tone_tension": r.tension[b].copy()}
-        out.append(remodel(d, rest=rest[b], positions=r.positions[b], extras={"_form": form}))
+                "tone_tension": tone_tension.copy()}
+        out.append(remodel(d, rest=rest[b], positions=positions, extras={"_form": form}))
     return out

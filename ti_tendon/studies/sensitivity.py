@@ -85,8 +85,9 @@ def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
     a list used for every variant (None: the variant's own layout) or a mapping
     {layout name: list}.  Variants whose cases would be identical (e.g. the
     without-transverse networks of two variants that differ only in the band)
-    share one list object."""
-    out, made = {}, {}
+    share one list object, and a settling two variants share is solved once
+    (`finger.networks`' ``memo``)."""
+    out, made, memo = {}, {}, {}
     for vname in variants:
         v = finger.get_variant(vname)
         geoms = geometries[v.layout] if isinstance(geometries, dict) else geometries
@@ -97,7 +98,7 @@ def build_cases(variants, postures: dict, geometries=(None,)) -> dict:
                 out[(vname, topology)] = made[same]
                 continue
             unloaded = finger.networks(vname, topology, list(postures.items()),
-                                       finger.INSERTIONS, geoms)
+                                       finger.INSERTIONS, geoms, memo=memo)
             cases, models = [], []
             for m in unloaded:
                 c0 = m.extras["case"]
