@@ -132,6 +132,13 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
     _current = (arch, precision)
 
 
+def started() -> None:
+    """Start Taichi on the CPU in f64 unless it is already started (a solver
+    object used without `ti_tendon.solve`, which starts it itself)."""
+    if _current is None:
+        ensure()
+
+
 def on_cpu() -> bool:
     """Whether Taichi runs on the CPU (or is not initialised yet)."""
     return _current is None or _current[0] == "cpu"

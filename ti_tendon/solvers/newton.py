@@ -73,6 +73,7 @@ class Newton:
     def solve(self, model: Model, params: Params, state: State) -> Result:
         """Solve the B networks of ``params`` from ``state``; networks Newton
         cannot finish are relaxed (``Result.fallback``)."""
+        runtime.started()
         from ..kernels.newton import CONVERGED, newton
         from ..kernels.relax import CPU_GRAIN
 

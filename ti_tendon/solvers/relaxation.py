@@ -187,6 +187,7 @@ class Relaxation:
 
     def solve(self, model: Model, params: Params, state: State) -> Result:
         """Relax the B networks of ``params`` from ``state`` to equilibrium."""
+        runtime.started()
         if self.kernel == "planar":
             if not planar_applies(model, params, state):
                 raise ValueError("the planar kernel needs a planar model without bones, "
