@@ -37,14 +37,13 @@ stderr when it is not a terminal, a bar when it is.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-import dataclasses
 
 from .. import finger
 from ..artifacts import write_json

@@ -52,7 +52,6 @@ from .. import finger
 from ..artifacts import write_json
 from .units import SENSITIVITY as UNITS
 from ..model import STRING
-from ..solver import solve
 from .sensitivity_figures import fig6, fig7, fig_changes, fig_variant_ratios
 from . import sensitivity_prestrain as prestrain
 from .sensitivity_output import record, tension_rows, write_models, write_tensions
