@@ -116,107 +116,128 @@ def solve_reference_contact(model: Model, rest_length=None, loads=None, start=No
     bone contact shares included); ``residual`` (N) the largest KKT residual;
     ``converged``.  Segmented strings are chains of segments, as in the model.
     """
-    from scipy.optimize import minimize, root
+    from scipy.optimize import minimize
 
     named = model.named_rest_lengths() if rest_length is None else np.asarray(rest_length)
-    rest = model.internal_rest_lengths(named)
-    ea = model.stiffness
     loads = model.loads if loads is None else np.asarray(loads, float)
     x0 = (model.positions if start is None else np.asarray(start, float)).copy()
-    free = np.nonzero(~model.fixed)[0]
-    flat = (free[:, None] * 3 + np.arange(3)).reshape(-1)
-    bones = model.bone_nodes
     radius = model.bone_radius if bone_radius is None else np.asarray(bone_radius, float)
-    pairs = [(int(i), c) for i in np.nonzero(model.contact)[0] for c in range(len(radius))]
-    planes = [int(i) for i in np.nonzero(np.any(model.plane_normal != 0, axis=1))[0]]
-
-    def unpack(u):
-        x = x0.reshape(-1).copy()
-        x[flat] = u
-        return x.reshape(-1, 3)
-
-    def gap(x, i, c):
-        q, t = capsule_closest_point(x[i], x[bones[c, 0]], x[bones[c, 1]])
-        d = x[i] - q
-        dist = float(np.linalg.norm(d))
-        return dist - radius[c], d / max(dist, 1e-300), float(t)
-
-    def gaps(u):
-        x = unpack(u)
-        return np.array([gap(x, i, c)[0] for i, c in pairs])
-
-    def gaps_jac(u):
-        x = unpack(u)
-        J = np.zeros((len(pairs), x.size))
-        for row, (i, c) in enumerate(pairs):
-            _, n, t = gap(x, i, c)
-            J[row, 3 * i:3 * i + 3] += n
-            J[row, 3 * bones[c, 0]:3 * bones[c, 0] + 3] -= (1 - t) * n
-            J[row, 3 * bones[c, 1]:3 * bones[c, 1] + 3] -= t * n
-        return J[:, flat]
-
-    def planes_res(u):
-        x = unpack(u)
-        return np.array([(x[i] - model.plane_point[i]) @ model.plane_normal[i] for i in planes])
-
-    def planes_jac(u):
-        J = np.zeros((len(planes), x0.size))
-        for row, i in enumerate(planes):
-            J[row, 3 * i:3 * i + 3] = model.plane_normal[i]
-        return J[:, flat]
-
-    def fun(u):
-        e, g, _ = energy_parts(model, unpack(u), rest, ea, loads)
-        return e, g.reshape(-1)[flat]
-
+    pb = _ContactProblem(model, model.internal_rest_lengths(named), loads, x0, radius)
     cons = []
-    if pairs:
-        cons.append(dict(type="ineq", fun=gaps, jac=gaps_jac))
-    if planes:
-        cons.append(dict(type="eq", fun=planes_res, jac=planes_jac))
-    res = minimize(fun, x0.reshape(-1)[flat], jac=True, method="SLSQP", constraints=cons,
+    if pb.pairs:
+        cons.append(dict(type="ineq", fun=pb.gaps, jac=pb.gaps_jac))
+    if pb.planes:
+        cons.append(dict(type="eq", fun=pb.planes_res, jac=pb.planes_jac))
+    res = minimize(pb.fun, x0.reshape(-1)[pb.flat], jac=True, method="SLSQP", constraints=cons,
                    options=dict(ftol=1e-16, maxiter=max_iter))
-    u = res.x
     scale = max(float(np.linalg.norm(loads, axis=1).max()), 1e-12)
-    active = [k for k, g in enumerate(gaps(u)) if g < 1e-5] if pairs else []
-
-    def kkt(z):
-        """∇Π = Jᵀλ (active contacts) + Jᵀμ (planes), and every active gap = 0."""
-        uu, lam, mu = z[:u.size], z[u.size:u.size + len(active)], z[u.size + len(active):]
-        _, g = fun(uu)
-        r = g.copy()
-        if active:
-            r -= gaps_jac(uu)[active].T @ lam
-        if planes:
-            r -= planes_jac(uu).T @ mu
-        out = [r / scale]
-        if active:
-            out.append(gaps(uu)[active])
-        if planes:
-            out.append(planes_res(uu))
-        return np.concatenate(out)
-
-    # multipliers from least squares at the SLSQP point, then Newton on the KKT system
-    _, g = fun(u)
-    A = np.vstack(([gaps_jac(u)[active]] if active else [np.zeros((0, u.size))])
-                  + ([planes_jac(u)] if planes else []))
-    mult = np.linalg.lstsq(A.T, g, rcond=None)[0] if A.size else np.zeros(0)
-    z0 = np.concatenate([u, mult])
-    sol = root(kkt, z0, method="hybr", options=dict(xtol=1e-15))
-    z = sol.x if np.abs(kkt(sol.x)).max() <= np.abs(kkt(z0)).max() else z0
-    u, lam = z[:u.size], z[u.size:u.size + len(active)]
-    x = unpack(u)
+    active = [k for k, g in enumerate(pb.gaps(res.x)) if g < 1e-5] if pb.pairs else []
+    z = _kkt_polish(pb, res.x, active, scale)
+    u, lam = z[:res.x.size], z[res.x.size:res.x.size + len(active)]
+    x = pb.unpack(u)
     contact = {}
-    node_force = -energy_parts(model, x, rest, ea, loads)[1]   # elements + loads on each node
+    node_force = -energy_parts(model, x, pb.rest, pb.ea, loads)[1]   # elements + loads
+    bones = model.bone_nodes
     for k, lk in zip(active, lam):
-        i, c = pairs[k]
-        _, n, t = gap(x, i, c)
+        i, c = pb.pairs[k]
+        _, n, t = pb.gap(x, i, c)
         contact[(i, c)] = lk * n
         node_force[bones[c, 0]] -= (1 - t) * lk * n
         node_force[bones[c, 1]] -= t * lk * n
     reaction = np.where(model.fixed[:, None], -node_force, 0.0)
-    residual = float(np.abs(kkt(z)[:u.size]).max() * scale)
-    ok = residual <= tol * scale and (not pairs or gaps(u).min() >= -1e-9) and all(
+    residual = float(np.abs(pb.kkt(z, active, scale)[:u.size]).max() * scale)
+    ok = residual <= tol * scale and (not pb.pairs or pb.gaps(u).min() >= -1e-9) and all(
         lk >= -1e-9 * scale for lk in lam)
     return dict(positions=x, contact=contact, reaction=reaction, residual=residual,
                 converged=bool(ok))
+
+
+class _ContactProblem:
+    """The constrained minimum of `solve_reference_contact`: Π over the free
+    coordinates, one gap |x_i − axis_c| − r_c per contact node and capsule
+    (`ti_tendon.physics.capsule_closest_point`), one plane residual per
+    plane-held node, and their Jacobians."""
+
+    def __init__(self, model: Model, rest, loads, x0, radius):
+        self.model, self.rest, self.ea, self.loads, self.x0 = (model, rest, model.stiffness,
+                                                               loads, x0)
+        self.radius = radius
+        free = np.nonzero(~model.fixed)[0]
+        self.flat = (free[:, None] * 3 + np.arange(3)).reshape(-1)
+        self.pairs = [(int(i), c) for i in np.nonzero(model.contact)[0]
+                      for c in range(len(radius))]
+        self.planes = [int(i) for i in np.nonzero(np.any(model.plane_normal != 0, axis=1))[0]]
+
+    def unpack(self, u):
+        x = self.x0.reshape(-1).copy()
+        x[self.flat] = u
+        return x.reshape(-1, 3)
+
+    def gap(self, x, i, c):
+        """(gap mm, outward unit normal, axis parameter t) of node i and bone c."""
+        a, b = self.model.bone_nodes[c]
+        q, t = capsule_closest_point(x[i], x[a], x[b])
+        d = x[i] - q
+        dist = float(np.linalg.norm(d))
+        return dist - self.radius[c], d / max(dist, 1e-300), float(t)
+
+    def gaps(self, u):
+        x = self.unpack(u)
+        return np.array([self.gap(x, i, c)[0] for i, c in self.pairs])
+
+    def gaps_jac(self, u):
+        x = self.unpack(u)
+        bones = self.model.bone_nodes
+        J = np.zeros((len(self.pairs), x.size))
+        for row, (i, c) in enumerate(self.pairs):
+            _, n, t = self.gap(x, i, c)
+            J[row, 3 * i:3 * i + 3] += n
+            J[row, 3 * bones[c, 0]:3 * bones[c, 0] + 3] -= (1 - t) * n
+            J[row, 3 * bones[c, 1]:3 * bones[c, 1] + 3] -= t * n
+        return J[:, self.flat]
+
+    def planes_res(self, u):
+        x, m = self.unpack(u), self.model
+        return np.array([(x[i] - m.plane_point[i]) @ m.plane_normal[i] for i in self.planes])
+
+    def planes_jac(self, u):
+        J = np.zeros((len(self.planes), self.x0.size))
+        for row, i in enumerate(self.planes):
+            J[row, 3 * i:3 * i + 3] = self.model.plane_normal[i]
+        return J[:, self.flat]
+
+    def fun(self, u):
+        e, g, _ = energy_parts(self.model, self.unpack(u), self.rest, self.ea, self.loads)
+        return e, g.reshape(-1)[self.flat]
+
+    def kkt(self, z, active, scale):
+        """∇Π = Jᵀλ (active contacts) + Jᵀμ (planes), and every active gap = 0."""
+        n = self.flat.size
+        uu, lam, mu = z[:n], z[n:n + len(active)], z[n + len(active):]
+        _, g = self.fun(uu)
+        r = g.copy()
+        if active:
+            r -= self.gaps_jac(uu)[active].T @ lam
+        if self.planes:
+            r -= self.planes_jac(uu).T @ mu
+        out = [r / scale]
+        if active:
+            out.append(self.gaps(uu)[active])
+        if self.planes:
+            out.append(self.planes_res(uu))
+        return np.concatenate(out)
+
+
+def _kkt_polish(pb: _ContactProblem, u, active, scale):
+    """Multipliers by least squares at the SLSQP point u, then Newton on the KKT
+    system (``scipy.optimize.root``); the better of the two: z = (u, λ, μ)."""
+    from scipy.optimize import root
+
+    _, g = pb.fun(u)
+    A = np.vstack(([pb.gaps_jac(u)[active]] if active else [np.zeros((0, u.size))])
+                  + ([pb.planes_jac(u)] if pb.planes else []))
+    mult = np.linalg.lstsq(A.T, g, rcond=None)[0] if A.size else np.zeros(0)
+    z0 = np.concatenate([u, mult])
+    sol = root(lambda z: pb.kkt(z, active, scale), z0, method="hybr", options=dict(xtol=1e-15))
+    better = np.abs(pb.kkt(sol.x, active, scale)).max() <= np.abs(pb.kkt(z0, active, scale)).max()
+    return sol.x if better else z0
