@@ -33,13 +33,12 @@ per step; now, from a flexed lateral band's kink of 0.41: 0.18, 0.04, 8.5e-3,
 1.7e-4, 6.5e-7, 5e-9), then a line search on the length.
 
 Known limits: a piece cutting a second bone when all `MAX_BRIDGES` points
-are in use stays as it is.  On the flexed finger (draped variant) the
-relaxation with exact strings stalls at 0.3–11 N: every few thousand sweeps
-a lateral band's bridge point is found back at its insertion position (5 %
-of r off the middle phalanx, |∇L| 0.41), so the kernel's path keeps
-removing and re-inserting it, while the NumPy twin started from the same
-state keeps it and converges in 6 steps; where the two twins' restructuring
-differs (the held sides of the new pieces are the suspect) is not yet found.
+are in use stays as it is.  The path is exact only as far as its pieces are:
+the flexed finger's stall at 0.3–16 N (a bridge point that never moved, and
+the extensor's path stuck at |∇L| ~ 1e-3 over the MCP) came from the wrap, not
+from this module — a reversed piece held to the wrong sense across a rim, and
+a rim crossing whose directions were ~1e-6 off (`ti_tendon.physics`); with
+those fixed the draped finger's 24 cases converge in 168–2,155 sweeps.
 """
 import taichi as ti
 

@@ -152,16 +152,21 @@ class Relaxation:
 
     ``string_model``: 'chain' (the default, `default_string_model`) — a
     segmented string is a chain of springs, one per segment, its particles
-    held outside the bones (the tension changes along a wrap: 2.4 % at 24
-    segments on the single wrap); 'exact' (issue 19) — every string is one
-    element with one tension T = law(L), L the length of its locally shortest
-    path over the bones (`ti_tendon.kernels.paths`: straight pieces and exact
-    wraps round single capsules joined by bridge points, solved per string,
-    warm-started, each sweep), pulling its two end nodes along the path's
-    tangents there; its particles are samples of the path, not unknowns, so
-    ``segments`` does not change the answer.  Known limit: on the flexed
-    finger the strings that need a bridge point (EE over the MCP, the lateral
-    bands over the PIP) stall at 0.3–16 N (README), so 'exact' is opt-in.
+    held outside the bones: the tension changes along a wrap (2.4 % at 24
+    segments on the single wrap, 26 % at 8) and a particle can sit inside a
+    joint's sphere.  'exact' (issue 19) — every string is one element with one
+    tension T = law(L), L the length of its locally shortest path over the
+    bones (`ti_tendon.kernels.paths`: straight pieces and exact wraps round
+    single capsules joined by bridge points, solved per string, warm-started,
+    each sweep), pulling its two end nodes along the path's tangents there;
+    its particles are samples of the path, not unknowns, so ``segments`` does
+    not change the answer.  A model without bones has straight strings and is
+    solved by the chain kernel either way (the same equilibrium; it compiles
+    faster and keeps the GA lattices' speed).  Known limit (why 'exact' is not
+    yet the default): the draped finger's 24 cases converge (168–2,155
+    sweeps), but the sensitivity study's 60 networks without the transverse
+    band took 668 s with one not converged in 200,000 sweeps (the chain model:
+    the whole study in ~12 s), and the exact kernel compiles in ~2–3 minutes.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
@@ -242,7 +247,8 @@ class Relaxation:
         # exact strings (issue 19): each named string one element from its first
         # node to its last, its path's bridge points in the state (warm start);
         # its particles (``segments``) are samples of the path, not unknowns
-        exact = self.string_model == "exact"
+        # (without bones every string is straight: the chain kernel's answer)
+        exact = self.string_model == "exact" and model.has_bones
         ns = model.n_elements
         seg_count = np.ascontiguousarray([el.segments for el in model.elements], np.int32)
         seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(ns)), np.int32)
