@@ -331,13 +331,13 @@ def test_study_files_exist_and_parse(study_dir):
     with open(out / "tensions.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert set(rows[0]) == {"variant", "topology", "insertion", "posture", "loading", "element",
-                            "tension", "strain"}
+                            "tension_N", "strain"}
     n_without = len(finger.string_names(False))
     assert len(rows) == len(finger.VARIANTS) * (12 * n_without + 12 * (n_without + 2))
     assert {r["variant"] for r in rows} == set(finger.VARIANTS)
     assert {r["topology"] for r in rows} == set(finger.TOPOLOGIES)
     assert {r["loading"] for r in rows} == set(finger.LOADINGS)
-    assert all(float(r["tension"]) >= 0 and math.isfinite(float(r["strain"])) for r in rows)
+    assert all(float(r["tension_N"]) >= 0 and math.isfinite(float(r["strain"])) for r in rows)
 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["default_variant"] == finger.DEFAULT_VARIANT
@@ -413,7 +413,7 @@ def test_a_model_file_reproduces_its_case(study_dir, tmp_path):
         for r in csv.DictReader(fh):
             if r["variant"] == finger.DEFAULT_VARIANT and sensitivity.case_name(r) == path.stem:
                 assert data["strings"][r["element"]]["tension"] == pytest.approx(
-                    float(r["tension"]), abs=0.05)
+                    float(r["tension_N"]), abs=0.05)
 
 
 def test_rerun_recording_verifies(study_dir):

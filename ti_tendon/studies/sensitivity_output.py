@@ -83,9 +83,10 @@ def tension_rows(vname: str, cases, view) -> list:
 
 
 def write_tensions(path, rows) -> None:
-    """tensions.csv, atomically."""
+    """tensions.csv, atomically: one row per variant, case and element; the
+    unit in the column name (tension_N, N; strain, dimensionless)."""
     write_csv(path, ["variant", "topology", "insertion", "posture", "loading", "element",
-                     "tension", "strain"], rows)
+                     "tension_N", "strain"], rows)
 
 
 def write_models(folder, vname: str, cases, models, case_name) -> None:
