@@ -235,6 +235,10 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
                                       dict(finger.named_postures(("extended", "flexed"))),
                                       robustness.MAX_ITER, progress=False)
     assert same(alone[0], summary["samples"][3])
+    # a smaller --samples on resume: a summary of the first two, the checkpoint keeps all
+    two = robustness.run(out, samples=2, seed=SEED, rerun=False, progress=False, resume=True)
+    assert two["complete"] and two["n_done"] == 2 and same(two["samples"], summary["samples"][:2])
+    assert len(load_checkpoint(out / robustness.CHECKPOINT)[0]["samples"]) == 4
 
 
 def test_per_network_radii_in_the_readers():

@@ -289,11 +289,12 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
         variants.insert(0, finger.DEFAULT_VARIANT)
     postures = dict(finger.named_postures(("extended", "flexed")))
     ident = identity(seed, variants, postures, max_iter)
-    done, before = [], 0.0
+    done, kept, before = [], [], 0.0
     ckpt = out / CHECKPOINT
     if resume and ckpt.exists():
         meta, _ = load_study_checkpoint(ckpt, ident, what="robustness run")
-        done, before = list(meta["samples"])[:samples], float(meta["seconds"])
+        kept, before = list(meta["samples"]), float(meta["seconds"])
+        done = kept[:samples]          # (a smaller --samples: the checkpoint keeps the rest)
     elif resume and progress:
         print(f"ti-tendon study robustness: no checkpoint in {out}, starting afresh",
               file=sys.stderr)
@@ -308,7 +309,8 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
     def write(complete: bool) -> dict:
         elapsed = before + time.perf_counter() - t0
         summary = _summary(done, samples, seed, variants, ranges, elapsed, complete)
-        save_study_checkpoint(ckpt, ident, {"samples": done, "seconds": elapsed}, {})
+        save_study_checkpoint(ckpt, ident, {"samples": done if len(done) >= len(kept) else kept,
+                                            "seconds": elapsed}, {})
         write_json(out / "summary.json", summary)
         return summary
 
