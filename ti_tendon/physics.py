@@ -635,6 +635,7 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
             gmax = 1.0
             continue
         gmax = 0.0
+        moved = False
         for j in range(1, len(pts) + 1):
             P = pts[j - 1]
             d1, d2 = pcs[j - 1][2], pcs[j][1]
@@ -670,8 +671,9 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 if (string_piece(trial, nodes[j - 1], capsules)[0]
                         + string_piece(trial, nodes[j + 1], capsules)[0]) < now * (1 - 1e-15):
                     pts[j - 1] = trial
+                    moved = True
                     break
-        if gmax <= PATH_TOL:
+        if gmax <= PATH_TOL or not moved:   # (as short as the length can tell)
             break
     pcs = evaluate()
     return sum(pc[0] for pc in pcs), pcs, np.array(pts).reshape(-1, 3), gmax

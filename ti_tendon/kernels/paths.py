@@ -414,7 +414,8 @@ def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti
 def _line_search(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.template(),
                  bones: ti.template(), bone_r: ti.template(), pc_num: ti.template()):
     """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
-    bridge's middle alone) that shortens its two pieces; else it stays."""
+    bridge's middle alone) that shortens its two pieces; else it stays.
+    Returns 1 if it moved."""
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
     first = 14 * n + 1 + 10 * (j - 1)
     best = -1
@@ -424,6 +425,7 @@ def _line_search(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.temp
             best = t
     if best >= 0:
         _set_bridge(bx, b, k, j - 1, _trial_point(x, b, k, j, best, trial, bones, bone_r))
+    return ti.select(best >= 0, 1, 0)
 
 
 @ti.func
@@ -441,6 +443,7 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
         n = bn[b, k]
         n_eval = n
         moving = 0
+        moved = 0
         for phase in range(3):   # (one `_evaluate` call site: see `_request`)
             first = 0
             count = 2 * n + 1
@@ -472,7 +475,10 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                     if phase == 1:
                         _newton_step(b, k, n, j, bx, trial, pc_num, pc_dir)
                     else:
-                        _line_search(x, b, k, n, j, bx, trial, bones, bone_r, pc_num)
-        if gmax <= PATH_TOL:
+                        moved += _line_search(x, b, k, n, j, bx, trial, bones, bone_r, pc_num)
+        # shortest, or as short as the length can tell: no trial shortened it
+        # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
+        # and another iteration would repeat this one
+        if gmax <= PATH_TOL or (moving != 0 and moved == 0):
             break
     return total, gmax, n_eval
