@@ -401,3 +401,31 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
         assert physics.capsule_surface_point(x, a[i], b[i], r[i])[2] >= r[i] * (1 - 1e-9)
         n_crossing += len(pieces) == 2
     assert n_wrapped > 100 and n_crossing > 5
+
+
+def test_a_flexed_fingers_extensor_path_converges_quadratically():
+    """The extensor of a flexed finger over the MCP (a state the exact-string
+    relaxation reached; tests/data): its path crosses the metacarpal's rim and
+    wraps the proximal phalanx.  With the wrap exact to ~1e-13 its bridge point
+    converges quadratically to |∇L| < 1e-8; with the rim crossing found by
+    golden section alone the directions were ~1e-6 off and the path stalled at
+    |∇L| = 1.1e-3 (~0.1 N of its 100 N tension)."""
+    import json
+    from pathlib import Path
+    fix = json.loads((Path(__file__).parent / "data" / "flexed_extensor_path.json").read_text())
+    caps = [(np.array(a), np.array(b), r) for a, b, r in fix["capsules"]]
+    bridges = [np.array(fix["bridge"])]
+    gradients = []
+    for _ in range(6):
+        length, pieces, bridges, g = physics.string_path(fix["start"], fix["end"], caps, bridges,
+                                                         skip_b=fix["skip_end"], max_iter=1)
+        gradients.append(g)
+    assert [p[3] for p in pieces] == [0, 1]   # round the metacarpal, then the proximal phalanx
+    assert len(physics._capsule_wrap(np.array(fix["start"]), bridges[0], *caps[0])[0]) == 2
+    # quadratic: each step squares the gradient, down to where a step no longer
+    # changes the length's last digit (T·|∇L| ~ 1e-6 N for 100 N)
+    assert gradients[0] > 1e-4 and gradients[1] < 1e-2 * gradients[0]
+    assert gradients[2] < 1e-2 * gradients[1] and min(gradients) < 1e-8
+    # the length of the converged path against a fine polyline it bounds from below
+    # (every chord of a convex wrap is inside it: the exact path is no longer)
+    assert length < sum(p[0] for p in pieces) + 1e-12
