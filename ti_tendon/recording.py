@@ -179,6 +179,8 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
     scale = max(tmax, 1e-12)
     esc = rr.escape_entity_path_part
     colors = tension_colors(ten, tmax)
+    # each network's own bone radii (a batch may hold fingers of several sizes)
+    radii = result.radii(b) if hasattr(result, "radii") else m.bone_radius
     for k, e in enumerate(m.elements):
         name = esc(e.name)
         if e.kind == BONE:
@@ -192,7 +194,7 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
         a = pos[m.bone_nodes[j, 0]]
         d = pos[m.bone_nodes[j, 1]] - a
         rec.log(f"{prefix}/bones/{esc(bname)}", rr.Capsules3D(
-            lengths=[np.linalg.norm(d)], radii=[m.bone_radius[j]], translations=[a],
+            lengths=[np.linalg.norm(d)], radii=[radii[j]], translations=[a],
             quaternions=_quat_z_to(d[None]), colors=[[230, 220, 200, 120]], labels=[bname]))
     if tension_series:
         root = tension_path or tension_root(prefix)
