@@ -366,12 +366,15 @@ def report(summary: dict) -> str:
     lines = [f"{summary['n_done']} sampled fingers (seed {summary['seed']}); "
              "fraction of converged samples where each claim holds:"]
     names = list(CLAIMS) + list(CHECKS)
-    lines.append(f"{'variant':24s} {'conv':>5s} " + " ".join(f"{n[:14]:>14s}" for n in names))
+    # the claims numbered, their full names below (cut to fit, they read alike)
+    lines.append(f"{'variant':24s} {'conv':>5s} "
+                 + " ".join(f"{'[' + str(i + 1) + ']':>5s}" for i in range(len(names))))
     for v in summary["variants"]:
         c = {**summary["conclusions_by_variant"][v], **summary["checks_by_variant"][v]}
-        cells = ["     —" if c[n]["fraction"] is None else f"{c[n]['fraction']:14.0%}"
+        cells = [f"{'—':>5s}" if c[n]["fraction"] is None else f"{c[n]['fraction']:5.0%}"
                  for n in names]
         lines.append(f"{v:24s} {summary['converged_fraction'][v]:5.0%} " + " ".join(cells))
+    lines += [f"  [{i + 1}] {n}" for i, n in enumerate(names)]
     band = summary.get("band_tension_fraction", {})
     if band:
         cell = lambda f: "—" if f is None else f"{f:.0%}"
