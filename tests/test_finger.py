@@ -347,8 +347,8 @@ def test_study_files_exist_and_parse(study_dir):
     for c in summary["cases"]:
         assert c["converged"] and c["residual"] < 1e-3
     ps = {(r["variant"], r["topology"], r["insertion"], r["posture"], r["loading"]):
-          float(r["tension"]) for r in rows if r["element"] == "proximal_slip"}
-    ts = {k[:1] + k[1:]: float(r["tension"]) for r in rows if r["element"] == "terminal_slip"
+          float(r["tension_N"]) for r in rows if r["element"] == "proximal_slip"}
+    ts = {k[:1] + k[1:]: float(r["tension_N"]) for r in rows if r["element"] == "terminal_slip"
           for k in [(r["variant"], r["topology"], r["insertion"], r["posture"], r["loading"])]}
     for vname, v in summary["variants"].items():
         assert len(v["cases"]) == 24
@@ -375,8 +375,8 @@ def test_study_files_exist_and_parse(study_dir):
         assert ch["lee_2008"] == 1.7
         assert isinstance(ch["lateral_bands_move_palmarly"], bool)
         shifts = [b - a for ld in finger.LOADINGS
-                  for a, b in zip(ch["lateral_band_angle_pip_deg"]["extended"][ld],
-                                  ch["lateral_band_angle_pip_deg"]["flexed"][ld])]
+                  for a, b in zip(ch["lateral_band_angle_pip"]["extended"][ld],
+                                  ch["lateral_band_angle_pip"]["flexed"][ld])]
         assert ch["lateral_bands_move_palmarly"] == all(s > 0 for s in shifts)
 
     import matplotlib.image as mpimg

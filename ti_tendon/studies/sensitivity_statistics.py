@@ -110,7 +110,7 @@ def validity_checks(vs: dict, postures) -> dict:
            "terminal_to_central_mean": float(np.mean(tc)) if tc else None,
            "terminal_to_central_range": [float(min(tc)), float(max(tc))] if tc else None,
            "lee_2008": LEE_2008_TERMINAL_TO_CENTRAL,
-           "lateral_band_angle_pip_deg": per_network(vs["angle"], postures)}
+           "lateral_band_angle_pip": per_network(vs["angle"], postures)}
     if "extended" in postures and "flexed" in postures:
         shifts = [vs["angle"][(t, i, "flexed", ld)] - vs["angle"][(t, i, "extended", ld)]
                   for t, i in NETWORKS for ld in finger.LOADINGS

@@ -32,7 +32,7 @@ SENSITIVITY = {
     "proximal_slip": "N", "terminal_slip": "N",
     "ratio": "1 (proximal_slip / terminal_slip)",
     "slip_ratio": "1 (proximal : terminal slip tension; per network of 'networks')",
-    "lateral_band_angle_pip": "degree", "lateral_band_angle_pip_deg": "degree",
+    "lateral_band_angle_pip": "degree",
     **_CHANGES,
     "terminal_to_central": "1 (terminal : central slip tension)",
     "terminal_to_central_mean": "1 (terminal : central slip tension)",
