@@ -71,6 +71,14 @@ def _taichi():
     runtime.ensure("cpu", "f64")
 
 
+def _push_ends_out(p, q, a, b, r, rng):
+    """Segment ends inside their capsule moved out, in place, 0–3 mm off its surface."""
+    for x in (p, q):
+        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
+        inside = dist < r
+        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+
+
 def test_element_law_and_stiffness_twins():
     rng = np.random.default_rng(1)
     n = 600
@@ -258,10 +266,7 @@ def test_wrapped_segment_twins_and_geometry():
     p = mid + rng.normal(size=(n, 3)) * 12
     q = mid + rng.normal(size=(n, 3)) * 12
     # keep the ends outside the capsule
-    for x in (p, q):
-        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
-        inside = dist < r
-        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+    _push_ends_out(p, q, a, b, r, rng)
     out = np.zeros((n, 11))
     _wraps(p, q, a, b, r, np.zeros(n), out)
     n_wrapped = 0
@@ -326,10 +331,7 @@ def test_held_side_is_the_paths_sense_either_way():
     off = rng.normal(size=(n, 3)) * 8
     p = mid + off + rng.normal(size=(n, 3)) * 3
     q = mid - off + rng.normal(size=(n, 3)) * 3
-    for x in (p, q):
-        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
-        inside = dist < r
-        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+    _push_ends_out(p, q, a, b, r, rng)
     length = np.array([physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
                        for i in range(n)])
     side = np.array([physics.piece_side(p[i], physics.string_piece(
@@ -377,10 +379,7 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     # bone is not modelled: Known limit in physics.wrapped_segment)
     p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
     q = p + rng.normal(size=(n, 3)) * 10
-    for x in (p, q):
-        s, nrm, dist = physics.capsule_surface_point(x, a, b, r)
-        inside = dist < r
-        x[inside] = s[inside] + nrm[inside] * rng.uniform(0, 3, (inside.sum(), 1))
+    _push_ends_out(p, q, a, b, r, rng)
     frac = rng.uniform(0.05, 0.95, n)
     out = np.zeros((n, 3))
     _wrap_points(p, q, a, b, r, frac, out)
