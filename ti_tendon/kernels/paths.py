@@ -44,16 +44,15 @@ import taichi as ti
 
 from .physics import segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
 
-MAX_BRIDGES = 3         # bridge points per string; the finger needs at most 1
+# the path's constants are the NumPy twin's (ti_tendon.physics): bridge points per
+# string (the finger needs at most 1), |∇L| below which a path is shortest, the
+# depth (× r) that cuts a bone, the central-difference step (mm), and where a new
+# bridge point starts (× r off the bone: in free space, where the length is
+# smooth; on the surface the two-bone test case gathered points that never moved)
+from ..physics import CUT_EPS, FD_STEP, MAX_BRIDGES, PATH_TOL, TOUCH_MARGIN  # noqa: E402
+
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
-PATH_TOL = 1e-9         # |∇L| (dimensionless) below which a path is shortest
-CUT_EPS = 1e-9          # a straight piece deeper than CUT_EPS · r in a bone cuts it
-FD_STEP = 1e-5          # mm, central differences of the length's gradient
-# A bridge point inserted where a piece cuts a bone starts this fraction of the
-# bone's radius off its surface: in free space, where the length is smooth (on
-# the surface the two-bone test case gathered points that never moved).
-TOUCH_MARGIN = 0.05
 
 
 @ti.func
