@@ -361,16 +361,19 @@ def test_study_files_exist_and_parse(study_dir):
                     for ld in finger.LOADINGS:
                         assert v["statistics"][d]["by_loading"][factor][posture][ld][
                             "n_absolute"] > 0
-        # slip ratios per network, from the CSV
+        # slip ratios per network, from the CSV (tensions written to 1e-6 N: a
+        # terminal slip of 1e-4 N leaves its ratio known to ~1 %)
+        half_digit = 5e-7
         for posture, by in v["slip_ratio"].items():
             for ld, ratios in by.items():
                 assert len(ratios) == 4
                 for (topo, ins), r in zip(sensitivity.NETWORKS, ratios):
                     key = (vname, topo, ins, posture, ld)
                     if ts[key] > 0:
-                        assert r == pytest.approx(ps[key] / ts[key], rel=1e-5)
-                    else:
-                        assert r is None
+                        rel = 1e-6 + half_digit / ts[key] + half_digit / ps[key]
+                        assert r == pytest.approx(ps[key] / ts[key], rel=rel)
+                    else:   # zero, or below the CSV's last digit
+                        assert r is None or r >= ps[key] / half_digit * (1 - 1e-6)
         ch = v["checks"]
         assert ch["lee_2008"] == 1.7
         assert isinstance(ch["lateral_bands_move_palmarly"], bool)

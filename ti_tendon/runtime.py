@@ -122,6 +122,18 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
             extra["cpu_max_num_threads"] = int(threads)
         if "TI_LOG_LEVEL" not in os.environ:   # a user's own level wins (Taichi warns otherwise)
             extra["log_level"] = ti.WARN
+        if "TI_CFG_OPTIMIZATION" not in os.environ:   # (a user's own setting wins)
+            # Taichi's own CFG passes (store-to-load forwarding, dead-store
+            # elimination) were 99 % of compiling the relaxation kernel: their
+            # reaching-definition analysis grows faster than the kernel, whose
+            # whole body is one task (one thread per network).  Without them
+            # the exact-string kernel compiles in 22 s instead of 138 s and the
+            # chain kernel in ~2 s instead of ~12 s; LLVM's optimiser does the
+            # same work later, and the kernels run as fast (finger batch, 96
+            # networks × 150 sweeps: 27.6 vs 30.3 µs per network-sweep chain,
+            # 4,984 vs 5,165 µs exact).  Results agree to rounding (the
+            # sensitivity study's tensions within 3.5e-3 N, its tolerance).
+            extra["cfg_optimization"] = False
         ti.init(arch=want, default_fp=ti.f64 if precision == "f64" else ti.f32,
                 offline_cache=True, **extra)
     got = ti.lang.impl.current_cfg().arch
