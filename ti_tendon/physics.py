@@ -281,12 +281,16 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
 # The point where a path crosses from a capsule's cylinder onto its end sphere:
 # searched over the rim within (chord / r + CROSSING_MARGIN) rad of the chord's
 # middle, by CROSSING_SCAN evaluations, then
-# CROSSING_STEPS golden-section steps (the bracket shrinks to ~1e-10 rad).
+# CROSSING_STEPS golden-section steps: the scan's bracket (≤ π/4 rad) shrinks
+# to ≤ 6e-5 rad, well inside the secant's window (CROSSING_POLISH), which then
+# finds the crossing to ~1e-13 rad (40 steps, as first written, shrank it to
+# ~1e-10 rad, below what comparing lengths can resolve: 20 of the 69 length
+# evaluations of a crossing bought nothing once the secant came).
 # Golden section alone on a ±0.25 rad margin missed the shortest crossing by up
 # to 2e-5 mm in 600 random cases (tests/test_physics.py).
 CROSSING_MARGIN = 0.25
 CROSSING_SCAN = 17
-CROSSING_STEPS = 40
+CROSSING_STEPS = 20
 # then CROSSING_SECANT secant steps on the length's derivative in the crossing
 # angle, −(dir_q₁ + dir_p₂)·dc/dφ: the golden section compares lengths, which are
 # flat at the minimum (equal to 1e-14 within ~1e-7 rad), so its crossing left
@@ -296,6 +300,7 @@ CROSSING_STEPS = 40
 # ends' directions were exact too, see `_wrap_around`)
 CROSSING_SECANT = 8
 CROSSING_SECANT_BASE = 1e-6   # rad: the secant's first two points either side
+CROSSING_DONE = 1e-14         # rad: a secant step this small ends the search
 # rad: the secant polishes the golden section's point and stays this close to it
 # (where the slope is nearly flat, a step from a minimum once jumped 1.25 rad)
 CROSSING_POLISH = 1e-3
@@ -323,6 +328,8 @@ def _secant_crossing(slope, phi):
         x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
         if not lo <= x1 <= hi:
             return phi
+        if abs(x1 - x0) <= CROSSING_DONE:
+            break
         f1 = slope(x1)
     return x1
 

@@ -6,8 +6,8 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, CROSSING_MARGIN, CROSSING_SCAN, CROSSING_SECANT,  # noqa: F401
-                       CROSSING_POLISH, CROSSING_SECANT_BASE, CROSSING_STEPS,
+from ..physics import (BONE, CROSSING_DONE, CROSSING_MARGIN, CROSSING_SCAN,  # noqa: F401
+                       CROSSING_POLISH, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
                        LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,
                        XX, XY, XZ, YY, YZ, ZZ)  # named constants
 
@@ -367,10 +367,14 @@ def _capsule_wrap(p, q, a, b, r, side):
                             if js >= 1 and js <= CROSSING_SECANT:
                                 if slope == s0:
                                     sec_ok = 2     # a flat slope: this point
+                                    break
                                 else:
                                     xs = at - slope * (at - x0) / (slope - s0)
                                     if xs < lo_scan or xs > hi_scan:
                                         sec_ok = 0   # left phi_g ± CROSSING_POLISH
+                                    elif ti.abs(xs - at) <= CROSSING_DONE:
+                                        phi_sec = xs   # converged: no more evaluations
+                                        break
                             x0 = at
                             s0 = slope
                     elif j < 0:

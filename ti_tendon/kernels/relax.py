@@ -40,6 +40,17 @@ capsules meet was pushed back and forth and never converged: issue 10.)
 Scratch arrays hold, when the kernel returns, the quantities of the last
 evaluated state: tension per element, gathered force per node (elements +
 load + contact shares on bone ends) and the contact force per node.
+
+The sweep in stages (issue 19), each a ``ti.func`` named for what it computes
+and composed in `relax` like MuJoCo's engine stages: `extrapolate`,
+`string_paths` (exact strings), `element_forces`, `gather`, `bone_pressure`
+(exact strings), `contact`, `step`, `path_residual` (exact strings) and
+`stop`.  The arrays travel in four argument packs, declared once here:
+`ModelArrays` (the `Model`'s fixed arrays), `ParamArrays` (per-network
+parameters), `StateArrays` (what a warm start keeps) and `Scratch` (the
+sweep's working arrays; the solver reads its last values).  Each pack member
+keeps the name of the array it carries (``ti_tendon.solvers.relaxation``
+builds them).
 """
 import taichi as ti
 
@@ -54,6 +65,34 @@ from .physics import (STRING, XX, YY, ZZ,
                       solve_sym3, unpack_sym3, vec3)
 
 mat3 = ti.math.mat3
+
+_array = ti.types.ndarray()
+# the Model's fixed arrays: element ends, kinds and toe law; the node-element
+# incidence (CSR); supports; bones (node pairs); each named string's first
+# internal element, its count and end nodes (`strs`)
+ModelArrays = ti.types.argpack(
+    ends=_array, kind=_array, toe_strain=_array, toe_shape=_array, inc_ptr=_array,
+    inc_elem=_array, inc_sign=_array, fixed=_array, plane_n=_array, plane_p=_array,
+    can_contact=_array, bones=_array, strs=_array)
+# per network: loads (N), rest lengths (mm), EA/L0 and the stiffness floor (N/mm),
+# bone radii and step caps (mm), tolerances (N)
+ParamArrays = ti.types.argpack(
+    load=_array, rest=_array, k_axial=_array, k_floor=_array, bone_r=_array,
+    step_cap=_array, tol=_array)
+# what a warm start keeps: positions, velocities, momentum counters, contact sets,
+# the exact strings' bridge points and held sides; and the per-network outcome
+StateArrays = ti.types.argpack(
+    x=_array, v=_array, kcount=_array, iters=_array, residual=_array, done=_array,
+    contact_bone=_array, contact_t=_array, contact_n=_array, contact_lam=_array,
+    bridge_x=_array, bridge_n=_array, stick=_array)
+# the sweep's working arrays: the evaluation point, element forces and stiffness
+# (at an element's first node; `fe_end`/`ke_end` at an exact string's last),
+# tensions, gathered node forces and stiffness, contact forces, and the exact
+# strings' own (rest, EA/L0, length), line-search trials and piece scratch
+Scratch = ti.types.argpack(
+    y=_array, fe=_array, ke=_array, fe_end=_array, ke_end=_array, tension=_array,
+    force=_array, knode=_array, contact_force=_array, own=_array, trial=_array,
+    pc_int=_array, pc_n=_array, pc_num=_array, pc_dir=_array, path_res=_array)
 
 
 @ti.func
@@ -195,31 +234,293 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
                 ke_end[b, e_last, m] = kb[m]
 
 
+
+@ti.func
+def start_contacts(m: ti.template(), p: ti.template(), s: ti.template(), b, contact_eps):
+    """A warm start's contact set: the bones each node touches now."""
+    for i in range(s.x.shape[1]):
+        s.contact_bone[b, i, 0] = -1
+        s.contact_bone[b, i, 1] = -1
+        if m.can_contact[i] != 0:
+            q = _place(s.x, b, i, _get3(s.x, b, i), -1, -1, m.bones, p.bone_r, m.bones.shape[0],
+                       s.contact_bone, s.contact_t, s.contact_n, contact_eps)
+            _set3(s.x, b, i, q)
+
+
+@ti.func
+def extrapolate(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+                beta, contact_eps, has_bones: ti.template()):
+    """The evaluation point y = x + β v (Nesterov), momentum capped like the step;
+    a node touching a bone at x is extrapolated along its surface (or crease)."""
+    for i in range(s.x.shape[1]):
+        q = _get3(s.x, b, i)
+        if m.fixed[i] == 0:
+            # x and v lie in a node's plane: so does y.  Momentum is capped like
+            # the step, so no node runs away (mechanisms)
+            q += capped(beta * _get3(s.v, b, i), p.step_cap[b, i])
+        _set3(w.y, b, i, q)
+    if ti.static(has_bones):  # after every y is set: bone ends move too
+        for i in range(s.x.shape[1]):
+            if m.fixed[i] == 0 and m.can_contact[i] != 0:
+                q = _place(w.y, b, i, _get3(w.y, b, i), s.contact_bone[b, i, 0],
+                           s.contact_bone[b, i, 1], m.bones, p.bone_r, m.bones.shape[0],
+                           s.contact_bone, s.contact_t, s.contact_n, contact_eps)
+                _set3(w.y, b, i, q)
+
+
+@ti.func
+def string_paths(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+                 straight_floor, path_iter, has_toe: ti.template()):
+    """Every string one element: its shortest path (kernels/paths.py), one tension
+    from its length, pulling its two end nodes along the path's tangents there
+    (the length's gradient)."""
+    for k in range(m.strs.shape[0]):
+        e0 = m.strs[k, 0]
+        if m.kind[e0] == STRING:
+            _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.toe_strain,
+                           m.toe_shape, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
+                           w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
+                           w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
+                           has_toe)
+
+
+@ti.func
+def element_forces(m: ti.template(), p: ti.template(), w: ti.template(), b,
+                   exact_strings: ti.template(), has_toe: ti.template()):
+    """Each straight element's tension (tension-only for strings; two-sided for
+    rods and bones), its force on its first node and its stiffness block."""
+    for e in range(m.ends.shape[0]):
+        if not (exact_strings and m.kind[e] == STRING):
+            d = _get3(w.y, b, m.ends[e, 1]) - _get3(w.y, b, m.ends[e, 0])
+            length = d.norm()
+            n = d / ti.max(length, 1e-30)
+            k = p.k_axial[b, e]
+            t = 0.0
+            dt = k
+            if ti.static(has_toe):
+                t, dt = element_tension_and_stiffness(length, p.rest[b, e], k,
+                                                      m.kind[e] == STRING,
+                                                      m.toe_strain[e], m.toe_shape[e])
+            else:
+                t = element_tension(length, p.rest[b, e], k, m.kind[e] == STRING)
+            w.tension[b, e] = t
+            _set3(w.fe, b, e, t * n)
+            # the step's stiffness; a slack string keeps its material part
+            # (slack_scale 1): no over-shoot when it tightens, no slack↔taut
+            # limit cycles
+            kb = element_stiffness(n, ti.max(length, 1e-30), t, dt, t <= 0.0, 1.0, True)
+            for c in ti.static(range(6)):
+                w.ke[b, e, c] = kb[c]
+            if ti.static(exact_strings):
+                _set3(w.fe_end, b, e, -t * n)
+                for c in ti.static(range(6)):
+                    w.ke_end[b, e, c] = kb[c]
+
+
+@ti.func
+def gather(m: ti.template(), p: ti.template(), w: ti.template(), b,
+           exact_strings: ti.template()):
+    """Each node gathers (CSR, no atomics) its load and its elements' forces and
+    stiffness blocks, plus the stiffness floor."""
+    for i in range(w.y.shape[1]):
+        f = _get3(p.load, b, i)
+        kk = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        for j in range(m.inc_ptr[i], m.inc_ptr[i + 1]):
+            e = m.inc_elem[j]
+            if ti.static(exact_strings):
+                if m.inc_sign[j] > 0.0:
+                    f += _get3(w.fe, b, e)
+                    kk += _get6(w.ke, b, e)
+                else:
+                    f += _get3(w.fe_end, b, e)
+                    kk += _get6(w.ke_end, b, e)
+            else:
+                f += m.inc_sign[j] * _get3(w.fe, b, e)
+                kk += _get6(w.ke, b, e)
+        for c in ti.static((XX, YY, ZZ)):  # a node with nothing taut around it
+            kk[c] += p.k_floor[b, i]
+        _set3(w.force, b, i, f)
+        for c in ti.static(range(6)):
+            w.knode[b, i, c] = kk[c]
+
+
+@ti.func
+def bone_pressure(m: ti.template(), w: ti.template(), b):
+    """Each exact string's wrapped piece presses its bone: −T (dir_p + dir_q), to
+    the bone's end nodes by the lever rule."""
+    for k in range(m.strs.shape[0]):
+        e0 = m.strs[k, 0]
+        if m.kind[e0] == STRING:
+            for j in range(w.pc_n[b, k] + 1):
+                c = w.pc_int[b, k, j, 0]
+                if c >= 0:
+                    push = w.tension[b, e0] * vec3(
+                        w.pc_dir[b, k, j, 0] + w.pc_dir[b, k, j, 3],
+                        w.pc_dir[b, k, j, 1] + w.pc_dir[b, k, j, 4],
+                        w.pc_dir[b, k, j, 2] + w.pc_dir[b, k, j, 5])
+                    lw = lever_weights(w.pc_num[b, k, j, 1])
+                    ia = m.bones[c, 0]
+                    ib = m.bones[c, 1]
+                    _set3(w.force, b, ia, _get3(w.force, b, ia) - lw[0] * push)
+                    _set3(w.force, b, ib, _get3(w.force, b, ib) - lw[1] * push)
+
+
+@ti.func
+def contact(m: ti.template(), s: ti.template(), w: ti.template(), b,
+            has_planes: ti.template()):
+    """Frictionless contact: each touching node's contact forces λ ≥ 0 on its (up
+    to two) bone normals, the least unbalanced force (NNLS); each bone takes its
+    share by the lever rule."""
+    for i in range(w.y.shape[1]):
+        _set3(w.contact_force, b, i, vec3(0.0))
+        s.contact_lam[b, i, 0] = 0.0
+        s.contact_lam[b, i, 1] = 0.0
+        c0 = s.contact_bone[b, i, 0]
+        c1 = s.contact_bone[b, i, 1]
+        if c0 >= 0 and m.fixed[i] == 0:
+            n0 = vec3(s.contact_n[b, i, 0], s.contact_n[b, i, 1], s.contact_n[b, i, 2])
+            n1 = vec3(s.contact_n[b, i, 3], s.contact_n[b, i, 4], s.contact_n[b, i, 5])
+            f = _get3(w.force, b, i)
+            m0 = n0
+            m1 = n1
+            fp = f
+            if ti.static(has_planes):  # the plane takes its normal part
+                pn = _get3s(m.plane_n, i)
+                m0 = tangential(m0, pn)
+                m1 = tangential(m1, pn)
+                fp = tangential(fp, pn)
+            lam0, lam1 = contact_forces(fp, m0, m1, c1 >= 0)
+            s.contact_lam[b, i, 0] = lam0
+            s.contact_lam[b, i, 1] = lam1
+            _set3(w.contact_force, b, i, lam0 * n0 + lam1 * n1)
+            for j in ti.static(range(2)):  # the bones take it by the lever rule
+                cs = s.contact_bone[b, i, j]
+                lam = s.contact_lam[b, i, j]
+                if cs >= 0 and lam > 0.0:
+                    cf = lam * vec3(s.contact_n[b, i, 3 * j], s.contact_n[b, i, 3 * j + 1],
+                                    s.contact_n[b, i, 3 * j + 2])
+                    lw = lever_weights(s.contact_t[b, i, j])
+                    ia = m.bones[cs, 0]
+                    ib = m.bones[cs, 1]
+                    _set3(w.force, b, ia, _get3(w.force, b, ia) - lw[0] * cf)
+                    _set3(w.force, b, ib, _get3(w.force, b, ib) - lw[1] * cf)
+
+
+@ti.func
+def _held_stiffness(m: ti.template(), s: ti.template(), b, i, K, trace,
+                    has_bones: ti.template(), has_planes: ti.template()):
+    """Node i's stiffness held to what it presses on (a bone's tangent plane, the
+    crease of two, its plane): (K, the crease direction or 0, the two bones it
+    presses on or -1)."""
+    press0 = -1  # bones the node presses on: it stays on them
+    press1 = -1
+    crease = vec3(0.0)
+    if ti.static(has_bones):
+        if s.contact_lam[b, i, 0] > 0.0:
+            press0 = s.contact_bone[b, i, 0]
+        if s.contact_lam[b, i, 1] > 0.0:
+            press1 = s.contact_bone[b, i, 1]
+        n0 = vec3(s.contact_n[b, i, 0], s.contact_n[b, i, 1], s.contact_n[b, i, 2])
+        n1 = vec3(s.contact_n[b, i, 3], s.contact_n[b, i, 4], s.contact_n[b, i, 5])
+        if press0 >= 0 and press1 >= 0:
+            # in a crease: the step runs along it (⟂ both normals)
+            e = n0.cross(n1)
+            if e.norm() > 1e-6:
+                crease = e.normalized()
+            else:
+                press1 = -1
+        if press0 >= 0 and press1 < 0:
+            K = restrict_to_plane(K, n0, trace)
+        elif press1 >= 0 and press0 < 0:
+            K = restrict_to_plane(K, n1, trace)
+    if ti.static(has_planes):
+        pn = _get3s(m.plane_n, i)
+        if pn.dot(pn) > 0.0:
+            K = restrict_to_plane(K, pn, trace)
+    return K, crease, press0, press1
+
+
+@ti.func
+def step(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b, alpha,
+         contact_eps, has_bones: ti.template(), has_planes: ti.template()):
+    """Each free node's block-Jacobi step from y, held to its plane and bones;
+    returns (the largest unbalanced force, its power on the step) for the
+    stop rule and the restart."""
+    res = 0.0
+    power = 0.0
+    for i in range(w.y.shape[1]):
+        if m.fixed[i] == 0:
+            r = _get3(w.force, b, i)
+            if ti.static(has_bones):
+                r += _get3(w.contact_force, b, i)
+            if ti.static(has_planes):
+                pn = _get3s(m.plane_n, i)
+                if pn.dot(pn) > 0.0:
+                    r = tangential(r, pn)
+            K0 = unpack_sym3(_get6(w.knode, b, i))
+            K, crease, press0, press1 = _held_stiffness(m, s, b, i, K0,
+                                                        K0[0, 0] + K0[1, 1] + K0[2, 2],
+                                                        has_bones, has_planes)
+            res = ti.max(res, r.dot(r))  # squared until the end
+            d = vec3(0.0)
+            if crease.dot(crease) > 0.0:
+                d = (crease.dot(r) / (crease.dot(K @ crease))) * crease
+                if ti.static(has_planes):   # plane and two bones: held
+                    pn = _get3s(m.plane_n, i)
+                    if pn.dot(pn) > 0.0:
+                        d = vec3(0.0)
+            else:
+                d = solve_sym3(K, r)
+            q = _get3(w.y, b, i) + alpha * capped(d, p.step_cap[b, i])
+            if ti.static(has_planes):
+                pn = _get3s(m.plane_n, i)
+                if pn.dot(pn) > 0.0:
+                    q = project_to_plane(q, _get3s(m.plane_p, i), pn)
+            if ti.static(has_bones):
+                if m.can_contact[i] != 0:
+                    # slide on the bones it presses on; a bone the trial step
+                    # enters joins its contact set (`_place`)
+                    q = _place(w.y, b, i, q, press0, press1, m.bones, p.bone_r,
+                               m.bones.shape[0], s.contact_bone, s.contact_t, s.contact_n,
+                               contact_eps)
+            vi = q - _get3(s.x, b, i)
+            power += r.dot(vi)
+            _set3(s.v, b, i, vi)
+            _set3(s.x, b, i, q)
+    return ti.sqrt(res), power
+
+
+@ti.func
+def path_residual(m: ti.template(), w: ti.template(), b, res):
+    """The residual with each exact string's bridge points: a point off its
+    shortest path is a massless point with the unbalanced force T |∇L|."""
+    for k in range(m.strs.shape[0]):
+        if m.kind[m.strs[k, 0]] == STRING:
+            res = ti.max(res, w.tension[b, m.strs[k, 0]] * w.path_res[b, k])
+    return res
+
+
+@ti.func
+def stop_at_y(m: ti.template(), s: ti.template(), w: ti.template(), b, res, tol_b):
+    """Stop at y, where the residual was measured (undo the step): a network at
+    rest keeps no momentum, one cut short keeps it for a warm start."""
+    for i in range(s.x.shape[1]):
+        if m.fixed[i] == 0:
+            q = _get3(w.y, b, i)
+            if res <= tol_b:
+                _set3(s.v, b, i, vec3(0.0))
+            else:
+                _set3(s.v, b, i, _get3(s.v, b, i) - (_get3(s.x, b, i) - q))
+            _set3(s.x, b, i, q)
+
+
 @ti.kernel
-def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray(),
-          load: ti.types.ndarray(), rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
-          k_floor: ti.types.ndarray(), toe_strain: ti.types.ndarray(),
-          toe_shape: ti.types.ndarray(), ends: ti.types.ndarray(), kind: ti.types.ndarray(),
-          inc_ptr: ti.types.ndarray(), inc_elem: ti.types.ndarray(),
-          inc_sign: ti.types.ndarray(), fixed: ti.types.ndarray(), plane_n: ti.types.ndarray(),
-          plane_p: ti.types.ndarray(), can_contact: ti.types.ndarray(),
-          bones: ti.types.ndarray(), bone_r: ti.types.ndarray(), step_cap: ti.types.ndarray(),
-          tol: ti.types.ndarray(), iters: ti.types.ndarray(), residual: ti.types.ndarray(),
-          done: ti.types.ndarray(), y: ti.types.ndarray(), fe: ti.types.ndarray(),
-          ke: ti.types.ndarray(), tension: ti.types.ndarray(), force: ti.types.ndarray(),
-          knode: ti.types.ndarray(), contact_force: ti.types.ndarray(),
-          contact_bone: ti.types.ndarray(), contact_t: ti.types.ndarray(),
-          contact_n: ti.types.ndarray(), contact_lam: ti.types.ndarray(),
-          own: ti.types.ndarray(), strs: ti.types.ndarray(), bridge_x: ti.types.ndarray(),
-          bridge_n: ti.types.ndarray(), trial: ti.types.ndarray(), stick: ti.types.ndarray(),
-          pc_int: ti.types.ndarray(), pc_n: ti.types.ndarray(), pc_num: ti.types.ndarray(),
-          pc_dir: ti.types.ndarray(), path_res: ti.types.ndarray(), fe_end: ti.types.ndarray(),
-          ke_end: ti.types.ndarray(), straight_floor: float, path_iter: ti.i32,
-          exact_strings: ti.template(), max_iter: ti.i32, final: ti.i32, alpha: float,
-          beta_max: float, momentum: ti.i32, init_contacts: ti.i32, contact_eps: float,
-          has_bones: ti.template(), has_planes: ti.template(), has_toe: ti.template(),
-          grain: ti.template()):
-    """Relax networks ``b`` with ``done[b] == 0`` for up to ``max_iter`` sweeps.
+def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: ti.i32,
+          final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32, init_contacts: ti.i32,
+          contact_eps: float, straight_floor: float, path_iter: ti.i32,
+          exact_strings: ti.template(), has_bones: ti.template(), has_planes: ti.template(),
+          has_toe: ti.template(), grain: ti.template()):
+    """Relax networks ``b`` with ``s.done[b] == 0`` for up to ``max_iter`` sweeps.
 
     ``final`` = 0 marks a chunk that a callback interrupts: its last sweep (index
     ``max_iter``) is applied like the others, so chunked and unchunked runs take
@@ -232,264 +533,62 @@ def relax(x: ti.types.ndarray(), v: ti.types.ndarray(), kcount: ti.types.ndarray
     core; with ``grain = CPU_GRAIN`` every network is its own block (the idle
     iterations cost a compare).  On GPUs ``grain = 1``.
 
-    ``has_bones`` / ``has_planes`` / ``has_toe`` (compile-time) drop the contact,
-    plane and toe-law code for networks without them (e.g. GA lattices).
+    ``exact_strings`` / ``has_bones`` / ``has_planes`` / ``has_toe``
+    (compile-time) pick the string model and drop the contact, plane and toe-law
+    code for networks without them (e.g. GA lattices).  ``path_iter``: inner
+    iterations of each exact string's path per sweep; ``straight_floor``: the
+    floor of a wrapped string's straight end in its stiffness (× the radius).
     """
-    n_net = x.shape[0]
-    n_nodes = x.shape[1]
-    n_elem = ends.shape[0]
-    n_bones = bones.shape[0]
-    for slot in range(n_net * grain):
+    for slot in range(s.x.shape[0] * grain):
         b = slot // grain
-        if slot % grain == 0 and done[b] == 0:
+        if slot % grain == 0 and s.done[b] == 0:
             if ti.static(has_bones):
                 if init_contacts != 0:
-                    for i in range(n_nodes):
-                        contact_bone[b, i, 0] = -1
-                        contact_bone[b, i, 1] = -1
-                        if can_contact[i] != 0:
-                            # a warm start's contact set: the bones it touches now
-                            p = _place(x, b, i, _get3(x, b, i), -1, -1, bones, bone_r,
-                                       n_bones, contact_bone, contact_t, contact_n,
-                                       contact_eps)
-                            _set3(x, b, i, p)
+                    start_contacts(m, p, s, b, contact_eps)
             # per-network counters live in registers until the network stops:
             # neighbouring networks share cache lines, and run on other threads
-            k_count = kcount[b]
-            n_iter = iters[b]
-            tol_b = tol[b]
+            k_count = s.kcount[b]
+            n_iter = s.iters[b]
+            tol_b = p.tol[b]
             for it in range(max_iter + 1):
-                # ---- extrapolate (Nesterov) to the evaluation point y -------
                 beta = 0.0
                 if momentum != 0:
                     beta = nesterov_beta(k_count, beta_max)
-                for i in range(n_nodes):
-                    p = _get3(x, b, i)
-                    if fixed[i] == 0:
-                        # x and v lie in a node's plane: so does y.  Momentum is
-                        # capped like the step, so no node runs away (mechanisms)
-                        p += capped(beta * _get3(v, b, i), step_cap[b, i])
-                    _set3(y, b, i, p)
-                if ti.static(has_bones):  # after every y is set: bone ends move too
-                    for i in range(n_nodes):
-                        if fixed[i] == 0 and can_contact[i] != 0:
-                            # touching at x: extrapolate along the surface (or crease)
-                            p = _place(y, b, i, _get3(y, b, i), contact_bone[b, i, 0],
-                                       contact_bone[b, i, 1], bones, bone_r, n_bones,
-                                       contact_bone, contact_t, contact_n, contact_eps)
-                            _set3(y, b, i, p)
-                # ---- element pass ------------------------------------------
+                extrapolate(m, p, s, w, b, beta, contact_eps, has_bones)
                 if ti.static(exact_strings):
-                    # every string one element: its shortest path (kernels/paths.py),
-                    # one tension from its length, pulling its two end nodes along
-                    # the path's tangents there (the length's gradient)
-                    for k in range(strs.shape[0]):
-                        e0 = strs[k, 0]
-                        if kind[e0] == STRING:
-                            _string_forces(y, b, k, e0, strs[k, 1], strs, own, toe_strain,
-                                           toe_shape, bridge_x, bridge_n, trial, stick, pc_int,
-                                           pc_n, pc_num, pc_dir, path_res, tension, fe, fe_end,
-                                           ke, ke_end, bones, bone_r, straight_floor, path_iter,
-                                           has_toe)
-                for e in range(n_elem):
-                    if not (exact_strings and kind[e] == STRING):
-                        d = _get3(y, b, ends[e, 1]) - _get3(y, b, ends[e, 0])
-                        length = d.norm()
-                        n = d / ti.max(length, 1e-30)
-                        k = k_axial[b, e]
-                        t = 0.0
-                        dt = k
-                        if ti.static(has_toe):
-                            t, dt = element_tension_and_stiffness(length, rest[b, e], k,
-                                                                  kind[e] == STRING,
-                                                                  toe_strain[e], toe_shape[e])
-                        else:
-                            t = element_tension(length, rest[b, e], k, kind[e] == STRING)
-                        tension[b, e] = t
-                        _set3(fe, b, e, t * n)
-                        # the step's stiffness; a slack string keeps its material
-                        # part (slack_scale 1): no over-shoot when it tightens, no
-                        # slack↔taut limit cycles
-                        kb = element_stiffness(n, ti.max(length, 1e-30), t, dt, t <= 0.0,
-                                               1.0, True)
-                        for c in ti.static(range(6)):
-                            ke[b, e, c] = kb[c]
-                        if ti.static(exact_strings):
-                            _set3(fe_end, b, e, -t * n)
-                            for c in ti.static(range(6)):
-                                ke_end[b, e, c] = kb[c]
-                # ---- node pass: gather forces and stiffness ----------------
-                for i in range(n_nodes):
-                    f = _get3(load, b, i)
-                    kk = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    for s in range(inc_ptr[i], inc_ptr[i + 1]):
-                        e = inc_elem[s]
-                        if ti.static(exact_strings):
-                            if inc_sign[s] > 0.0:
-                                f += _get3(fe, b, e)
-                                kk += _get6(ke, b, e)
-                            else:
-                                f += _get3(fe_end, b, e)
-                                kk += _get6(ke_end, b, e)
-                        else:
-                            f += inc_sign[s] * _get3(fe, b, e)
-                            kk += _get6(ke, b, e)
-                    for c in ti.static((XX, YY, ZZ)):  # a node with nothing taut around it
-                        kk[c] += k_floor[b, i]
-                    _set3(force, b, i, f)
-                    for c in ti.static(range(6)):
-                        knode[b, i, c] = kk[c]
+                    string_paths(m, p, s, w, b, straight_floor, path_iter, has_toe)
+                element_forces(m, p, w, b, exact_strings, has_toe)
+                gather(m, p, w, b, exact_strings)
                 if ti.static(has_bones and exact_strings):
-                    # each wrapped piece presses its bone: −T (dir_p + dir_q), by the lever rule
-                    for k in range(strs.shape[0]):
-                        e0 = strs[k, 0]
-                        if kind[e0] == STRING:
-                            for j in range(pc_n[b, k] + 1):
-                                c = pc_int[b, k, j, 0]
-                                if c >= 0:
-                                    push = tension[b, e0] * vec3(
-                                        pc_dir[b, k, j, 0] + pc_dir[b, k, j, 3],
-                                        pc_dir[b, k, j, 1] + pc_dir[b, k, j, 4],
-                                        pc_dir[b, k, j, 2] + pc_dir[b, k, j, 5])
-                                    w = lever_weights(pc_num[b, k, j, 1])
-                                    ia = bones[c, 0]
-                                    ib = bones[c, 1]
-                                    _set3(force, b, ia, _get3(force, b, ia) - w[0] * push)
-                                    _set3(force, b, ib, _get3(force, b, ib) - w[1] * push)
-                # ---- node pass: frictionless contact -----------------------
+                    bone_pressure(m, w, b)
                 if ti.static(has_bones):
-                    for i in range(n_nodes):
-                        _set3(contact_force, b, i, vec3(0.0))
-                        contact_lam[b, i, 0] = 0.0
-                        contact_lam[b, i, 1] = 0.0
-                        c0 = contact_bone[b, i, 0]
-                        c1 = contact_bone[b, i, 1]
-                        if c0 >= 0 and fixed[i] == 0:
-                            n0 = vec3(contact_n[b, i, 0], contact_n[b, i, 1], contact_n[b, i, 2])
-                            n1 = vec3(contact_n[b, i, 3], contact_n[b, i, 4], contact_n[b, i, 5])
-                            f = _get3(force, b, i)
-                            m0 = n0
-                            m1 = n1
-                            fp = f
-                            if ti.static(has_planes):  # the plane takes its normal part
-                                pn = _get3s(plane_n, i)
-                                m0 = tangential(m0, pn)
-                                m1 = tangential(m1, pn)
-                                fp = tangential(fp, pn)
-                            lam0, lam1 = contact_forces(fp, m0, m1, c1 >= 0)
-                            contact_lam[b, i, 0] = lam0
-                            contact_lam[b, i, 1] = lam1
-                            _set3(contact_force, b, i, lam0 * n0 + lam1 * n1)
-                            for s in ti.static(range(2)):  # the bones take it by the lever rule
-                                cs = contact_bone[b, i, s]
-                                lam = contact_lam[b, i, s]
-                                if cs >= 0 and lam > 0.0:
-                                    cf = lam * vec3(contact_n[b, i, 3 * s],
-                                                    contact_n[b, i, 3 * s + 1],
-                                                    contact_n[b, i, 3 * s + 2])
-                                    w = lever_weights(contact_t[b, i, s])
-                                    ia = bones[cs, 0]
-                                    ib = bones[cs, 1]
-                                    _set3(force, b, ia, _get3(force, b, ia) - w[0] * cf)
-                                    _set3(force, b, ib, _get3(force, b, ib) - w[1] * cf)
-                # ---- node pass: residual, block-Jacobi step, constraints ---
-                res = 0.0
-                power = 0.0
-                for i in range(n_nodes):
-                    if fixed[i] == 0:
-                        r = _get3(force, b, i)
-                        K = unpack_sym3(_get6(knode, b, i))
-                        trace = K[0, 0] + K[1, 1] + K[2, 2]
-                        press0 = -1  # bones the node presses on: it stays on them
-                        press1 = -1
-                        crease = vec3(0.0)
-                        if ti.static(has_bones):
-                            r += _get3(contact_force, b, i)
-                            if contact_lam[b, i, 0] > 0.0:
-                                press0 = contact_bone[b, i, 0]
-                            if contact_lam[b, i, 1] > 0.0:
-                                press1 = contact_bone[b, i, 1]
-                            n0 = vec3(contact_n[b, i, 0], contact_n[b, i, 1], contact_n[b, i, 2])
-                            n1 = vec3(contact_n[b, i, 3], contact_n[b, i, 4], contact_n[b, i, 5])
-                            if press0 >= 0 and press1 >= 0:
-                                # in a crease: the step runs along it (⟂ both normals)
-                                e = n0.cross(n1)
-                                if e.norm() > 1e-6:
-                                    crease = e.normalized()
-                                else:
-                                    press1 = -1
-                            if press0 >= 0 and press1 < 0:
-                                K = restrict_to_plane(K, n0, trace)
-                            elif press1 >= 0 and press0 < 0:
-                                K = restrict_to_plane(K, n1, trace)
-                        if ti.static(has_planes):
-                            pn = _get3s(plane_n, i)
-                            if pn.dot(pn) > 0.0:
-                                r = tangential(r, pn)
-                                K = restrict_to_plane(K, pn, trace)
-                        res = ti.max(res, r.dot(r))  # squared until the end
-                        step = vec3(0.0)
-                        if crease.dot(crease) > 0.0:
-                            step = (crease.dot(r) / (crease.dot(K @ crease))) * crease
-                            if ti.static(has_planes):   # plane and two bones: held
-                                pn = _get3s(plane_n, i)
-                                if pn.dot(pn) > 0.0:
-                                    step = vec3(0.0)
-                        else:
-                            step = solve_sym3(K, r)
-                        p = _get3(y, b, i) + alpha * capped(step, step_cap[b, i])
-                        if ti.static(has_planes):
-                            pn = _get3s(plane_n, i)
-                            if pn.dot(pn) > 0.0:
-                                p = project_to_plane(p, _get3s(plane_p, i), pn)
-                        if ti.static(has_bones):
-                            if can_contact[i] != 0:
-                                # slide on the bones it presses on; a bone the trial
-                                # step enters joins its contact set (`_place`)
-                                p = _place(y, b, i, p, press0, press1, bones, bone_r, n_bones,
-                                           contact_bone, contact_t, contact_n, contact_eps)
-                        vi = p - _get3(x, b, i)
-                        power += r.dot(vi)
-                        _set3(v, b, i, vi)
-                        _set3(x, b, i, p)
-                res = ti.sqrt(res)
+                    contact(m, s, w, b, has_planes)
+                res, power = step(m, p, s, w, b, alpha, contact_eps, has_bones, has_planes)
                 if ti.static(exact_strings):
-                    # a bridge point off its shortest path is a massless point
-                    # with the unbalanced force T |∇L|: the network is not at rest
-                    for k in range(strs.shape[0]):
-                        if kind[strs[k, 0]] == STRING:
-                            res = ti.max(res, tension[b, strs[k, 0]] * path_res[b, k])
+                    res = path_residual(m, w, b, res)
+                # ---- stop rule ---------------------------------------------
                 if it == max_iter and final == 0 and not converged(res, tol_b):
                     # the end of a chunk (a callback follows): keep the step and the
                     # momentum, so the next launch continues the same trajectory
-                    residual[b] = res
+                    s.residual[b] = res
                     if power < 0.0:
                         k_count = 0
                     else:
                         k_count += 1
-                    kcount[b] = k_count
-                    iters[b] = n_iter + 1
+                    s.kcount[b] = k_count
+                    s.iters[b] = n_iter + 1
                     break
                 if converged(res, tol_b) or it == max_iter:
-                    # stop at y, where the residual was measured (undo the step)
-                    residual[b] = res
+                    s.residual[b] = res
                     if converged(res, tol_b):
-                        done[b] = 1
+                        s.done[b] = 1
                         k_count = 0
-                    kcount[b] = k_count
-                    iters[b] = n_iter
-                    for i in range(n_nodes):
-                        if fixed[i] == 0:
-                            p = _get3(y, b, i)
-                            if res <= tol_b:  # at rest: a warm start has no momentum
-                                _set3(v, b, i, vec3(0.0))
-                            else:
-                                _set3(v, b, i, _get3(v, b, i) - (_get3(x, b, i) - p))
-                            _set3(x, b, i, p)
+                    s.kcount[b] = k_count
+                    s.iters[b] = n_iter
+                    stop_at_y(m, s, w, b, res, tol_b)
                     break
                 if power < 0.0:
                     k_count = 0  # gradient restart: the force opposes the motion
                 else:
                     k_count += 1
                 n_iter += 1
-

@@ -205,7 +205,8 @@ class Relaxation:
         return self._solve_general(model, params, state)
 
     def _solve_general(self, model: Model, params: Params, state: State) -> Result:
-        from ..kernels.relax import CPU_GRAIN, relax
+        from ..kernels.relax import (CPU_GRAIN, ModelArrays, ParamArrays, Scratch,
+                                     StateArrays, relax)
 
         opts = self.options
         batch, n, E = params.batch, model.n_nodes, model.n_internal
@@ -294,19 +295,28 @@ class Relaxation:
         step_cap = c(step_cap)
         # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
+        # the kernel's argument packs (kernels/relax.py), built once per solve
+        arrays_m = ModelArrays(ends=ends, kind=kind, toe_strain=c(model.toe_strain),
+                               toe_shape=c(model.toe_shape), inc_ptr=model.incidence_ptr,
+                               inc_elem=model.incidence_element, inc_sign=inc_sign, fixed=fixed,
+                               plane_n=plane_n, plane_p=plane_p, can_contact=can_contact,
+                               bones=bones, strs=strs)
+        arrays_p = ParamArrays(load=load, rest=rest, k_axial=k_axial, k_floor=k_floor,
+                               bone_r=bone_r, step_cap=step_cap, tol=tol_arr)
+        arrays_s = StateArrays(x=x, v=vel, kcount=kcount, iters=iters, residual=residual,
+                               done=done, contact_bone=cbone, contact_t=ct, contact_n=cn,
+                               contact_lam=clam, bridge_x=bridge_x, bridge_n=bridge_n,
+                               stick=stick)
+        scratch = Scratch(y=y, fe=fe, ke=ke, fe_end=fe_end, ke_end=ke_end, tension=tension,
+                          force=force, knode=knode, contact_force=cforce, own=own, trial=trial,
+                          pc_int=pc_int, pc_n=pc_n, pc_num=pc_num, pc_dir=pc_dir,
+                          path_res=path_res)
         while True:
             this = min(chunk, remaining)
             final = this >= remaining
-            relax(x, vel, kcount, load, rest, k_axial, k_floor, c(model.toe_strain),
-                  c(model.toe_shape), ends, kind, model.incidence_ptr,
-                  model.incidence_element, inc_sign, fixed, plane_n, plane_p, can_contact, bones,
-                  bone_r, step_cap, tol_arr, iters, residual, done, y, fe, ke, tension, force,
-                  knode, cforce, cbone, ct, cn, clam, own, strs, bridge_x, bridge_n, trial,
-                  stick, pc_int, pc_n, pc_num, pc_dir, path_res, fe_end, ke_end, STRAIGHT_FLOOR,
-                  PATH_ITER, exact,
-                  this if final else this - 1, 1 if final else 0,
-                  ALPHA[self.momentum], BETA_MAX,
-                  1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
+            relax(arrays_m, arrays_p, arrays_s, scratch, this if final else this - 1,
+                  1 if final else 0, ALPHA[self.momentum], BETA_MAX, 1 if self.momentum else 0,
+                  1 if first else 0, CONTACT_EPS[prec], STRAIGHT_FLOOR, PATH_ITER, exact,
                   model.has_bones, model.has_planes, model.has_toe, grain)
             first = False
             remaining -= this
