@@ -8,7 +8,7 @@ compile time (`ti_tendon.kernels.planar`): same algorithm, same sweeps,
 answers equal to rounding.  The specialised kernel is opt-in
 (``kernel="planar"``): on the 5×5 GA lattice (72 links) it is 2.2× cheaper per
 sweep than the general kernel, but unrolling the structure costs ~5 s of
-tracing in every process and ~60–90 s of compiling the first time on this
+tracing in every process and ~32 s in all the first time on this
 2-core CPU (Taichi's offline cache keeps the compiled code), and Newton
 (`ti_tendon.solvers.newton`), which ``method="auto"`` picks for such
 networks, is 5–12× faster than the general kernel anyway.
@@ -163,10 +163,13 @@ class Relaxation:
     not change the answer.  A model without bones has straight strings and is
     solved by the chain kernel either way (the same equilibrium; it compiles
     faster and keeps the GA lattices' speed).  Known limit (why 'exact' is not
-    yet the default): the draped finger's 24 cases converge (168–2,155
-    sweeps), but the sensitivity study's 60 networks without the transverse
-    band took 668 s with one not converged in 200,000 sweeps (the chain model:
-    the whole study in ~12 s), and the exact kernel compiles in ~2–3 minutes.
+    yet the default): over the finger's 144 networks (6 variants × 24) 126
+    converge within 30,000 sweeps (520 s; the chain: every one, in ~16 s for
+    the whole study), and a sweep costs ~3.5 ms per finger against ~27 µs
+    with the chain (96 fingers × 150 sweeps from the chain's equilibria); which
+    ones converge changes with rounding (a symmetric finger's exact
+    equilibrium can break its radial/ulnar symmetry either way).  The exact
+    kernel compiles in ~22 s (`ti_tendon.runtime`).
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,

@@ -336,7 +336,7 @@ def main(args) -> int:
     report = {"machine": {"cpus": os.cpu_count(), "arch": arch}}
     print(f"ti-tendon bench on {os.cpu_count()} CPU(s), arch {arch}"
           f"{' (quick)' if quick else ''}", flush=True)
-    # the planar kernel's first compile takes a minute: not in a smoke run
+    # the planar kernel's first compile takes ~30 s: not in a smoke run
     engines = ("general", "newton", "auto") if quick else ("general", "planar", "newton", "auto")
     report["lattice_f64"] = bench_lattices(n, n_jacobi=20 if quick else 100,
                                            n_reference=5 if quick else 20, arch=arch,
