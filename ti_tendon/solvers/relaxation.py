@@ -212,144 +212,168 @@ class Relaxation:
                                      StateArrays, relax)
 
         opts = self.options
-        batch, n, E = params.batch, model.n_nodes, model.n_internal
         prec = precision()
         tol_b = opts.tolerances(params)
-        c = contiguous
-        x, vel = c(state.positions).copy(), c(state.velocity).copy()   # never the caller's
-        kcount = np.ascontiguousarray(state.momentum_count, np.int32).copy()
-        load, rest = c(params.loads), c(params.rest_length)
-        plane_n, plane_p = c(model.plane_normal), c(model.plane_point)
-        tol_arr = c(tol_b)
-        k_axial = c(params.k_axial)
-        k_floor = c(stiffness_floor(model, k_axial))
-        bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
-        radii = params.radii(model)
-        bone_r = c(radii)
-        if not model.has_bones:   # Taichi needs non-empty arrays
-            bones, bone_r = np.zeros((1, 2), np.int32), c(np.zeros((batch, 1)))
-        ends = np.ascontiguousarray(model.ends, np.int32)
-        kind = np.ascontiguousarray(model.kind, np.int32)
-        fixed = model.fixed.astype(np.int32)
-        can_contact = model.contact.astype(np.int32)
-        iters = np.zeros(batch, np.int32)
-        residual = np.zeros(batch, x.dtype)
-        done = np.zeros(batch, np.int32)
-        fe = np.zeros((batch, E, 3), x.dtype)
-        y = np.zeros((batch, n, 3), x.dtype)
-        ke = np.zeros((batch, E, 6), x.dtype)
-        tension = np.zeros((batch, E), x.dtype)
-        force = np.zeros((batch, n, 3), x.dtype)
-        knode = np.zeros((batch, n, 6), x.dtype)
-        cforce = np.zeros((batch, n, 3), x.dtype)
-        # the contact set: up to two bones per node (a crease), their axis
-        # parameters, normals (slot k in cn[..., 3k:3k+3]) and contact forces
-        cbone = np.full((batch, n, 2), -1, np.int32)
-        ct = np.zeros((batch, n, 2), x.dtype)
-        cn = np.zeros((batch, n, 6), x.dtype)
-        clam = np.zeros((batch, n, 2), x.dtype)
         # exact strings (issue 19): each named string one element from its first
         # node to its last, its path's bridge points in the state (warm start);
         # its particles (``segments``) are samples of the path, not unknowns
         # (without bones every string is straight: the chain kernel's answer)
         exact = self.string_model == "exact" and model.has_bones
-        ns = model.n_elements
-        seg_count = np.ascontiguousarray([el.segments for el in model.elements], np.int32)
-        seg_first = np.ascontiguousarray(np.searchsorted(model.owner, np.arange(ns)), np.int32)
-        str_nodes = np.ascontiguousarray([[p[0], p[-1]] for p in model.paths], np.int32)
-        # the exact-string arrays are read only by the exact kernel (compile-time
-        # branches): a chain solve gets one-element placeholders (Taichi needs an
-        # array per argument; the piece scratch alone is ~0.5 GB for 2,000 lattices)
-        bb, sb, eb = (batch, ns, E) if exact else (1, 1, 1)
-        own_rest = np.zeros((batch, ns))
-        np.add.at(own_rest.T, model.owner, params.rest_length.T)
-        # per named string: rest length (mm), EA/L0 (N/mm) and its path length (mm)
-        own = c(np.stack([own_rest, params.stiffness[:, seg_first] / own_rest,
-                          np.zeros_like(own_rest)], axis=-1)[:bb, :sb])
-        strs = np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]), np.int32)
-        warm = state if exact else State.at(x[:1])   # (a chain solve reads no path)
-        bridge_n, bridge_x = warm.bridges(bb, sb, MAX_BRIDGES)
-        bridge_n, bridge_x = bridge_n.astype(np.int32), c(bridge_x)
-        stick = warm.path_sticks(bb, sb, MAX_BRIDGES)
-        trial = np.zeros((bb, sb, MAX_BRIDGES, 6), x.dtype)   # line search: base, step
-        pc_n = np.zeros((bb, sb), np.int32)
-        # the piece scratch (kernels/paths.py): length, lever, straight ends; bone, side;
-        # the directions each piece leaves its two ends in
-        pc_num = np.zeros((bb, sb, PIECE_SLOTS, 4), x.dtype)
-        pc_int = np.zeros((bb, sb, PIECE_SLOTS, 2), np.int32)
-        pc_int[..., 0] = -1
-        pc_dir = np.zeros((bb, sb, PIECE_SLOTS, 6), x.dtype)
-        path_res = np.zeros((bb, sb), x.dtype)
-        fe_end = np.zeros((bb, eb, 3), x.dtype)
-        ke_end = np.zeros((bb, eb, 6), x.dtype)
-        if exact and model.n_nodes > model.n_user_nodes:
-            # the particles are placed on the path, never stepped or held by contact
-            # (the builder puts every particle after the user nodes)
-            fixed = fixed.copy()
-            fixed[model.n_user_nodes:] = 1
-            can_contact = can_contact.copy()
-            can_contact[model.n_user_nodes:] = 0
-        step_cap = params.caps(model.step_cap if not exact else string_step_cap(model, radii))
+        radii = params.radii(model)
+        m = model_arrays(model, params.batch, exact)
+        p = param_arrays(model, params, tol_b, radii, exact)
+        s = state_arrays(model, state, exact)
+        w = scratch_arrays(model, params, s["x"].dtype, exact)
+        packs = (ModelArrays(**m), ParamArrays(**p), StateArrays(**s), Scratch(**w))
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
         first = True
-        inc_sign = c(model.incidence_sign)
-        step_cap = c(step_cap)
         # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
-        grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
-        # the kernel's argument packs (kernels/relax.py), built once per solve
-        arrays_m = ModelArrays(ends=ends, kind=kind, toe_strain=c(model.toe_strain),
-                               toe_shape=c(model.toe_shape), inc_ptr=model.incidence_ptr,
-                               inc_elem=model.incidence_element, inc_sign=inc_sign, fixed=fixed,
-                               plane_n=plane_n, plane_p=plane_p, can_contact=can_contact,
-                               bones=bones, strs=strs)
-        arrays_p = ParamArrays(load=load, rest=rest, k_axial=k_axial, k_floor=k_floor,
-                               bone_r=bone_r, step_cap=step_cap, tol=tol_arr)
-        arrays_s = StateArrays(x=x, v=vel, kcount=kcount, iters=iters, residual=residual,
-                               done=done, contact_bone=cbone, contact_t=ct, contact_n=cn,
-                               contact_lam=clam, bridge_x=bridge_x, bridge_n=bridge_n,
-                               stick=stick)
-        scratch = Scratch(y=y, fe=fe, ke=ke, fe_end=fe_end, ke_end=ke_end, tension=tension,
-                          force=force, knode=knode, contact_force=cforce, own=own, trial=trial,
-                          pc_int=pc_int, pc_n=pc_n, pc_num=pc_num, pc_dir=pc_dir,
-                          path_res=path_res)
+        grain = CPU_GRAIN if runtime.on_cpu() and params.batch * CPU_GRAIN < 2**31 else 1
         while True:
             this = min(chunk, remaining)
             final = this >= remaining
-            relax(arrays_m, arrays_p, arrays_s, scratch, this if final else this - 1,
-                  1 if final else 0, ALPHA[self.momentum], BETA_MAX, 1 if self.momentum else 0,
-                  1 if first else 0, CONTACT_EPS[prec], STRAIGHT_FLOOR, PATH_ITER, exact,
-                  model.has_bones, model.has_planes, model.has_toe, grain)
+            relax(*packs, this if final else this - 1, 1 if final else 0, ALPHA[self.momentum],
+                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
+                  STRAIGHT_FLOOR, PATH_ITER, exact, model.has_bones, model.has_planes,
+                  model.has_toe, grain)
             first = False
             remaining -= this
             if callback is not None:
-                callback(int(iters.max()), State(x.astype(float), vel.astype(float),
-                                                 kcount.copy(), cbone[..., 0].copy(),
-                                                 cbone[..., 1].copy()),
-                         residual.astype(float), tension.astype(float))
-            if remaining <= 0 or done.all() or this == 0:
+                callback(int(s["iters"].max()), _state_of(s, exact=False),
+                         s["residual"].astype(float), w["tension"].astype(float))
+            if remaining <= 0 or s["done"].all() or this == 0:
                 break
             # A chunk that is not the last applies all its `this` sweeps and keeps
             # the momentum: the next launch continues the same trajectory.
+        return self._result(model, params, m, s, w, tol_b, radii, exact, prec)
+
+    def _result(self, model: Model, params: Params, m: dict, s: dict, w: dict, tol_b,
+                radii, exact: bool, prec: str) -> Result:
+        """The `Result` of a relaxation from its kernel's final arrays."""
+        strs = m["strs"]
         press = None
         if exact and model.has_segmented:
-            place_particles(model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
-                            pc_n, pc_num[..., 0], pc_int[..., 0], stick)
-        if exact and model.has_bones:
-            press = bone_press(model, tension, seg_first, pc_n, pc_int[..., 0], pc_dir)
-        return Result(model=model,
-                      state=State(x.astype(float), vel.astype(float), kcount,
-                                  cbone[..., 0].copy(), cbone[..., 1].copy(),
-                                  *((bridge_n.copy(), bridge_x.astype(float), stick.copy())
-                                    if exact else ())),
+            place_particles(model, radii, s["x"], strs[:, 0], strs[:, 1], strs[:, 2:],
+                            s["bridge_n"], s["bridge_x"], w["pc_n"], w["pc_num"][..., 0],
+                            w["pc_int"][..., 0], s["stick"])
+        if exact:
+            press = bone_press(model, w["tension"], strs[:, 0], w["pc_n"], w["pc_int"][..., 0],
+                               w["pc_dir"])
+        cbone, cn, clam = s["contact_bone"], s["contact_n"], s["contact_lam"]
+        return Result(model=model, state=_state_of(s, exact),
                       rest_length=params.rest_length, stiffness=params.stiffness,
-                      loads=params.loads, tension_internal=tension.astype(float),
-                      node_force=force.astype(float), contact_force=cforce.astype(float),
-                      contact_bone=cbone[..., 0].copy(), iterations=iters.astype(int),
+                      loads=params.loads, tension_internal=w["tension"].astype(float),
+                      node_force=w["force"].astype(float),
+                      contact_force=w["contact_force"].astype(float),
+                      contact_bone=cbone[..., 0].copy(), iterations=s["iters"].astype(int),
                       contact_bone_second=cbone[..., 1].copy(),
                       contact_force_second=(clam[..., 1:2] * cn[..., 3:6]).astype(float),
-                      string_length=own[..., 2].astype(float) if exact else None,
+                      string_length=w["own"][..., 2].astype(float) if exact else None,
                       bone_press=press, bone_radius=params.bone_radius,
-                      residual=residual.astype(float), tolerance=tol_b,
-                      converged=done.astype(bool), method=self.name, precision=prec)
+                      residual=s["residual"].astype(float), tolerance=tol_b,
+                      converged=s["done"].astype(bool), method=self.name, precision=prec)
+
+
+def _state_of(s: dict, exact: bool) -> State:
+    """The `State` in the kernel's state arrays ``s`` (copies, float64)."""
+    cbone = s["contact_bone"]
+    return State(s["x"].astype(float), s["v"].astype(float), s["kcount"].copy(),
+                 cbone[..., 0].copy(), cbone[..., 1].copy(),
+                 *((s["bridge_n"].copy(), s["bridge_x"].astype(float), s["stick"].copy())
+                   if exact else ()))
+
+
+def model_arrays(model: Model, batch: int, exact: bool) -> dict:
+    """The `Model`'s arrays as the relaxation kernel reads them
+    (`ti_tendon.kernels.relax.ModelArrays`).  ``strs`` per named string: its
+    first internal element, its number of segments and its two end nodes."""
+    c = contiguous
+    bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
+    if not model.has_bones:   # Taichi needs non-empty arrays
+        bones = np.zeros((1, 2), np.int32)
+    seg_count = [el.segments for el in model.elements]
+    seg_first = np.searchsorted(model.owner, np.arange(model.n_elements))
+    str_nodes = [[p[0], p[-1]] for p in model.paths]
+    fixed = model.fixed.astype(np.int32)
+    can_contact = model.contact.astype(np.int32)
+    if exact and model.n_nodes > model.n_user_nodes:
+        # the particles are placed on the path, never stepped or held by contact
+        # (the builder puts every particle after the user nodes)
+        fixed[model.n_user_nodes:] = 1
+        can_contact[model.n_user_nodes:] = 0
+    return dict(ends=np.ascontiguousarray(model.ends, np.int32),
+                kind=np.ascontiguousarray(model.kind, np.int32),
+                toe_strain=c(model.toe_strain), toe_shape=c(model.toe_shape),
+                inc_ptr=model.incidence_ptr, inc_elem=model.incidence_element,
+                inc_sign=c(model.incidence_sign), fixed=fixed,
+                plane_n=c(model.plane_normal), plane_p=c(model.plane_point),
+                can_contact=can_contact, bones=bones,
+                strs=np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]),
+                                          np.int32))
+
+
+def param_arrays(model: Model, params: Params, tol_b, radii, exact: bool) -> dict:
+    """Per-network parameters as the kernel reads them
+    (`ti_tendon.kernels.relax.ParamArrays`): loads (N), rest lengths (mm), EA/L0
+    and the stiffness floor (N/mm), bone radii and step caps (mm), tolerances (N)."""
+    c = contiguous
+    k_axial = c(params.k_axial)
+    bone_r = c(radii) if model.has_bones else c(np.zeros((params.batch, 1)))
+    step_cap = params.caps(model.step_cap if not exact else string_step_cap(model, radii))
+    return dict(load=c(params.loads), rest=c(params.rest_length), k_axial=k_axial,
+                k_floor=c(stiffness_floor(model, k_axial)), bone_r=bone_r,
+                step_cap=c(step_cap), tol=c(tol_b))
+
+
+def state_arrays(model: Model, state: State, exact: bool) -> dict:
+    """What a warm start keeps, as the kernel reads and writes it
+    (`ti_tendon.kernels.relax.StateArrays`; copies, never the caller's), and
+    the per-network outcome (sweeps, residual, done).  The contact set: up to
+    two bones per node (a crease), their axis parameters, normals (slot k in
+    ``contact_n[..., 3k:3k+3]``) and contact forces."""
+    c = contiguous
+    x = c(state.positions).copy()
+    batch, n = x.shape[:2]
+    sb = model.n_elements if exact else 1
+    warm = state if exact else State.at(x[:1])   # (a chain solve reads no path)
+    bridge_n, bridge_x = warm.bridges(batch if exact else 1, sb, MAX_BRIDGES)
+    return dict(x=x, v=c(state.velocity).copy(),
+                kcount=np.ascontiguousarray(state.momentum_count, np.int32).copy(),
+                iters=np.zeros(batch, np.int32), residual=np.zeros(batch, x.dtype),
+                done=np.zeros(batch, np.int32),
+                contact_bone=np.full((batch, n, 2), -1, np.int32),
+                contact_t=np.zeros((batch, n, 2), x.dtype),
+                contact_n=np.zeros((batch, n, 6), x.dtype),
+                contact_lam=np.zeros((batch, n, 2), x.dtype),
+                bridge_x=c(bridge_x), bridge_n=bridge_n.astype(np.int32),
+                stick=warm.path_sticks(batch if exact else 1, sb, MAX_BRIDGES))
+
+
+def scratch_arrays(model: Model, params: Params, dtype, exact: bool) -> dict:
+    """The sweep's working arrays (`ti_tendon.kernels.relax.Scratch`).  The
+    exact-string arrays are read only by the exact kernel (compile-time
+    branches): a chain solve gets one-element placeholders (Taichi needs an
+    array per argument; the piece scratch alone is ~0.5 GB for 2,000 lattices)."""
+    batch, n, E, ns = params.batch, model.n_nodes, model.n_internal, model.n_elements
+    bb, sb, eb = (batch, ns, E) if exact else (1, 1, 1)
+    seg_first = np.searchsorted(model.owner, np.arange(ns))
+    own_rest = np.zeros((batch, ns))
+    np.add.at(own_rest.T, model.owner, params.rest_length.T)
+    # per named string: rest length (mm), EA/L0 (N/mm) and its path length (mm)
+    own = contiguous(np.stack([own_rest, params.stiffness[:, seg_first] / own_rest,
+                               np.zeros_like(own_rest)], axis=-1)[:bb, :sb])
+    pc_int = np.zeros((bb, sb, PIECE_SLOTS, 2), np.int32)
+    pc_int[..., 0] = -1
+    zeros = lambda *shape: np.zeros(shape, dtype)   # noqa: E731
+    return dict(y=zeros(batch, n, 3), fe=zeros(batch, E, 3), ke=zeros(batch, E, 6),
+                fe_end=zeros(bb, eb, 3), ke_end=zeros(bb, eb, 6), tension=zeros(batch, E),
+                force=zeros(batch, n, 3), knode=zeros(batch, n, 6),
+                contact_force=zeros(batch, n, 3), own=own,
+                trial=zeros(bb, sb, MAX_BRIDGES, 6),   # line search: base, step
+                # the piece scratch (kernels/paths.py): length, lever, straight ends;
+                # bone, side; the directions each piece leaves its two ends in
+                pc_int=pc_int, pc_n=np.zeros((bb, sb), np.int32),
+                pc_num=zeros(bb, sb, PIECE_SLOTS, 4), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
+                path_res=zeros(bb, sb))
