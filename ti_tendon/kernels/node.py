@@ -72,6 +72,13 @@ def nesterov_beta(k_count, beta_max):
 
 
 @ti.func
+def momentum_count(k_count, power):
+    """The steps since the last restart after this one: 0 where the unbalanced
+    force opposed the motion (power < 0, the gradient restart), else one more."""
+    return ti.select(power < 0.0, 0, k_count + 1)
+
+
+@ti.func
 def converged(residual, tol):
     """The convergence test: the largest unbalanced force on a free DOF ≤ tol (N)."""
     return residual <= tol

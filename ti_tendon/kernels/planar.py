@@ -17,7 +17,7 @@ processes (the first compile of a 25-node, 72-link lattice takes a few seconds).
 """
 import taichi as ti
 
-from .node import capped, capped_step2, converged, nesterov_beta
+from .node import capped, capped_step2, converged, momentum_count, nesterov_beta
 from .physics import XX, XY, YY, element_stiffness, element_tension, vec2, vec3
 
 
@@ -120,10 +120,7 @@ def planar_kernel(n_nodes: int, ends: tuple, is_string: tuple, fixed: tuple,
                                         v[b, i, c] = v[b, i, c] - (x[b, i, c] - y[b, i, c])
                                     x[b, i, c] = y[b, i, c]
                         break
-                    if power < 0.0:
-                        k_count = 0
-                    else:
-                        k_count += 1
+                    k_count = momentum_count(k_count, power)
                     n_iter += 1
 
     return relax_planar

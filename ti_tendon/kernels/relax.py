@@ -57,7 +57,8 @@ import taichi as ti
 CPU_GRAIN = 512  # see `relax`
 
 from .contact import capsule_gap, contact_forces, onto_crease
-from .node import capped, converged, nesterov_beta, project_to_plane, restrict_to_plane, tangential
+from .node import (capped, converged, momentum_count, nesterov_beta, project_to_plane,
+                   restrict_to_plane, tangential)
 from .paths import shortest_path
 from .physics import (STRING, XX, YY, ZZ,
                       element_stiffness, element_tension,
@@ -571,10 +572,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     # the end of a chunk (a callback follows): keep the step and the
                     # momentum, so the next launch continues the same trajectory
                     s.residual[b] = res
-                    if power < 0.0:
-                        k_count = 0
-                    else:
-                        k_count += 1
+                    k_count = momentum_count(k_count, power)
                     s.kcount[b] = k_count
                     s.iters[b] = n_iter + 1
                     break
@@ -587,8 +585,5 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     s.iters[b] = n_iter
                     stop_at_y(m, s, w, b, res, tol_b)
                     break
-                if power < 0.0:
-                    k_count = 0  # gradient restart: the force opposes the motion
-                else:
-                    k_count += 1
+                k_count = momentum_count(k_count, power)
                 n_iter += 1
