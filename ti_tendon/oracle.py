@@ -387,7 +387,14 @@ class _Problem:
             done = False
             while not done:
                 for Kc in Ks:
-                    dz = self._newton(Kc, V, coef, rhs, rho * self.scale)
+                    try:
+                        dz = self._newton(Kc, V, coef, rhs, rho * self.scale)
+                    except RuntimeError:
+                        # a pivot exactly 0 (SuperLU: "Factor is exactly singular";
+                        # met once, on a finger with the transverse band): no
+                        # step from this matrix, so the damping rises
+                        alpha = 0.0
+                        continue
                     slope = float(-rhs @ dz)
                     # a trust region: no point moves more than `step_cap` per step
                     # (a slack string's node would fall to the next contact at once)
