@@ -250,18 +250,8 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     arms = tuple(dict.fromkeys(arms))
     for arm in arms:
         canonical_name(arm)                        # ValueError for an unknown chooser
-    if not isinstance(target, Target):
-        target = load_target(target)
-    if target.random is None:
-        raise StudyError(f"{target.source}: estimation–exploration draws random tests, but "
-                         "[inference] declares no 'random' tests")
     config = config or default_config()
-    if not force:
-        from ..inference.identify import check_identifiable
-
-        check_identifiable(target, target.random_tests(np.random.default_rng(0), 3,
-                                                        config.test_space),
-                           locations=config.location_weight > 0)
+    target = _checked_target(target, config, force)
     out = Path(out) if out is not None else Path("results") / f"explore-{target.name}"
     ncpu = os.cpu_count() or 1
     n_chains = runs * len(arms)
@@ -282,15 +272,7 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     chains = {(s["arm"], s["run"]): _Chain(target, s) for s in specs}
     where = f"scheduler {scheduler}" if scheduler else f"{workers} worker(s)"
 
-    # a resumed study adds the wall time of the legs before it (summary.json)
-    wall_before, where_before = 0.0, None
-    if resume and (out / "summary.json").exists():
-        try:
-            prev = json.loads((out / "summary.json").read_text())
-            wall_before = float(prev.get("wall_seconds", 0.0))
-            where_before = prev.get("ran_on")
-        except (ValueError, TypeError):
-            pass
+    wall_before, where_before = _legs_before(out) if resume else (0.0, None)
     if where_before and where_before != where:
         where = f"{where_before}, then {where}"
     t0 = time.perf_counter() - wall_before
@@ -334,6 +316,7 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     for k in range(runs):
         fresh = [arm for arm in arms if chains[(arm, k)].done == 0]
         if len(arms) > 1 and len(fresh) == len(arms) and n_tests > 0:
+            # the first cycle of a fresh run is shared by its arms (paired runs)
             initial.append((("shared", k), cycle_task, (chains[(arms[0], k)].spec, None)))
         else:
             for arm in arms:
@@ -344,6 +327,42 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
     finally:
         bar.close()
     summary = summary_now(finished=True)
+    _write_figures_and_table(out, summary, target, chains, arms, runs, n_tests, figures)
+    return summary
+
+
+def _checked_target(target, config: EEAConfig, force: bool) -> Target:
+    """The study's `Target` (from a name or file): one that declares random tests
+    and, unless ``force``, passes the identifiability check."""
+    if not isinstance(target, Target):
+        target = load_target(target)
+    if target.random is None:
+        raise StudyError(f"{target.source}: estimation–exploration draws random tests, but "
+                         "[inference] declares no 'random' tests")
+    if not force:
+        from ..inference.identify import check_identifiable
+
+        check_identifiable(target, target.random_tests(np.random.default_rng(0), 3,
+                                                        config.test_space),
+                           locations=config.location_weight > 0)
+    return target
+
+
+def _legs_before(out: Path):
+    """(wall seconds, where it ran) of a resumed study's earlier legs, from its
+    summary.json ((0, None) without one): a resumed study adds them up."""
+    if not (out / "summary.json").exists():
+        return 0.0, None
+    try:
+        prev = json.loads((out / "summary.json").read_text())
+        return float(prev.get("wall_seconds", 0.0)), prev.get("ran_on")
+    except (ValueError, TypeError):
+        return 0.0, None
+
+
+def _write_figures_and_table(out: Path, summary: dict, target: Target, chains: dict, arms,
+                             runs: int, n_tests: int, figures: bool) -> None:
+    """Fig. 11 and the score-vs-error figure (if ``figures``) and table.md."""
     if figures:
         from ..inference.figures import fig11, fig_score_error
         fig11(out / "fig11_error.png", summary, target=target)
@@ -352,7 +371,6 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
                          for arm in arms})
     from ..artifacts import write_atomic
     write_atomic(out / "table.md", comparison_table(summary))
-    return summary
 
 
 def welch_less(a, b) -> float | None:
