@@ -441,3 +441,36 @@ def load_target(name_or_path) -> Target:
 
     model = load_model(path)
     return target_from_model(model, name=path.stem)   # the file's stem names its outputs
+
+
+# ---- a target sent to worker processes -----------------------------------------------
+_SENT = {}   # per process: targets by payload key (in-memory ones: this process only)
+
+
+def target_payload(target: Target) -> dict:
+    """What a worker task needs to rebuild ``target`` anywhere: its file's text
+    (a target built in memory is kept in this process and cannot travel)."""
+    import hashlib
+
+    text = Path(target.source).read_text() if target.source else None
+    key = hashlib.sha256(text.encode()).hexdigest()[:16] if text else f"mem-{id(target)}"
+    if text is None:
+        _SENT[key] = target
+    return {"key": key, "name": target.name, "source": target.source, "text": text}
+
+
+def target_from_payload(payload: dict) -> Target:
+    """The `Target` of a `target_payload`, rebuilt once per process."""
+    got = _SENT.get(payload["key"])
+    if got is None:
+        import tomllib
+
+        from ..errors import StudyError
+        from ..model_file import model_from_dict
+
+        if payload["text"] is None:
+            raise StudyError("a target built in memory cannot be sent to worker processes: "
+                             "use workers=1 or a target file")
+        model = model_from_dict(tomllib.loads(payload["text"]), payload["source"])
+        got = _SENT[payload["key"]] = target_from_model(model, payload["name"])
+    return got

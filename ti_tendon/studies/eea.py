@@ -48,7 +48,6 @@ atomically:
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
@@ -63,7 +62,7 @@ from .units import explore_units
 from ..errors import StudyError
 from ..inference.eea import ARMS, EEAConfig, EEARun, make_heldout, spread_of_tests
 from ..inference.lattice import build_lattice
-from ..inference.targets import Target, load_target
+from ..inference.targets import Target, load_target, target_from_payload, target_payload
 from ..pool import drive, open_pool, report, sigterm_as_interrupt
 
 DEFAULT_RUNS = 10
@@ -112,35 +111,10 @@ _CONTEXT = {}            # per process: (target, lattice, held-out) by target te
 _REFERENCE: dict = {}   # the same key → `target_reference` of its held-out tests
 
 
-def target_payload(target: Target) -> dict:
-    """What a task needs to rebuild the target anywhere: its file's text."""
-    text = Path(target.source).read_text() if target.source else None
-    key = hashlib.sha256(text.encode()).hexdigest()[:16] if text else f"mem-{id(target)}"
-    if text is None:
-        _CONTEXT[("target", key)] = target          # in-memory targets: this process only
-    return {"key": key, "name": target.name, "source": target.source, "text": text}
-
-
-def _target(payload: dict) -> Target:
-    got = _CONTEXT.get(("target", payload["key"]))
-    if got is None:
-        import tomllib
-
-        from ..inference.targets import target_from_model
-        from ..model_file import model_from_dict
-
-        if payload["text"] is None:
-            raise StudyError("a target built in memory cannot be sent to worker processes: "
-                             "use workers=1 or a target file")
-        model = model_from_dict(tomllib.loads(payload["text"]), payload["source"])
-        got = _CONTEXT[("target", payload["key"])] = target_from_model(model, payload["name"])
-    return got
-
-
 def _context(spec: dict, config: EEAConfig):
     key = (spec["target"]["key"], int(spec["seed"]), config.heldout, config.test_space)
     if key not in _CONTEXT:
-        target = _target(spec["target"])
+        target = target_from_payload(spec["target"])
         _CONTEXT[key] = (target, build_lattice(target),
                          make_heldout(target, spec["seed"], config.heldout, config.test_space))
     return _CONTEXT[key]

@@ -62,7 +62,7 @@ from ..inference.ga import PlanarGA
 from ..inference.lattice import build_lattice
 from ..inference.streams import (DEFAULT_HELDOUT, DEFAULT_RANDOM_TESTS, infer_heldout,
                                  infer_sequence)
-from ..inference.targets import Target, load_target
+from ..inference.targets import Target, load_target, target_from_payload, target_payload
 from ..artifacts import write_atomic, write_json
 from ..model_file import model_to_toml
 
@@ -279,14 +279,12 @@ def one_test_task(spec: dict, state):
     its checkpoint or None.  Returns the new (meta, arrays)."""
     import os
 
-    from .eea import _target
-
     os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
     key = (spec["target"]["key"], spec["kind"], spec["n_tests"], spec["seed"],
            json_key(spec["config"]), spec["n_heldout"])
     r = _RUNS.get(key)
     if r is None:
-        r = _RUNS[key] = GARun(_target(spec["target"]), spec["kind"], spec["n_tests"],
+        r = _RUNS[key] = GARun(target_from_payload(spec["target"]), spec["kind"], spec["n_tests"],
                                spec["seed"], GAConfig.from_dict(spec["config"]),
                                spec["n_heldout"])
     if state is None:
@@ -316,7 +314,6 @@ def run_seeds(target: Target, kind: str, n_tests: int, seeds, *, out=None,
     import os
 
     from ..pool import drive, open_pool, sigterm_as_interrupt
-    from .eea import target_payload
 
     seeds = [int(s) for s in seeds]
     if len(set(seeds)) != len(seeds):
