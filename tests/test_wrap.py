@@ -386,3 +386,54 @@ def test_reference_solver_takes_per_network_radii():
     np.testing.assert_allclose(given["positions"], drawn["positions"], rtol=0, atol=1e-9)
     hub = m12.node_index("hub")
     assert np.linalg.norm(given["positions"][hub] - own["positions"][hub]) > 0.1
+
+
+def lift_off_closed_form(alpha, load=50.0, rest=80.0, anchor=(-40.0, 4.0), r=8.0):
+    """The free end of `wrap_model`'s string pulled by ``load`` N along
+    (sin α, −cos α): over the top of the bone to the point r (cos α, sin α),
+    where the circle's clockwise tangent is the load's direction, then straight
+    — or, once α passes the anchor's upper tangent angle (the arc has shrunk to
+    nothing), straight from the anchor.  Path length L0 (1 + F/EA)."""
+    A = np.asarray(anchor)
+    f = np.array([np.sin(alpha), -np.cos(alpha)])
+    length = rest * (1.0 + load / EA)
+    dA = np.linalg.norm(A)
+    phi_t = np.arctan2(A[1], A[0]) - np.arccos(r / dA)
+    if alpha >= phi_t:                                    # lifted off
+        return np.append(A + length * f, 0.0), False
+    leave = r * np.array([np.cos(alpha), np.sin(alpha)])
+    straight = length - np.sqrt(dA ** 2 - r ** 2) - r * (phi_t - alpha)
+    return np.append(leave + straight * f, 0.0), True
+
+
+def test_a_string_lifts_off_and_touches_down_as_its_end_moves():
+    """Issue 19: the wrap's pull turned past the anchor's tangent (~95.8°): the
+    arc shrinks to nothing and the string leaves the bone, each equilibrium at
+    its closed form — warm-started from the previous one both ways (lift-off,
+    then touch-down), and with one tension and no push on the bone once off."""
+    from ti_tendon import runtime
+    from ti_tendon.solver import make_params, make_state
+    from ti_tendon.solvers import Relaxation, SolverOptions
+
+    runtime.ensure("cpu", "f64")
+    exact = Relaxation(SolverOptions(max_iter=50_000), string_model="exact")
+    model = wrap_model(8)
+    angles = np.radians([80.0, 90.0, 94.0, 97.0, 105.0, 120.0])
+    end = model.node_index("end")
+    k = model.element_index("tendon")
+    loads = np.zeros((len(angles), model.n_user_nodes, 3))
+    loads[:, end, 0] = 50.0 * np.sin(angles)
+    loads[:, end, 1] = -50.0 * np.cos(angles)
+    for order in (range(len(angles)), reversed(range(len(angles)))):
+        prev = None
+        for i in order:
+            params, start = make_params(model, loads=loads[i:i + 1])
+            r = exact.solve(model, params,
+                            prev.state if prev else make_state(model, params, start))
+            assert bool(r.converged[0])
+            want, wrapped = lift_off_closed_form(angles[i])
+            assert np.linalg.norm(r.positions[0, end] - want) <= 1e-3
+            assert r.tension[0, k] == pytest.approx(50.0, rel=1e-6)
+            push = np.linalg.norm(r.bone_contact_force[0, 0])
+            assert (push > 1.0) if wrapped else (push <= 1e-9)
+            prev = r
