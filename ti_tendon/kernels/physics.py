@@ -252,6 +252,107 @@ def _rim_basis(u):
 
 
 @ti.func
+def _rim_crossing(pc, ps, a, u, end, r, side_c):
+    """The point c on the rim circle (centre ``end``, axis u, radius r) where the
+    path pc → c (on the cylinder through a, held to ``side_c``) → ps (on the
+    end sphere) is shortest (`ti_tendon.physics._capsule_wrap`): a coarse scan
+    round the chord's middle, golden section between the best point's
+    neighbours, then secant steps on the exact slope."""
+    e1, e2 = _rim_basis(u)
+    mid = 0.5 * (pc + ps) - end
+    half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
+    centre = ti.atan2(mid.dot(e2), mid.dot(e1))
+    lo = centre - half
+    hi = centre + half
+    step = (hi - lo) / (CROSSING_SCAN - 1)
+    best = 0
+    f_best = 0.0
+    g = 0.5 * (ti.sqrt(5.0) - 1.0)
+    x1 = 0.0
+    x2 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    # a coarse scan, then golden section between the best point's
+    # neighbours; one evaluation per step (one call site: Taichi
+    # inlines every call, and each costs compile time)
+    lo_scan = lo
+    hi_scan = hi
+    phi_g = 0.0
+    x0 = 0.0
+    s0 = 0.0
+    xs = 0.0
+    phi_sec = 0.0
+    sec_ok = 1
+    # then secant steps on the slope from the golden section's point
+    # (`ti_tendon.physics._secant_crossing`)
+    n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
+    for k in range(n_golden + 2 + CROSSING_SECANT):
+        at = lo + k * step
+        j = k - CROSSING_SCAN
+        js = k - n_golden
+        if js == 0:
+            phi_g = 0.5 * (lo + hi)
+            lo_scan = phi_g - CROSSING_POLISH
+            hi_scan = phi_g + CROSSING_POLISH
+            at = phi_g - CROSSING_SECANT_BASE
+        elif js == 1:
+            at = phi_g + CROSSING_SECANT_BASE
+        elif js >= 2:
+            at = xs
+        if j == 0:   # the scan is done: bracket its best point
+            lo0 = lo
+            lo = lo0 + ti.max(best - 1, 0) * step
+            hi = lo0 + ti.min(best + 1, CROSSING_SCAN - 1) * step
+            x1 = hi - g * (hi - lo)
+            x2 = lo + g * (hi - lo)
+            at = x1
+        elif j == 1 and js < 0:
+            at = x2
+        elif j >= 2 and js < 0:
+            if f1 <= f2:
+                hi = x2
+                x2 = x1
+                f2 = f1
+                x1 = hi - g * (hi - lo)
+                at = x1
+            else:
+                lo = x1
+                x1 = x2
+                f1 = f2
+                x2 = lo + g * (hi - lo)
+                at = x2
+        f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
+        if js >= 0:
+            if sec_ok == 1:
+                phi_sec = at
+                if js >= 1 and js <= CROSSING_SECANT:
+                    if slope == s0:
+                        sec_ok = 2     # a flat slope: this point
+                        break
+                    else:
+                        xs = at - slope * (at - x0) / (slope - s0)
+                        if xs < lo_scan or xs > hi_scan:
+                            sec_ok = 0   # left phi_g ± CROSSING_POLISH
+                        elif ti.abs(xs - at) <= CROSSING_DONE:
+                            phi_sec = xs   # converged: no more evaluations
+                            break
+                x0 = at
+                s0 = slope
+        elif j < 0:
+            if k == 0 or f < f_best:
+                best = k
+                f_best = f
+        elif at == x1:
+            f1 = f
+        else:
+            f2 = f
+    phi = phi_sec
+    if sec_ok == 0:
+        phi = phi_g
+    return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
+
+
+@ti.func
 def _capsule_wrap(p, q, a, b, r, side):
     """(kind, end, c, lever) of the shortest path p → q around capsule a–b
     (`ti_tendon.physics._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
@@ -297,98 +398,7 @@ def _capsule_wrap(p, q, a, b, r, side):
                     ps = p
                     kind = 4
                     side_c = -side
-                e1, e2 = _rim_basis(u)
-                mid = 0.5 * (pc + ps) - end
-                half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
-                centre = ti.atan2(mid.dot(e2), mid.dot(e1))
-                lo = centre - half
-                hi = centre + half
-                step = (hi - lo) / (CROSSING_SCAN - 1)
-                best = 0
-                f_best = 0.0
-                g = 0.5 * (ti.sqrt(5.0) - 1.0)
-                x1 = 0.0
-                x2 = 0.0
-                f1 = 0.0
-                f2 = 0.0
-                # a coarse scan, then golden section between the best point's
-                # neighbours; one evaluation per step (one call site: Taichi
-                # inlines every call, and each costs compile time)
-                lo_scan = lo
-                hi_scan = hi
-                phi_g = 0.0
-                x0 = 0.0
-                s0 = 0.0
-                xs = 0.0
-                phi_sec = 0.0
-                sec_ok = 1
-                # then secant steps on the slope from the golden section's point
-                # (`ti_tendon.physics._secant_crossing`)
-                n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
-                for k in range(n_golden + 2 + CROSSING_SECANT):
-                    at = lo + k * step
-                    j = k - CROSSING_SCAN
-                    js = k - n_golden
-                    if js == 0:
-                        phi_g = 0.5 * (lo + hi)
-                        lo_scan = phi_g - CROSSING_POLISH
-                        hi_scan = phi_g + CROSSING_POLISH
-                        at = phi_g - CROSSING_SECANT_BASE
-                    elif js == 1:
-                        at = phi_g + CROSSING_SECANT_BASE
-                    elif js >= 2:
-                        at = xs
-                    if j == 0:   # the scan is done: bracket its best point
-                        lo0 = lo
-                        lo = lo0 + ti.max(best - 1, 0) * step
-                        hi = lo0 + ti.min(best + 1, CROSSING_SCAN - 1) * step
-                        x1 = hi - g * (hi - lo)
-                        x2 = lo + g * (hi - lo)
-                        at = x1
-                    elif j == 1 and js < 0:
-                        at = x2
-                    elif j >= 2 and js < 0:
-                        if f1 <= f2:
-                            hi = x2
-                            x2 = x1
-                            f2 = f1
-                            x1 = hi - g * (hi - lo)
-                            at = x1
-                        else:
-                            lo = x1
-                            x1 = x2
-                            f1 = f2
-                            x2 = lo + g * (hi - lo)
-                            at = x2
-                    f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
-                    if js >= 0:
-                        if sec_ok == 1:
-                            phi_sec = at
-                            if js >= 1 and js <= CROSSING_SECANT:
-                                if slope == s0:
-                                    sec_ok = 2     # a flat slope: this point
-                                    break
-                                else:
-                                    xs = at - slope * (at - x0) / (slope - s0)
-                                    if xs < lo_scan or xs > hi_scan:
-                                        sec_ok = 0   # left phi_g ± CROSSING_POLISH
-                                    elif ti.abs(xs - at) <= CROSSING_DONE:
-                                        phi_sec = xs   # converged: no more evaluations
-                                        break
-                            x0 = at
-                            s0 = slope
-                    elif j < 0:
-                        if k == 0 or f < f_best:
-                            best = k
-                            f_best = f
-                    elif at == x1:
-                        f1 = f
-                    else:
-                        f2 = f
-                phi = phi_sec
-                if sec_ok == 0:
-                    phi = phi_g
-                c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
+                c = _rim_crossing(pc, ps, a, u, end, r, side_c)
     return kind, end, c, lever
 
 
