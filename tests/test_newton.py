@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ti_tendon as tt
-from ti_tendon.model import ModelBuilder
+from ti_tendon.builder import ModelBuilder
 from ti_tendon.solvers import Newton
 
 

@@ -7,7 +7,7 @@ import pytest
 
 import ti_tendon as tt
 from ti_tendon import physics
-from ti_tendon.model import ModelBuilder
+from ti_tendon.builder import ModelBuilder
 from ti_tendon.reference import solve_reference
 
 EA = 1000.0 * np.pi * 0.25      # N (E = 1000 MPa, r = 0.5 mm)

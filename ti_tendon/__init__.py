@@ -1,5 +1,6 @@
 """ti-tendon: quasi-static tendon networks on Taichi kernels (units: mm, N, MPa)."""
-from .model import Model, ModelBuilder, ModelError
+from .builder import ModelBuilder
+from .model import Model, ModelError
 from .solver import State, solve, expand_positions
 from .results import Result
 

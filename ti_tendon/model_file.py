@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import BONE, ROD, STRING, Model, ModelBuilder, ModelError
+from .builder import ModelBuilder
+from .model import BONE, ROD, STRING, Model, ModelError
 
 _NODE_KEYS = {"name", "position", "fixed", "plane"}
 _ELEM_KEYS = {"name", "nodes", "modulus", "radius", "area", "rest_length", "segments"}

@@ -66,7 +66,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model import STRING, Model, ModelBuilder
+from ..builder import ModelBuilder
+from ..model import STRING, Model
 from ..physics import capsule_surface_point
 from .anatomy import (BANDS, BONE_RADIUS, BONES, EXTENSOR_LINE, JOINTS, LOADINGS, MIDLINE,
                       POSTURES, SCHEMATIC, SEGMENTS, SIDES, TENDON_MODULUS, TENDON_RADIUS,

@@ -58,7 +58,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelError, StudyError
-from ..model import STRING, Model, ModelBuilder
+from ..builder import ModelBuilder
+from ..model import STRING, Model
 from .loads import nodal_loads
 from .streams import canonical_tests
 

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import Model, ModelBuilder
+from ..builder import ModelBuilder
+from ..model import Model
 from .loads import nodal_loads
 from .targets import GRID, Target
 

@@ -155,7 +155,7 @@ def bench_lattices(n: int, n_jacobi: int, n_reference: int, arch: str = "cpu",
 def chain_model(segments: int = 20):
     """A hanging chain: ``segments`` strings in series between two anchors 200 mm
     apart, 1 N on every joint (E = 1000 MPa, r = 0.5 mm)."""
-    from ..model import ModelBuilder
+    from ..builder import ModelBuilder
 
     b = ModelBuilder(f"{segments}-segment chain")
     span = 200.0
