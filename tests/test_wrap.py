@@ -196,14 +196,9 @@ def wrap_model(segments, load=50.0, rest=80.0, anchor=(-40.0, 4.0), name="wrap")
 
 def wrap_closed_form(load=50.0, rest=80.0, anchor=(-40.0, 4.0), r=8.0):
     """The free end's position: tangent from the anchor, arc over the top, straight
-    drop at x = r; the path length is L0 (1 + F/EA)."""
-    A = np.asarray(anchor)
-    dA = np.linalg.norm(A)
-    tangent = np.sqrt(dA ** 2 - r ** 2)
-    phi_t = np.arctan2(A[1], A[0]) - np.arccos(r / dA)   # the upper tangent point
-    arc = r * phi_t                                       # over the top to (r, 0)
-    drop = rest * (1.0 + load / EA) - tangent - arc
-    return np.array([r, -drop, 0.0])
+    drop at x = r; the path length is L0 (1 + F/EA): `lift_off_closed_form`
+    with the pull straight down."""
+    return lift_off_closed_form(0.0, load, rest, anchor, r)[0]
 
 
 @pytest.mark.parametrize("segments, end_tol", [(8, 1.0), (24, 0.25), (80, 0.25)])

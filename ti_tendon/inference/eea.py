@@ -96,8 +96,8 @@ from .operators import gaussian_crossover, init_population
 from .tangent import nearest as _nearest
 from .tangent import tangent_response, tangent_stiffness
 from .targets import Target
-from .test_choice import (MEASURES, Choice, _stack, _x0, choose_test,  # noqa: F401
-                          disagreement, pick_candidate, spread_of_tests)
+from .test_choice import (_stack, _x0, choose_test, disagreement, pick_candidate,
+                          spread_of_tests)
 
 ARMS = ("disagreement", "random")   # the default arms: test choosers by name (choosers.py)
 

@@ -282,7 +282,7 @@ def _rim_crossing(pc, ps, a, u, end, r, side_c):
     s0 = 0.0
     xs = 0.0
     phi_sec = 0.0
-    sec_ok = 1
+    left = 0   # the secant left phi_g ± CROSSING_POLISH: phi_g stands
     # then secant steps on the slope from the golden section's point
     # (`ti_tendon.physics._secant_crossing`)
     n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
@@ -323,21 +323,19 @@ def _rim_crossing(pc, ps, a, u, end, r, side_c):
                 at = x2
         f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
         if js >= 0:
-            if sec_ok == 1:
-                phi_sec = at
-                if js >= 1 and js <= CROSSING_SECANT:
-                    if slope == s0:
-                        sec_ok = 2     # a flat slope: this point
-                        break
-                    else:
-                        xs = at - slope * (at - x0) / (slope - s0)
-                        if xs < lo_scan or xs > hi_scan:
-                            sec_ok = 0   # left phi_g ± CROSSING_POLISH
-                        elif ti.abs(xs - at) <= CROSSING_DONE:
-                            phi_sec = xs   # converged: no more evaluations
-                            break
-                x0 = at
-                s0 = slope
+            phi_sec = at
+            if js >= 1 and js <= CROSSING_SECANT:
+                if slope == s0:
+                    break          # a flat slope: this point
+                xs = at - slope * (at - x0) / (slope - s0)
+                if xs < lo_scan or xs > hi_scan:
+                    left = 1
+                    break
+                if ti.abs(xs - at) <= CROSSING_DONE:
+                    phi_sec = xs   # converged: no more evaluations
+                    break
+            x0 = at
+            s0 = slope
         elif j < 0:
             if k == 0 or f < f_best:
                 best = k
@@ -347,7 +345,7 @@ def _rim_crossing(pc, ps, a, u, end, r, side_c):
         else:
             f2 = f
     phi = phi_sec
-    if sec_ok == 0:
+    if left != 0:
         phi = phi_g
     return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
 

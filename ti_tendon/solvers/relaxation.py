@@ -220,10 +220,10 @@ class Relaxation:
         # (without bones every string is straight: the chain kernel's answer)
         exact = self.string_model == "exact" and model.has_bones
         radii = params.radii(model)
-        m = model_arrays(model, params.batch, exact)
+        m = model_arrays(model, exact)
         p = param_arrays(model, params, tol_b, radii, exact)
         s = state_arrays(model, state, exact)
-        w = scratch_arrays(model, params, s["x"].dtype, exact)
+        w = scratch_arrays(model, params, m["strs"][:, 0], s["x"].dtype, exact)
         packs = (ModelArrays(**m), ParamArrays(**p), StateArrays(**s), Scratch(**w))
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
@@ -285,7 +285,7 @@ def _state_of(s: dict, exact: bool) -> State:
                    if exact else ()))
 
 
-def model_arrays(model: Model, batch: int, exact: bool) -> dict:
+def model_arrays(model: Model, exact: bool) -> dict:
     """The `Model`'s arrays as the relaxation kernel reads them
     (`ti_tendon.kernels.relax.ModelArrays`).  ``strs`` per named string: its
     first internal element, its number of segments and its two end nodes."""
@@ -351,14 +351,14 @@ def state_arrays(model: Model, state: State, exact: bool) -> dict:
                 stick=warm.path_sticks(batch if exact else 1, sb, MAX_BRIDGES))
 
 
-def scratch_arrays(model: Model, params: Params, dtype, exact: bool) -> dict:
-    """The sweep's working arrays (`ti_tendon.kernels.relax.Scratch`).  The
+def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) -> dict:
+    """The sweep's working arrays (`ti_tendon.kernels.relax.Scratch`);
+    ``seg_first``: each named string's first internal element (`model_arrays`).  The
     exact-string arrays are read only by the exact kernel (compile-time
     branches): a chain solve gets one-element placeholders (Taichi needs an
     array per argument; the piece scratch alone is ~0.5 GB for 2,000 lattices)."""
     batch, n, E, ns = params.batch, model.n_nodes, model.n_internal, model.n_elements
     bb, sb, eb = (batch, ns, E) if exact else (1, 1, 1)
-    seg_first = np.searchsorted(model.owner, np.arange(ns))
     own_rest = np.zeros((batch, ns))
     np.add.at(own_rest.T, model.owner, params.rest_length.T)
     # per named string: rest length (mm), EA/L0 (N/mm) and its path length (mm)
