@@ -93,7 +93,8 @@ StateArrays = ti.types.argpack(
 Scratch = ti.types.argpack(
     y=_array, fe=_array, ke=_array, fe_end=_array, ke_end=_array, tension=_array,
     force=_array, knode=_array, contact_force=_array, own=_array, trial=_array,
-    pc_int=_array, pc_n=_array, pc_num=_array, pc_dir=_array, path_res=_array)
+    pc_int=_array, pc_n=_array, pc_num=_array, pc_dir=_array, path_res=_array,
+    axis=_array)
 
 
 @ti.func
@@ -126,6 +127,33 @@ def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c)
 
 
 @ti.func
+def bone_axes(m: ti.template(), x: ti.template(), w: ti.template(), b):
+    """Each bone's axis at x for `_within`: its first end a, a→b and 1/|a→b|²."""
+    for c in range(m.bones.shape[0]):
+        a = _get3(x, b, m.bones[c, 0])
+        ab = _get3(x, b, m.bones[c, 1]) - a
+        for k in ti.static(range(3)):
+            w.axis[b, c, k] = a[k]
+            w.axis[b, c, 3 + k] = ab[k]
+        w.axis[b, c, 6] = 1.0 / ab.dot(ab)
+
+
+@ti.func
+def _within(axis: ti.template(), b, p, c, reach):
+    """Whether p may lie within ``reach`` of capsule c's axis (network b), from
+    its axis (`bone_axes`): a test widened by 1e-6, so a False here is False
+    for `capsule_gap`'s distance too and skipping the bone changes nothing.
+    (The full gap — two loads of both ends, a division, the normal — cost ~3/4
+    of a finger's chain sweep when evaluated for every node and bone, though a
+    node touches at most two.)"""
+    a = vec3(axis[b, c, 0], axis[b, c, 1], axis[b, c, 2])
+    ab = vec3(axis[b, c, 3], axis[b, c, 4], axis[b, c, 5])
+    t = ti.math.clamp((p - a).dot(ab) * axis[b, c, 6], 0.0, 1.0)
+    d = p - a - t * ab
+    return d.dot(d) < (reach * (1.0 + 1e-6)) ** 2
+
+
+@ti.func
 def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c0, c1):
     """`onto_crease` of point p and capsules c0, c1 of network b."""
     return onto_crease(p, _get3(x, b, bones[c0, 0]), _get3(x, b, bones[c0, 1]), bone_r[b, c0],
@@ -133,7 +161,7 @@ def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.templa
 
 
 @ti.func
-def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
+def _place(x: ti.template(), axis: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
            bone_r: ti.template(), n_bones, contact_bone: ti.template(),
            contact_t: ti.template(), contact_n: ti.template(), eps):
     """Hold point p (node i) outside every capsule and record its contact set.
@@ -150,7 +178,7 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
         a0 = a1
         a1 = -1
     for c in range(n_bones):
-        if c != a0 and c != a1:
+        if c != a0 and c != a1 and _within(axis, b, p, c, bone_r[b, c]):
             t, n, dist = _gap(x, b, p, bones, bone_r, c)
             if dist < bone_r[b, c]:
                 if a0 < 0:
@@ -166,16 +194,17 @@ def _place(x: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
     contact_bone[b, i, 1] = -1
     s = 0
     for c in range(n_bones):
-        t, n, dist = _gap(x, b, p, bones, bone_r, c)
-        if dist < bone_r[b, c] and c != a0 and c != a1:
-            p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
-            dist = bone_r[b, c]
-        if dist <= bone_r[b, c] * (1.0 + eps) and s < 2:
-            contact_bone[b, i, s] = c
-            contact_t[b, i, s] = t
-            for k in ti.static(range(3)):
-                contact_n[b, i, 3 * s + k] = n[k]
-            s += 1
+        if _within(axis, b, p, c, bone_r[b, c] * (1.0 + eps)):
+            t, n, dist = _gap(x, b, p, bones, bone_r, c)
+            if dist < bone_r[b, c] and c != a0 and c != a1:
+                p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
+                dist = bone_r[b, c]
+            if dist <= bone_r[b, c] * (1.0 + eps) and s < 2:
+                contact_bone[b, i, s] = c
+                contact_t[b, i, s] = t
+                for k in ti.static(range(3)):
+                    contact_n[b, i, 3 * s + k] = n[k]
+                s += 1
     return p
 
 
@@ -237,13 +266,15 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
 
 
 @ti.func
-def start_contacts(m: ti.template(), p: ti.template(), s: ti.template(), b, contact_eps):
+def start_contacts(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+                   contact_eps):
     """A warm start's contact set: the bones each node touches now."""
+    bone_axes(m, s.x, w, b)
     for i in range(s.x.shape[1]):
         s.contact_bone[b, i, 0] = -1
         s.contact_bone[b, i, 1] = -1
         if m.can_contact[i] != 0:
-            q = _place(s.x, b, i, _get3(s.x, b, i), -1, -1, m.bones, p.bone_r, m.bones.shape[0],
+            q = _place(s.x, w.axis, b, i, _get3(s.x, b, i), -1, -1, m.bones, p.bone_r, m.bones.shape[0],
                        s.contact_bone, s.contact_t, s.contact_n, contact_eps)
             _set3(s.x, b, i, q)
 
@@ -261,9 +292,10 @@ def extrapolate(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.temp
             q += capped(beta * _get3(s.v, b, i), p.step_cap[b, i])
         _set3(w.y, b, i, q)
     if ti.static(has_bones):  # after every y is set: bone ends move too
+        bone_axes(m, w.y, w, b)   # (and stay at y through the step)
         for i in range(s.x.shape[1]):
             if m.fixed[i] == 0 and m.can_contact[i] != 0:
-                q = _place(w.y, b, i, _get3(w.y, b, i), s.contact_bone[b, i, 0],
+                q = _place(w.y, w.axis, b, i, _get3(w.y, b, i), s.contact_bone[b, i, 0],
                            s.contact_bone[b, i, 1], m.bones, p.bone_r, m.bones.shape[0],
                            s.contact_bone, s.contact_t, s.contact_n, contact_eps)
                 _set3(w.y, b, i, q)
@@ -481,7 +513,7 @@ def step(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(),
                 if m.can_contact[i] != 0:
                     # slide on the bones it presses on; a bone the trial step
                     # enters joins its contact set (`_place`)
-                    q = _place(w.y, b, i, q, press0, press1, m.bones, p.bone_r,
+                    q = _place(w.y, w.axis, b, i, q, press0, press1, m.bones, p.bone_r,
                                m.bones.shape[0], s.contact_bone, s.contact_t, s.contact_n,
                                contact_eps)
             vi = q - _get3(s.x, b, i)
@@ -545,7 +577,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
         if slot % grain == 0 and s.done[b] == 0:
             if ti.static(has_bones):
                 if init_contacts != 0:
-                    start_contacts(m, p, s, b, contact_eps)
+                    start_contacts(m, p, s, w, b, contact_eps)
             # per-network counters live in registers until the network stops:
             # neighbouring networks share cache lines, and run on other threads
             k_count = s.kcount[b]

@@ -376,4 +376,5 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 # bone, side; the directions each piece leaves its two ends in
                 pc_int=pc_int, pc_n=np.zeros((bb, sb), np.int32),
                 pc_num=zeros(bb, sb, PIECE_SLOTS, 4), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
-                path_res=zeros(bb, sb))
+                path_res=zeros(bb, sb),
+                axis=zeros(batch, max(len(model.bone_radius), 1), 8))   # `bone_axes`
