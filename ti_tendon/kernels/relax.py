@@ -94,7 +94,7 @@ Scratch = ti.types.argpack(
     y=_array, fe=_array, ke=_array, fe_end=_array, ke_end=_array, tension=_array,
     force=_array, knode=_array, contact_force=_array, own=_array, trial=_array,
     pc_int=_array, pc_n=_array, pc_num=_array, pc_dir=_array, path_res=_array,
-    axis=_array)
+    axis=_array, skin=_array)
 
 
 @ti.func
@@ -128,29 +128,36 @@ def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c)
 
 @ti.func
 def bone_axes(m: ti.template(), x: ti.template(), w: ti.template(), b):
-    """Each bone's axis at x for `_within`: its first end a, a→b and 1/|a→b|²."""
+    """Each bone's axis at x for `_axis_distance_sq`: its first end a, a→b and
+    1/|a→b|²; returns how far any bone end moved since the axes were last
+    taken (mm; the bones' drift grows by it, for `_place`'s skin)."""
+    move = 0.0
     for c in range(m.bones.shape[0]):
         a = _get3(x, b, m.bones[c, 0])
         ab = _get3(x, b, m.bones[c, 1]) - a
+        a_was = vec3(w.axis[b, c, 0], w.axis[b, c, 1], w.axis[b, c, 2])
+        b_was = a_was + vec3(w.axis[b, c, 3], w.axis[b, c, 4], w.axis[b, c, 5])
+        move = ti.max(move, (a - a_was).norm(), (a + ab - b_was).norm())
         for k in ti.static(range(3)):
             w.axis[b, c, k] = a[k]
             w.axis[b, c, 3 + k] = ab[k]
         w.axis[b, c, 6] = 1.0 / ab.dot(ab)
+    return move + 1e-9   # (+: the rounding of a + ab)
 
 
 @ti.func
-def _within(axis: ti.template(), b, p, c, reach):
-    """Whether p may lie within ``reach`` of capsule c's axis (network b), from
-    its axis (`bone_axes`): a test widened by 1e-6, so a False here is False
-    for `capsule_gap`'s distance too and skipping the bone changes nothing.
-    (The full gap — two loads of both ends, a division, the normal — cost ~3/4
-    of a finger's chain sweep when evaluated for every node and bone, though a
-    node touches at most two.)"""
+def _axis_distance_sq(axis: ti.template(), b, p, c):
+    """p's squared distance from capsule c's axis (network b), from its axis
+    (`bone_axes`).  Compared with a reach widened by 1e-6, a "farther" here is
+    farther for `capsule_gap`'s distance too, so skipping the bone changes
+    nothing.  (The full gap — both ends loaded, a division, the normal — cost
+    ~3/4 of a finger's chain sweep when evaluated for every node and bone,
+    though a node touches at most two.)"""
     a = vec3(axis[b, c, 0], axis[b, c, 1], axis[b, c, 2])
     ab = vec3(axis[b, c, 3], axis[b, c, 4], axis[b, c, 5])
     t = ti.math.clamp((p - a).dot(ab) * axis[b, c, 6], 0.0, 1.0)
     d = p - a - t * ab
-    return d.dot(d) < (reach * (1.0 + 1e-6)) ** 2
+    return d.dot(d)
 
 
 @ti.func
@@ -161,9 +168,17 @@ def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.templa
 
 
 @ti.func
-def _place(x: ti.template(), axis: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
+def _skin_holds(w: ti.template(), b, i, p, drift):
+    """Whether node i's skin (`_place`) still keeps every bone outside its contact
+    set beyond reach of the point p, the bones having drifted to ``drift``."""
+    return (w.skin[b, i, 3] - (p - _get3(w.skin, b, i)).norm()
+            - (drift - w.skin[b, i, 4])) > 0.0
+
+
+@ti.func
+def _place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.template(),
            bone_r: ti.template(), n_bones, contact_bone: ti.template(),
-           contact_t: ti.template(), contact_n: ti.template(), eps):
+           contact_t: ti.template(), contact_n: ti.template(), eps, drift):
     """Hold point p (node i) outside every capsule and record its contact set.
 
     The active set (issue 10): ``keep0``/``keep1`` are bones p stays on (it
@@ -171,40 +186,73 @@ def _place(x: ti.template(), axis: ti.template(), b, i, p, keep0, keep1, bones: 
     goes to that surface, on two to their crease (`_onto_crease`); a third bone
     entered (three capsules meeting) pushes it out radially.  The contact set
     recorded (up to two bones, with axis parameter t and normal n) is every
-    bone p then touches (distance ≤ r (1 + eps))."""
+    bone p then touches (distance ≤ r (1 + eps)).
+
+    The skin (a Verlet list's idea, exact): a full pass over the bones leaves
+    the node's clearance — how far beyond its reach r (1 + eps) every bone
+    outside its contact set then was — with the point and the bones' drift
+    at that time.  A bone's axis distance changes by at most the node's move
+    plus the farthest its ends moved (it is 1-Lipschitz in both), so while
+    the clearance exceeds those moves no other bone can be entered or
+    touched, and only the contact set's and kept bones are tested: the same
+    answers, bit for bit, without testing every bone twice per sweep."""
     a0 = keep0
     a1 = keep1
     if a0 < 0:
         a0 = a1
         a1 = -1
+    e0 = ti.cast(w.skin[b, i, 5], ti.i32)
+    e1 = ti.cast(w.skin[b, i, 6], ti.i32)
+    far_ok = _skin_holds(w, b, i, p, drift)
     for c in range(n_bones):
-        if c != a0 and c != a1 and _within(axis, b, p, c, bone_r[b, c]):
-            t, n, dist = _gap(x, b, p, bones, bone_r, c)
-            if dist < bone_r[b, c]:
-                if a0 < 0:
-                    a0 = c
-                elif a1 < 0:
-                    a1 = c
+        if c != a0 and c != a1 and (not far_ok or c == e0 or c == e1):
+            r = bone_r[b, c]
+            if _axis_distance_sq(w.axis, b, p, c) < (r * (1.0 + 1e-6)) ** 2:
+                t, n, dist = _gap(x, b, p, bones, bone_r, c)
+                if dist < r:
+                    if a0 < 0:
+                        a0 = c
+                    elif a1 < 0:
+                        a1 = c
     if a1 >= 0:
         p = _onto_crease(x, b, p, bones, bone_r, a0, a1)
     elif a0 >= 0:
         t, n, dist = _gap(x, b, p, bones, bone_r, a0)
         p += (bone_r[b, a0] - dist) * n
+    far_ok = _skin_holds(w, b, i, p, drift)   # (again: p has moved onto its set)
     contact_bone[b, i, 0] = -1
     contact_bone[b, i, 1] = -1
     s = 0
+    clear = 1e300        # (a full pass) the nearest bone outside the set, beyond its reach
+    pushed = False
     for c in range(n_bones):
-        if _within(axis, b, p, c, bone_r[b, c] * (1.0 + eps)):
-            t, n, dist = _gap(x, b, p, bones, bone_r, c)
-            if dist < bone_r[b, c] and c != a0 and c != a1:
-                p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
-                dist = bone_r[b, c]
-            if dist <= bone_r[b, c] * (1.0 + eps) and s < 2:
-                contact_bone[b, i, s] = c
-                contact_t[b, i, s] = t
-                for k in ti.static(range(3)):
-                    contact_n[b, i, 3 * s + k] = n[k]
-                s += 1
+        if not far_ok or c == e0 or c == e1 or c == a0 or c == a1:
+            reach = bone_r[b, c] * (1.0 + eps)
+            d2 = _axis_distance_sq(w.axis, b, p, c)
+            recorded = False
+            if d2 < (reach * (1.0 + 1e-6)) ** 2:
+                t, n, dist = _gap(x, b, p, bones, bone_r, c)
+                if dist < bone_r[b, c] and c != a0 and c != a1:
+                    p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
+                    dist = bone_r[b, c]
+                    pushed = True
+                if dist <= reach and s < 2:
+                    contact_bone[b, i, s] = c
+                    contact_t[b, i, s] = t
+                    for k in ti.static(range(3)):
+                        contact_n[b, i, 3 * s + k] = n[k]
+                    s += 1
+                    recorded = True
+            if not recorded:
+                clear = ti.min(clear, ti.sqrt(d2) - reach)
+    if not far_ok:   # a full pass: a new skin (none after a push: p moved under it)
+        w.skin[b, i, 3] = -1.0
+        if not pushed:
+            w.skin[b, i, 3] = clear - 1e-9 * (1.0 + p.norm())
+        _set3(w.skin, b, i, p)
+        w.skin[b, i, 4] = drift
+        w.skin[b, i, 5] = contact_bone[b, i, 0]   # (bone indices, exact as floats)
+        w.skin[b, i, 6] = contact_bone[b, i, 1]
     return p
 
 
@@ -267,23 +315,21 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
 
 @ti.func
 def start_contacts(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
-                   contact_eps):
+                   contact_eps, drift):
     """A warm start's contact set: the bones each node touches now."""
-    bone_axes(m, s.x, w, b)
     for i in range(s.x.shape[1]):
         s.contact_bone[b, i, 0] = -1
         s.contact_bone[b, i, 1] = -1
         if m.can_contact[i] != 0:
-            q = _place(s.x, w.axis, b, i, _get3(s.x, b, i), -1, -1, m.bones, p.bone_r, m.bones.shape[0],
-                       s.contact_bone, s.contact_t, s.contact_n, contact_eps)
+            q = _place(s.x, w, b, i, _get3(s.x, b, i), -1, -1, m.bones, p.bone_r, m.bones.shape[0],
+                       s.contact_bone, s.contact_t, s.contact_n, contact_eps, drift)
             _set3(s.x, b, i, q)
 
 
 @ti.func
 def extrapolate(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
-                beta, contact_eps, has_bones: ti.template()):
-    """The evaluation point y = x + β v (Nesterov), momentum capped like the step;
-    a node touching a bone at x is extrapolated along its surface (or crease)."""
+                beta):
+    """The evaluation point y = x + β v (Nesterov), momentum capped like the step."""
     for i in range(s.x.shape[1]):
         q = _get3(s.x, b, i)
         if m.fixed[i] == 0:
@@ -291,14 +337,19 @@ def extrapolate(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.temp
             # the step, so no node runs away (mechanisms)
             q += capped(beta * _get3(s.v, b, i), p.step_cap[b, i])
         _set3(w.y, b, i, q)
-    if ti.static(has_bones):  # after every y is set: bone ends move too
-        bone_axes(m, w.y, w, b)   # (and stay at y through the step)
-        for i in range(s.x.shape[1]):
-            if m.fixed[i] == 0 and m.can_contact[i] != 0:
-                q = _place(w.y, w.axis, b, i, _get3(w.y, b, i), s.contact_bone[b, i, 0],
-                           s.contact_bone[b, i, 1], m.bones, p.bone_r, m.bones.shape[0],
-                           s.contact_bone, s.contact_t, s.contact_n, contact_eps)
-                _set3(w.y, b, i, q)
+
+
+@ti.func
+def slide_onto_bones(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(),
+                     b, contact_eps, drift):
+    """A node touching a bone at x is extrapolated along its surface (or crease)
+    (after every y is set: bone ends move too; `bone_axes` at y first)."""
+    for i in range(s.x.shape[1]):
+        if m.fixed[i] == 0 and m.can_contact[i] != 0:
+            q = _place(w.y, w, b, i, _get3(w.y, b, i), s.contact_bone[b, i, 0],
+                       s.contact_bone[b, i, 1], m.bones, p.bone_r, m.bones.shape[0],
+                       s.contact_bone, s.contact_t, s.contact_n, contact_eps, drift)
+            _set3(w.y, b, i, q)
 
 
 @ti.func
@@ -475,7 +526,7 @@ def _held_stiffness(m: ti.template(), s: ti.template(), b, i, K, trace,
 
 @ti.func
 def step(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b, alpha,
-         contact_eps, has_bones: ti.template(), has_planes: ti.template()):
+         contact_eps, drift, has_bones: ti.template(), has_planes: ti.template()):
     """Each free node's block-Jacobi step from y, held to its plane and bones;
     returns (the largest unbalanced force, its power on the step) for the
     stop rule and the restart."""
@@ -513,9 +564,9 @@ def step(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(),
                 if m.can_contact[i] != 0:
                     # slide on the bones it presses on; a bone the trial step
                     # enters joins its contact set (`_place`)
-                    q = _place(w.y, w.axis, b, i, q, press0, press1, m.bones, p.bone_r,
+                    q = _place(w.y, w, b, i, q, press0, press1, m.bones, p.bone_r,
                                m.bones.shape[0], s.contact_bone, s.contact_t, s.contact_n,
-                               contact_eps)
+                               contact_eps, drift)
             vi = q - _get3(s.x, b, i)
             power += r.dot(vi)
             _set3(s.v, b, i, vi)
@@ -575,9 +626,13 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
     for slot in range(s.x.shape[0] * grain):
         b = slot // grain
         if slot % grain == 0 and s.done[b] == 0:
+            # how far the bones' ends have moved (mm; `_place`'s skin), kept
+            # across a callback's launches in the row after the bones' axes
+            drift = w.axis[b, m.bones.shape[0], 0]
             if ti.static(has_bones):
                 if init_contacts != 0:
-                    start_contacts(m, p, s, w, b, contact_eps)
+                    drift += bone_axes(m, s.x, w, b)
+                    start_contacts(m, p, s, w, b, contact_eps, drift)
             # per-network counters live in registers until the network stops:
             # neighbouring networks share cache lines, and run on other threads
             k_count = s.kcount[b]
@@ -587,7 +642,10 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                 beta = 0.0
                 if momentum != 0:
                     beta = nesterov_beta(k_count, beta_max)
-                extrapolate(m, p, s, w, b, beta, contact_eps, has_bones)
+                extrapolate(m, p, s, w, b, beta)
+                if ti.static(has_bones):   # the bones' axes stay at y through the step
+                    drift += bone_axes(m, w.y, w, b)
+                    slide_onto_bones(m, p, s, w, b, contact_eps, drift)
                 if ti.static(exact_strings):
                     string_paths(m, p, s, w, b, straight_floor, path_iter, has_toe)
                 element_forces(m, p, w, b, exact_strings, has_toe)
@@ -596,7 +654,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     bone_pressure(m, w, b)
                 if ti.static(has_bones):
                     contact(m, s, w, b, has_planes)
-                res, power = step(m, p, s, w, b, alpha, contact_eps, has_bones, has_planes)
+                res, power = step(m, p, s, w, b, alpha, contact_eps, drift, has_bones, has_planes)
                 if ti.static(exact_strings):
                     res = path_residual(m, w, b, res)
                 # ---- stop rule ---------------------------------------------
@@ -607,6 +665,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     k_count = momentum_count(k_count, power)
                     s.kcount[b] = k_count
                     s.iters[b] = n_iter + 1
+                    w.axis[b, m.bones.shape[0], 0] = drift
                     break
                 if converged(res, tol_b) or it == max_iter:
                     s.residual[b] = res
@@ -616,6 +675,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     s.kcount[b] = k_count
                     s.iters[b] = n_iter
                     stop_at_y(m, s, w, b, res, tol_b)
+                    w.axis[b, m.bones.shape[0], 0] = drift
                     break
                 k_count = momentum_count(k_count, power)
                 n_iter += 1
