@@ -26,6 +26,7 @@ numbered the same way: ``model.element_names`` lists them.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -115,26 +116,18 @@ class Model:
 
     def __post_init__(self):
         n, ends = self.positions.shape[0], self.ends
-        incident = [[] for _ in range(n)]
-        for e, (a, b) in enumerate(ends):
-            incident[a].append((e, 1.0))
-            incident[b].append((e, -1.0))
+        ptr, elem, sign, rank, band = _structure(n, np.ascontiguousarray(ends, np.int64).tobytes(),
+                                                 np.ascontiguousarray(self.fixed, bool).tobytes())
         seg = np.linalg.norm(self.positions[ends[:, 1]] - self.positions[ends[:, 0]], axis=1)
         seg = np.minimum(seg, self.rest_length)
         cap = np.full(n, np.inf)
         np.minimum.at(cap, ends[:, 0], seg)
         np.minimum.at(cap, ends[:, 1], seg)
         cap[~np.isfinite(cap)] = 1.0
-        derived = dict(
-            incidence_ptr=np.cumsum([0] + [len(x) for x in incident]).astype(np.int32),
-            incidence_element=np.array([e for x in incident for e, _ in x] or [0], np.int32),
-            incidence_sign=np.array([s for x in incident for _, s in x] or [0.0]),
-            step_cap=0.25 * cap)
+        derived = dict(incidence_ptr=ptr, incidence_element=elem, incidence_sign=sign,
+                       step_cap=_readonly(0.25 * cap), free_rank=rank, free_band=band)
         for k, v in derived.items():
-            object.__setattr__(self, k, _readonly(v))
-        rank, band = _banded_order(self.fixed, ends)
-        object.__setattr__(self, "free_rank", _readonly(rank))
-        object.__setattr__(self, "free_band", band)
+            object.__setattr__(self, k, v)
         object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
         object.__setattr__(self, "has_toe", bool(np.any(self.toe_strain > 0)))
         object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
@@ -219,6 +212,27 @@ class Model:
         shape = np.array([elements[k].toe_shape for k in self.owner], float)
         return _replace(self, elements=elements, toe_strain=_readonly(strain),
                         toe_shape=_readonly(shape))
+
+
+@functools.lru_cache(maxsize=256)
+def _structure(n: int, ends_bytes: bytes, fixed_bytes: bytes):
+    """What a model's structure alone decides — the node-element incidence (CSR:
+    pointers, elements in order, +1 where the node is the element's first end)
+    and Newton's banded numbering — computed once per structure: every copy
+    (`with_rest_lengths`, a study's loadings and postures) shares them, read
+    only (Model.__post_init__ spent ~40 % of a robustness sample's Python
+    building them again)."""
+    ends = np.frombuffer(ends_bytes, np.int64).reshape(-1, 2)
+    fixed = np.frombuffer(fixed_bytes, bool)
+    incident = [[] for _ in range(n)]
+    for e, (a, b) in enumerate(ends):
+        incident[a].append((e, 1.0))
+        incident[b].append((e, -1.0))
+    ptr = np.cumsum([0] + [len(x) for x in incident]).astype(np.int32)
+    elem = np.array([e for x in incident for e, _ in x] or [0], np.int32)
+    sign = np.array([s for x in incident for _, s in x] or [0.0])
+    rank, band = _banded_order(fixed, ends)
+    return _readonly(ptr), _readonly(elem), _readonly(sign), _readonly(rank), band
 
 
 def _banded_order(fixed: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, int]:
