@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .errors import ModelError
-from .model import BONE_MODULUS, Element, Model, _readonly, _replace
+from .model import BONE_MODULUS, Element, Model, _readonly, _replace, internal_rest
 from .physics import BONE, KIND_NAMES, LAWS, ROD, STRING, TOE_SHAPE, TOE_STRAIN
 
 
@@ -212,24 +212,16 @@ class ModelBuilder:
         self._loads.append((i, force))
 
     # --- finalize ----------------------------------------------------------
-    def finalize(self) -> Model:
-        """Check the whole description and flatten it into a `Model`."""
-        if not self._nodes:
-            raise ModelError("the model has no nodes", self.source)
-        if not self._elements:
-            raise ModelError("the model has no strings, rods or bones", self.source)
-        pos = [n["position"] for n in self._nodes]
-        n_user = len(pos)
-        fixed = [n["fixed"] for n in self._nodes]
-        ppoint = [n["point"] if n["point"] is not None else np.zeros(3) for n in self._nodes]
-        pnormal = [n["normal"] if n["normal"] is not None else np.zeros(3) for n in self._nodes]
+    def _chains(self, order, pos: list, fixed: list, ppoint: list, pnormal: list) -> dict:
+        """Each element's chain of internal elements, in ``order``: a string of
+        ``segments`` gets ``segments − 1`` particles, evenly spaced on the straight
+        line between its ends (appended to the node lists); returns the internal
+        elements' ends and owners, each element's node path, and which user
+        nodes belong to a string or end a bone."""
+        n_user = len(self._nodes)
         in_string = np.zeros(n_user, bool)
         bone_end = np.zeros(n_user, bool)
-        order = ([e for e in self._elements if e.kind == STRING]
-                 + [e for e in self._elements if e.kind == ROD]
-                 + [e for e in self._elements if e.kind == BONE])
-        ends, kind, stiff, rest, owner, paths = [], [], [], [], [], []
-        toe_strain, toe_shape = [], []
+        ends, owner, paths = [], [], []
         for k, e in enumerate(order):
             a, b = e.nodes
             path = [a]
@@ -245,15 +237,34 @@ class ModelBuilder:
             if e.kind == BONE:
                 bone_end[[a, b]] = True
             path.append(b)
-            for s in range(len(path) - 1):
-                ends.append((path[s], path[s + 1]))
-                kind.append(e.kind)
-                stiff.append(e.modulus * e.area)
-                rest.append(e.rest_length / e.segments)
-                owner.append(k)
-                toe_strain.append(e.toe_strain)
-                toe_shape.append(e.toe_shape)
+            ends += [(path[s], path[s + 1]) for s in range(len(path) - 1)]
+            owner += [k] * (len(path) - 1)
             paths.append(np.asarray(path, dtype=np.int32))
+        return {"ends": ends, "owner": owner, "paths": paths, "in_string": in_string,
+                "bone_end": bone_end}
+
+    def finalize(self) -> Model:
+        """Check the whole description and flatten it into a `Model`."""
+        if not self._nodes:
+            raise ModelError("the model has no nodes", self.source)
+        if not self._elements:
+            raise ModelError("the model has no strings, rods or bones", self.source)
+        pos = [n["position"] for n in self._nodes]
+        n_user = len(pos)
+        fixed = [n["fixed"] for n in self._nodes]
+        ppoint = [n["point"] if n["point"] is not None else np.zeros(3) for n in self._nodes]
+        pnormal = [n["normal"] if n["normal"] is not None else np.zeros(3) for n in self._nodes]
+        order = ([e for e in self._elements if e.kind == STRING]
+                 + [e for e in self._elements if e.kind == ROD]
+                 + [e for e in self._elements if e.kind == BONE])
+        chains = self._chains(order, pos, fixed, ppoint, pnormal)
+        ends, owner, paths = chains["ends"], chains["owner"], chains["paths"]
+        in_string, bone_end = chains["in_string"], chains["bone_end"]
+        per = lambda attr: np.array([getattr(order[k], attr) for k in owner], float)  # noqa: E731
+        kind = [order[k].kind for k in owner]
+        stiff = per("modulus") * per("area")
+        rest = internal_rest([e.rest_length for e in order], [e.segments for e in order], owner)
+        toe_strain, toe_shape = per("toe_strain"), per("toe_shape")
         n = len(pos)
         fixed = np.array(fixed, bool)
         contact = np.zeros(n, bool)

@@ -175,8 +175,7 @@ class Model:
         named = np.asarray(named, dtype=float)
         if not self.has_segmented and self.n_internal == self.n_elements:
             return named.copy()          # one internal element per named one, same order
-        seg = np.array([e.segments for e in self.elements], dtype=float)
-        return (named / seg)[..., self.owner]
+        return internal_rest(named, [e.segments for e in self.elements], self.owner)
 
     def internal_stiffness(self, modulus: np.ndarray) -> np.ndarray:
         """Map named moduli (..., n_elements), MPa, to internal E·A (..., n_internal), N."""
@@ -212,6 +211,14 @@ class Model:
         shape = np.array([elements[k].toe_shape for k in self.owner], float)
         return _replace(self, elements=elements, toe_strain=_readonly(strain),
                         toe_shape=_readonly(shape))
+
+
+def internal_rest(named, segments, owner) -> np.ndarray:
+    """Internal rest lengths (..., n_internal), mm: each named element's rest length
+    (..., n_elements) split evenly over its ``segments``, for the internal
+    elements whose ``owner`` it is — the one place a string's rest length is
+    divided into segments (`ModelBuilder.finalize`, `Model.internal_rest_lengths`)."""
+    return (np.asarray(named, float) / np.asarray(segments, float))[..., np.asarray(owner, int)]
 
 
 @functools.lru_cache(maxsize=256)

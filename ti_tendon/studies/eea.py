@@ -57,15 +57,14 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import write_json
-from ..checkpoint import fingerprint, load_study_checkpoint, save_study_checkpoint
-from .units import explore_units
 from ..errors import StudyError
-from ..inference.eea import ARMS, EEAConfig, EEARun, make_heldout, spread_of_tests
-from ..inference.lattice import build_lattice
-from ..inference.targets import Target, load_target, target_from_payload, target_payload
+from ..inference.eea import ARMS, EEAConfig, spread_of_tests
+from ..inference.targets import Target, load_target, target_payload
+from ..pool import drive, open_pool, sigterm_as_interrupt
+from .eea_cycle import _Chain, cycle_task, run_one  # noqa: F401  (run_one: the study API)
 from .eea_statistics import (_mean_of, comparison_table, diagnosis_of,  # noqa: F401
                              pooled_table, stall_fraction, summarize, welch_less)
-from ..pool import drive, open_pool, report, sigterm_as_interrupt
+from .units import explore_units
 
 DEFAULT_RUNS = 10
 DEFAULT_TESTS = 20
@@ -104,110 +103,6 @@ def default_config(preset: str = DEFAULT_PRESET) -> EEAConfig:
     return EEAConfig(**PRESETS[preset])
 
 
-def run_name(arm: str, k: int) -> str:
-    return f"{arm}_{k:02d}"
-
-
-# ---- one cycle (in a worker, on a cluster or in-process) ---------------------------------
-_CONTEXT = {}            # per process: (target, lattice, held-out) by target text and seed
-_REFERENCE: dict = {}   # the same key → `target_reference` of its held-out tests
-
-
-def _context(spec: dict, config: EEAConfig):
-    key = (spec["target"]["key"], int(spec["seed"]), config.heldout, config.test_space)
-    if key not in _CONTEXT:
-        target = target_from_payload(spec["target"])
-        _CONTEXT[key] = (target, build_lattice(target),
-                         make_heldout(target, spec["seed"], config.heldout, config.test_space))
-    return _CONTEXT[key]
-
-
-def cycle_task(spec: dict, state):
-    """One cycle of one run: ``state`` (meta, arrays) of its checkpoint or None
-    (a fresh run).  Returns (meta, arrays, record).  Progress goes to
-    `ti_tendon.pool.report`."""
-    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
-    config = EEAConfig.from_dict(spec["config"])
-    target, lattice, heldout = _context(spec, config)
-    arm, k = spec["arm"], int(spec["run"])
-    if state is None:
-        run = EEARun.start(target, lattice, config, arm, spec["seed"], k, heldout)
-    else:
-        run = EEARun.from_state_dict(target, lattice, heldout, state[0], state[1])
-
-    def tick(r, gens):
-        if gens % 10 == 0:
-            report(("gen", arm, k, r.n_tests, gens, [p.stagnant for p in r.pops]))
-
-    rec = run.cycle(on_generation=tick)
-    from ..inference.similarity import lattice_similarity, target_reference  # docs/canonical.md
-    key = (spec["target"]["key"], int(spec["seed"]), config.heldout, config.test_space)
-    if key not in _REFERENCE:   # the target's canonical form: once per held-out set
-        _REFERENCE[key] = target_reference(target, heldout.tests)
-    rec["similarity"] = lattice_similarity(lattice, rec["best_rest"], target, heldout.tests,
-                                           reference=_REFERENCE[key])
-    meta, arrays = run.state_dict()
-    return meta, arrays, rec
-
-
-def _ident(target: Target, spec: dict) -> dict:
-    return {"target": target.name, "fingerprint": fingerprint(target.model),
-            "arm": spec["arm"], "run": int(spec["run"]), "seed": int(spec["seed"]),
-            "config": spec["config"]}
-
-
-class _Chain:
-    """One run of one arm, as the driver sees it: its spec, latest state and files."""
-
-    def __init__(self, target, spec):
-        self.spec = spec
-        self.ident = _ident(target, spec)
-        folder = Path(spec["out"]) / "runs"
-        self.ckpt = folder / f"{run_name(spec['arm'], spec['run'])}.npz"
-        self.json = folder / f"{run_name(spec['arm'], spec['run'])}.json"
-        self.state = None
-        self.records = []
-        if spec.get("resume") and self.ckpt.exists():
-            meta, arrays = load_study_checkpoint(self.ckpt, self.ident, what="study")
-            self.state = (meta["run"], arrays)
-            self.records = list(meta["run"]["records"])
-
-    @property
-    def done(self) -> int:
-        return len(self.records)
-
-    def save(self, meta, arrays) -> None:
-        self.state = (meta, arrays)
-        self.records = list(meta["records"])
-        save_study_checkpoint(self.ckpt, self.ident, {"run": meta}, arrays)
-        write_json(self.json, {"ident": self.ident, "records": self.records})
-
-
-def run_one(spec: dict, target: Target | None = None, report=None) -> list:
-    """Run (or resume) one run of one arm in this process, writing its
-    checkpoint after every cycle; returns its records (one per test).
-
-    ``spec``: target (path or payload), arm, run, seed, tests, config (dict),
-    out, resume.  ``report(msg)`` receives progress tuples."""
-    from .. import pool as _pool
-
-    target = target or load_target(spec["target"])
-    spec = {**spec, "target": target_payload(target)}
-    chain = _Chain(target, spec)
-    prev, _pool._SINK = _pool._SINK, report
-    try:
-        while chain.done < int(spec["tests"]):
-            meta, arrays, rec = cycle_task(spec, chain.state)
-            chain.save(meta, arrays)
-            if report is not None:
-                report(("cycle", spec["arm"], int(spec["run"]), len(chain.records),
-                        rec["error"], rec["seconds"]))
-    finally:
-        _pool._SINK = prev
-    return chain.records[: int(spec["tests"])]
-
-
-# ---- the study --------------------------------------------------------------------
 def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed: int = 0,
         workers: int | None = None, out=None, resume: bool = False,
         config: EEAConfig | None = None, progress: bool = True, figures: bool = True,
@@ -236,16 +131,7 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
         raise StudyError("a target built in memory cannot be sent to worker processes: "
                          "use workers=1 or a target file")
     remote = open_pool(scheduler=scheduler) if scheduler else None   # connect before any work
-    out.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        for pattern in ("*.npz", "*.json"):
-            for old in (out / "runs").glob(pattern) if (out / "runs").exists() else ():
-                old.unlink()
-    payload = target_payload(target)
-    specs = [{"target": payload, "arm": arm, "run": k, "seed": int(seed), "tests": int(n_tests),
-              "config": config.to_dict(), "out": str(out), "resume": bool(resume)}
-             for k in range(runs) for arm in arms]
-    chains = {(s["arm"], s["run"]): _Chain(target, s) for s in specs}
+    chains = _chains(target, config, arms, runs, n_tests, seed, out, resume)
     where = f"scheduler {scheduler}" if scheduler else f"{workers} worker(s)"
 
     wall_before, where_before = _legs_before(out) if resume else (0.0, None)
@@ -288,23 +174,44 @@ def run(target, *, runs: int = DEFAULT_RUNS, n_tests: int = DEFAULT_TESTS, seed:
         summary_now()
         return [t for kk in keys for t in next_of(kk)]
 
-    initial = []
-    for k in range(runs):
-        fresh = [arm for arm in arms if chains[(arm, k)].done == 0]
-        if len(arms) > 1 and len(fresh) == len(arms) and n_tests > 0:
-            # the first cycle of a fresh run is shared by its arms (paired runs)
-            initial.append((("shared", k), cycle_task, (chains[(arms[0], k)].spec, None)))
-        else:
-            for arm in arms:
-                initial += next_of((arm, k))
     try:
         with sigterm_as_interrupt():
-            drive(remote or open_pool(workers, on_message=on_msg), initial, on_result, on_msg)
+            drive(remote or open_pool(workers, on_message=on_msg),
+                  _first_tasks(chains, arms, runs, n_tests, next_of), on_result, on_msg)
     finally:
         bar.close()
     summary = summary_now(finished=True)
     _write_figures_and_table(out, summary, target, chains, arms, runs, n_tests, figures)
     return summary
+
+
+def _first_tasks(chains: dict, arms, runs: int, n_tests: int, next_of) -> list:
+    """The tasks a study starts with: each run's next cycle — for a fresh run with
+    several arms, its first cycle once, shared by the arms (paired runs)."""
+    tasks = []
+    for k in range(runs):
+        fresh = [arm for arm in arms if chains[(arm, k)].done == 0]
+        if len(arms) > 1 and len(fresh) == len(arms) and n_tests > 0:
+            tasks.append((("shared", k), cycle_task, (chains[(arms[0], k)].spec, None)))
+        else:
+            tasks += [t for arm in arms for t in next_of((arm, k))]
+    return tasks
+
+
+def _chains(target: Target, config: EEAConfig, arms, runs: int, n_tests: int, seed: int,
+            out: Path, resume: bool) -> dict:
+    """Every run of every arm, {(arm, run): `_Chain`}, with its checkpoint when
+    resuming (a fresh study first removes the runs' old files)."""
+    out.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        for pattern in ("*.npz", "*.json"):
+            for old in (out / "runs").glob(pattern) if (out / "runs").exists() else ():
+                old.unlink()
+    payload = target_payload(target)
+    specs = [{"target": payload, "arm": arm, "run": k, "seed": int(seed), "tests": int(n_tests),
+              "config": config.to_dict(), "out": str(out), "resume": bool(resume)}
+             for k in range(runs) for arm in arms]
+    return {(s["arm"], s["run"]): _Chain(target, s) for s in specs}
 
 
 def _checked_target(target, config: EEAConfig, force: bool) -> Target:
