@@ -195,7 +195,12 @@ def _place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.
     plus the farthest its ends moved (it is 1-Lipschitz in both), so while
     the clearance exceeds those moves no other bone can be entered or
     touched, and only the contact set's and kept bones are tested: the same
-    answers, bit for bit, without testing every bone twice per sweep."""
+    answers (to rounding: the compiled paths differ) without testing every
+    bone twice per sweep.  A point put on one bone keeps that bone's t and n
+    (it moved along the normal of a convex surface), so it is recorded
+    without a second gap.  Measured on 24 finger networks (2-core CPU): a
+    chain sweep 46 µs before the axis test, 35 with it, 30 with the skin,
+    27.5 with the kept t and n."""
     a0 = keep0
     a1 = keep1
     if a0 < 0:
@@ -214,11 +219,15 @@ def _place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.
                         a0 = c
                     elif a1 < 0:
                         a1 = c
+    t_on = 0.0    # on one bone: p moves along its normal, keeping t and n (convex)
+    n_on = vec3(0.0)
     if a1 >= 0:
         p = _onto_crease(x, b, p, bones, bone_r, a0, a1)
     elif a0 >= 0:
         t, n, dist = _gap(x, b, p, bones, bone_r, a0)
         p += (bone_r[b, a0] - dist) * n
+        t_on = t
+        n_on = n
     far_ok = _skin_holds(w, b, i, p, drift)   # (again: p has moved onto its set)
     contact_bone[b, i, 0] = -1
     contact_bone[b, i, 1] = -1
@@ -228,9 +237,22 @@ def _place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.
     for c in range(n_bones):
         if not far_ok or c == e0 or c == e1 or c == a0 or c == a1:
             reach = bone_r[b, c] * (1.0 + eps)
-            d2 = _axis_distance_sq(w.axis, b, p, c)
+            d2 = 0.0
             recorded = False
-            if d2 < (reach * (1.0 + 1e-6)) ** 2:
+            on_bone = c == a0 and a1 < 0    # the bone p was just put on: it touches
+            if on_bone:
+                if s < 2:
+                    contact_bone[b, i, s] = c
+                    contact_t[b, i, s] = t_on
+                    for k in ti.static(range(3)):
+                        contact_n[b, i, 3 * s + k] = n_on[k]
+                    s += 1
+                    recorded = True
+                else:
+                    clear = -1.0   # (touching a bone it cannot record: no skin)
+            else:
+                d2 = _axis_distance_sq(w.axis, b, p, c)
+            if not on_bone and d2 < (reach * (1.0 + 1e-6)) ** 2:
                 t, n, dist = _gap(x, b, p, bones, bone_r, c)
                 if dist < bone_r[b, c] and c != a0 and c != a1:
                     p += (bone_r[b, c] - dist) * n   # a third capsule: pushed out radially
@@ -243,7 +265,7 @@ def _place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.
                         contact_n[b, i, 3 * s + k] = n[k]
                     s += 1
                     recorded = True
-            if not recorded:
+            if not recorded and not on_bone:
                 clear = ti.min(clear, ti.sqrt(d2) - reach)
     if not far_ok:   # a full pass: a new skin (none after a push: p moved under it)
         w.skin[b, i, 3] = -1.0
