@@ -3,7 +3,7 @@
   ti-tendon solve MODEL [--json OUT.json] [--rerun OUT.rrd] [--tol] [--max-iter]
                   [--arch] [--precision] [--method]
   ti-tendon study sensitivity [--out DIR] [--postures ...] [--no-rerun]
-  ti-tendon study robustness [--samples N] [--seed S] [--chunk C] [--out DIR] [--resume]
+  ti-tendon study robustness [--samples N] [--seed S] [--chunk C] [--workers W] [--out DIR] [--resume]
                              [--no-rerun]
   ti-tendon infer TARGET --tests systematic|random --n-tests N [--seed S] [--out DIR] [--resume]
                   [--force] [--refine K] [--seeds S ... [--workers N | --scheduler HOST:PORT]]
@@ -374,6 +374,9 @@ def _add_studies(command) -> None:
                      help="samples solved together in one batch (default 25)")
     rob.add_argument("--resume", action="store_true",
                      help="continue from the checkpoint in --out")
+    rob.add_argument("--workers", type=_positive_int, default=None,
+                     help="chunks solved side by side in worker processes (default: one "
+                          "per CPU, at most one per chunk; 1: in this process)")
 
 
 def _add_infer(command) -> None:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -51,6 +52,7 @@ from ..checkpoint import load_study_checkpoint, save_study_checkpoint
 from ..progress import progress as progress_bar
 from .units import ROBUSTNESS as UNITS
 from ..errors import UsageError
+from ..pool import drive, open_pool, sigterm_as_interrupt
 from .robustness_figures import fig_robustness, log_samples, new_recording
 from .sensitivity import build_cases, merge_topologies, solve_cases, variant_summary
 from .sensitivity_statistics import PAPER, STAT_KEYS, public_summary, ratio_extremes
@@ -258,6 +260,27 @@ def solve_chunk(indices, seed: int, variants, postures: dict, max_iter: int, pro
     return out, views
 
 
+def chunk_task(indices, seed: int, variants, postures: dict, max_iter: int,
+               record_variant: str | None):
+    """`solve_chunk` as a pool task (this process or a worker): the chunk's
+    per-sample dicts and, for ``record_variant`` (None: no recording), only the
+    networks `log_samples` draws (flexed, extensor loading), so a worker sends
+    back little."""
+    import os
+    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+    chunk_samples, views = solve_chunk(indices, seed, variants, postures, max_iter,
+                                       progress=False)
+    drawn = {}
+    for k in range(len(indices)) if record_variant else ():
+        drawn[(record_variant, k)] = []
+        for cases, models, view in views[(record_variant, k)]:
+            sel = [b for b, c in enumerate(cases)
+                   if c["posture"] == "flexed" and c["loading"] == "extensor"]
+            drawn[(record_variant, k)].append(([cases[b] for b in sel],
+                                               [models[b] for b in sel], view.take(sel)))
+    return chunk_samples, drawn
+
+
 def identity(seed: int, variants, postures: dict, max_iter: int) -> dict:
     """What a run is (a checkpoint of another identity is refused on resume):
     seed, variants, postures (degrees), sweeps per network and the ranges."""
@@ -269,16 +292,21 @@ def identity(seed: int, variants, postures: dict, max_iter: int) -> dict:
 # --- the study -----------------------------------------------------------------------
 def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=None,
         chunk: int = CHUNK, max_iter: int = MAX_ITER, rerun: bool = True,
-        progress: bool = True, resume: bool = False) -> dict:
+        progress: bool = True, resume: bool = False, workers: int | None = None) -> dict:
     """Sample ``samples`` fingers from ``seed`` and solve every variant's 24 cases on
     each (``chunk`` samples per batch); write DIR/summary.json and checkpoint.npz
     after every chunk, fig_robustness.png at the end, and robustness.rrd.
     ``resume``: continue from DIR/checkpoint.npz (same seed, variants, postures,
-    sweeps and ranges; any ``samples``).  Returns the summary dict."""
+    sweeps and ranges; any ``samples``).  ``workers``: chunks solved side by side
+    in worker processes (`ti_tendon.pool`; default one per CPU, at most one per
+    chunk; 1: in this process) — the answers do not depend on it.  Returns the
+    summary dict."""
     if not isinstance(samples, (int, np.integer)) or samples < 1:
         raise UsageError(f"--samples must be a whole number ≥ 1, got {samples!r}")
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise UsageError(f"--chunk must be a whole number ≥ 1, got {chunk!r}")
+    if workers is not None and (not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise UsageError(f"--workers must be a whole number ≥ 1, got {workers!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
@@ -315,21 +343,37 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
         return summary
 
     n0 = len(done)
-    try:
-        summary = write(len(done) == samples) if done else {}
-        for start in range(len(done), samples, chunk):
-            idx = list(range(start, min(samples, start + chunk)))
-            chunk_samples, views = solve_chunk(idx, seed, variants, postures, max_iter,
-                                               progress=False)
-            done += chunk_samples
+    chunks = [list(range(a, min(samples, a + chunk))) for a in range(len(done), samples, chunk)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(chunks)))
+    record = finger.DEFAULT_VARIANT if rec is not None else None
+    finished = {}                      # chunk → its result, until the chunks before it are in
+    queue = iter(range(len(chunks)))
+
+    def task(j):
+        return [(j, chunk_task, (chunks[j], seed, variants, postures, max_iter, record))]
+
+    def on_result(j, result):
+        nonlocal summary
+        finished[j] = result
+        for jj in sorted(finished):    # written in sample order: the checkpoint is a prefix
+            if chunks[jj][0] != len(done):
+                break
+            chunk_samples, views = finished.pop(jj)
+            done.extend(chunk_samples)
             if rec is not None:
                 log_samples(rec, chunk_samples, views, finger.DEFAULT_VARIANT, 200.0)
-            del views
             summary = write(len(done) == samples)
             left = (time.perf_counter() - t0) / (len(done) - n0) * (samples - len(done))
             conv = ", ".join(f"{v} {summary['converged_fraction'][v]:.0%}" for v in variants)
             bar.set_postfix_str(f"~{left:.0f} s left; converged: {conv}")
-            bar.update(len(idx))
+            bar.update(len(chunk_samples))
+        return next((task(k) for k in queue), [])
+
+    try:
+        summary = write(len(done) == samples) if done else {}
+        first = [t for _ in range(workers) for t in next((task(k) for k in queue), [])]
+        with sigterm_as_interrupt():
+            drive(open_pool(workers), first, on_result)
     finally:
         bar.close()
         if rec is not None:
@@ -389,7 +433,7 @@ def main(args) -> int:
     summary = run(args.out, samples=args.samples, seed=args.seed,
                   chunk=getattr(args, "chunk", None) or CHUNK,
                   rerun=not getattr(args, "no_rerun", False), progress=True,
-                  resume=getattr(args, "resume", False))
+                  resume=getattr(args, "resume", False), workers=getattr(args, "workers", None))
     print(report(summary))
     print(f"\n{summary['n_done']} samples in {summary['seconds']:.1f} s; outputs in {args.out}",
           file=sys.stderr)
