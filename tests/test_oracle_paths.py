@@ -1,5 +1,5 @@
 """The exact-string oracle (`ti_tendon.oracle`) against closed forms worked
-out here by hand — not with `ti_tendon.physics.wrapped_segment`, which the
+out here by hand — not with `ti_tendon.wrapping.wrapped_segment`, which the
 oracle exists to check.
 
 Paths: tangent–great-circle–tangent over a sphere, the same in the cross

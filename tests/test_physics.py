@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from ti_tendon import ModelBuilder, physics, runtime, solve
+from ti_tendon import ModelBuilder, paths, physics, runtime, solve, wrapping
 from ti_tendon.kernels import physics as tp
 
 
@@ -271,12 +271,12 @@ def test_wrapped_segment_twins_and_geometry():
     _wraps(p, q, a, b, r, np.zeros(n), out)
     n_wrapped = 0
     for i in range(n):
-        L, dp, dq, lev, tp_, tq_, w = physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
+        L, dp, dq, lev, tp_, tq_, w = wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
         assert out[i, 8] == float(w)
         # across a rim the crossing point is a golden section polished by secant
         # steps on the exact slope: the directions agree to 1e-6 (measured 1.3e-8
         # at worst over these 400; 3e-5 with the golden section alone)
-        crossing = len(physics._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
+        crossing = len(wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
         assert out[i, 0] == pytest.approx(L, rel=1e-11)
         assert np.allclose(out[i, 1:8], [*dp, *dq, lev], rtol=1e-9,
                            atol=1e-6 if crossing else 1e-9)
@@ -302,15 +302,15 @@ def test_wrapped_segment_twins_and_geometry():
                 assert np.allclose((t_pt - x) / np.linalg.norm(t_pt - x), d, atol=1e-7)
         # the length's gradient in p is −dir_p (moving p along dir_p shortens it);
         # not checked across a rim, where the crossing point's search can switch
-        # between two near-equal minima (Known limit in physics.wrapped_segment)
+        # between two near-equal minima (Known limit in wrapping.wrapped_segment)
         if crossing:
             continue
         h = 1e-5   # (a rim crossing is a golden-section minimum: ~1e-8 mm of noise)
         for k in range(3):
             e = np.zeros(3)
             e[k] = h
-            Lp = physics.wrapped_segment(p[i] + e, q[i], a[i], b[i], r[i])[0]
-            Lm = physics.wrapped_segment(p[i] - e, q[i], a[i], b[i], r[i])[0]
+            Lp = wrapping.wrapped_segment(p[i] + e, q[i], a[i], b[i], r[i])[0]
+            Lm = wrapping.wrapped_segment(p[i] - e, q[i], a[i], b[i], r[i])[0]
             assert (Lp - Lm) / (2 * h) == pytest.approx(-dp[k], abs=1e-4)
     assert n_wrapped > 40
 
@@ -332,12 +332,12 @@ def test_held_side_is_the_paths_sense_either_way():
     p = mid + off + rng.normal(size=(n, 3)) * 3
     q = mid - off + rng.normal(size=(n, 3)) * 3
     _push_ends_out(p, q, a, b, r, rng)
-    length = np.array([physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
+    length = np.array([wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
                        for i in range(n)])
-    side = np.array([physics.piece_side(p[i], physics.string_piece(
+    side = np.array([paths.piece_side(p[i], paths.string_piece(
         p[i], q[i], [(a[i], b[i], r[i])]), [(a[i], b[i], r[i])]) for i in range(n)], float)
     wrapped = side != 0
-    crossing = np.array([len(physics._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
+    crossing = np.array([len(wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
                          for i in range(n)])
     assert wrapped.sum() > 300 and (crossing & wrapped).sum() > 50
     held = np.zeros((n, 11))
@@ -345,8 +345,8 @@ def test_held_side_is_the_paths_sense_either_way():
     _wraps(p, q, a, b, r, side, held)
     _wraps(q, p, a, b, r, -side, back)
     for i in np.flatnonzero(wrapped):
-        for L in (physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i], int(side[i]))[0],
-                  physics.wrapped_segment(q[i], p[i], a[i], b[i], r[i], -int(side[i]))[0],
+        for L in (wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i], int(side[i]))[0],
+                  wrapping.wrapped_segment(q[i], p[i], a[i], b[i], r[i], -int(side[i]))[0],
                   held[i, 0], back[i, 0]):
             assert L == pytest.approx(length[i], rel=1e-8)
 
@@ -376,7 +376,7 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     b = a + rng.normal(size=(n, 3)) * 30
     r = rng.uniform(2, 8, n)
     # ends within the capsule's length (a segment reaching past both ends of a
-    # bone is not modelled: Known limit in physics.wrapped_segment)
+    # bone is not modelled: Known limit in wrapping.wrapped_segment)
     p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
     q = p + rng.normal(size=(n, 3)) * 10
     _push_ends_out(p, q, a, b, r, rng)
@@ -385,16 +385,16 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     _wrap_points(p, q, a, b, r, frac, out)
     n_wrapped = n_crossing = 0
     for i in range(n):
-        pieces, _ = physics._capsule_wrap(p[i], q[i], a[i], b[i], r[i])
-        x = physics.wrapped_segment_point(p[i], q[i], a[i], b[i], r[i], frac[i])
+        pieces, _ = wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])
+        x = wrapping.wrapped_segment_point(p[i], q[i], a[i], b[i], r[i], frac[i])
         np.testing.assert_allclose(out[i], x, atol=1e-3 if len(pieces) > 1 else 1e-9)
         if not pieces:
             np.testing.assert_allclose(x, p[i] + frac[i] * (q[i] - p[i]), atol=1e-12)
             continue
         n_wrapped += 1
-        length = physics.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
-        first = physics.wrapped_segment(p[i], x, a[i], b[i], r[i])[0]
-        second = physics.wrapped_segment(x, q[i], a[i], b[i], r[i])[0]
+        length = wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
+        first = wrapping.wrapped_segment(p[i], x, a[i], b[i], r[i])[0]
+        second = wrapping.wrapped_segment(x, q[i], a[i], b[i], r[i])[0]
         assert first + second == pytest.approx(length, rel=1e-5)
         assert first == pytest.approx(frac[i] * length, rel=1e-5)
         assert physics.capsule_surface_point(x, a[i], b[i], r[i])[2] >= r[i] * (1 - 1e-9)
@@ -416,11 +416,11 @@ def test_a_flexed_fingers_extensor_path_converges_quadratically():
     bridges = [np.array(fix["bridge"])]
     gradients = []
     for _ in range(6):
-        length, pieces, bridges, g = physics.string_path(fix["start"], fix["end"], caps, bridges,
+        length, pieces, bridges, g = paths.string_path(fix["start"], fix["end"], caps, bridges,
                                                          skip_b=fix["skip_end"], max_iter=1)
         gradients.append(g)
     assert [p[3] for p in pieces] == [0, 1]   # round the metacarpal, then the proximal phalanx
-    assert len(physics._capsule_wrap(np.array(fix["start"]), bridges[0], *caps[0])[0]) == 2
+    assert len(wrapping._capsule_wrap(np.array(fix["start"]), bridges[0], *caps[0])[0]) == 2
     # quadratic: each step squares the gradient, down to where a step no longer
     # changes the length's last digit (T·|∇L| ~ 1e-6 N for 100 N)
     assert gradients[0] > 1e-4 and gradients[1] < 1e-2 * gradients[0]

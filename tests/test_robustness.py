@@ -181,8 +181,9 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
     """Issue 21: a real SIGINT to ``ti-tendon study robustness`` between chunks
     leaves summary.json valid (complete: false, the finished samples) and a
     checkpoint; one plain progress line per finished chunk (stderr is a pipe);
-    ``--resume`` finishes the run, its new samples as solved afresh; a resume
-    with another seed is refused in one line."""
+    ``--resume`` finishes the run, its new samples (solved in two worker
+    processes) as solved afresh in this process; a resume with another seed is
+    refused in one line."""
     import signal
     import subprocess
     import sys
@@ -222,15 +223,17 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
     assert cli.main(["study", "robustness", "--samples", "4", "--seed", str(SEED + 1),
                      "--out", str(out), "--no-rerun", "--resume"]) == 2     # another run
 
-    summary = robustness.run(out, samples=4, seed=SEED, chunk=2, rerun=False,
-                             progress=False, resume=True)
+    # the rest in two worker processes (issue 22), one sample per chunk
+    summary = robustness.run(out, samples=4, seed=SEED, chunk=1, rerun=False,
+                             progress=False, resume=True, workers=2)
     again = json.loads(summary_path.read_text())
     assert again["complete"] is True and again["n_done"] == 4
     assert [s["index"] for s in again["samples"]] == [0, 1, 2, 3]
     same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN
     assert same(again["samples"][: first["n_done"]], first["samples"])   # kept as they were
     assert again["seconds"] > first["seconds"]
-    # the last sample (solved after the resume) is what it is solved afresh
+    # the last sample (solved after the resume, in a worker) is what it is solved
+    # afresh in this process, bit for bit
     alone, _ = robustness.solve_chunk([3], SEED, list(finger.VARIANTS),
                                       dict(finger.named_postures(("extended", "flexed"))),
                                       robustness.MAX_ITER, progress=False)

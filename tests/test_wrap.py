@@ -347,12 +347,12 @@ def test_path_string_round_a_capsule_is_independent_of_its_segments():
 
 def test_exact_string_against_its_numpy_twin_and_the_oracle():
     """The kernel's exact string (8 segments) over the capsule: its path length
-    equals the NumPy twin's (`physics.string_piece` held to the kernel's side
+    equals the NumPy twin's (`paths.string_piece` held to the kernel's side
     of the bone: the wrap passes half a turn, so the shorter way round is the
     other side) at the same end points, and the independent polyline oracle
     (`ti_tendon.oracle`) puts the free end and the tension where the kernel
     does."""
-    from ti_tendon import oracle, physics
+    from ti_tendon import oracle, paths
     model = wrap_model(8)
     r = solve_path(model)
     x = r.positions[0]
@@ -360,9 +360,9 @@ def test_exact_string_against_its_numpy_twin_and_the_oracle():
     a, z = model.node_index("anchor"), model.node_index("end")
     assert int(r.state.bridge_count[0, 0]) == 0
     stick = tuple(int(v) for v in r.state.path_stick[0, 0, 0])
-    assert physics.string_piece(x[a], x[z], caps, stick=stick)[0] == pytest.approx(
+    assert paths.string_piece(x[a], x[z], caps, stick=stick)[0] == pytest.approx(
         r.length[0, 0], rel=1e-9)
-    assert physics.string_piece(x[a], x[z], caps)[0] < r.length[0, 0] - 1.0
+    assert paths.string_piece(x[a], x[z], caps)[0] < r.length[0, 0] - 1.0
     ref = oracle.solve_network(model)
     assert ref["tension"][0] == pytest.approx(r.tension[0, 0], rel=2e-3)
     np.testing.assert_allclose(ref["positions"][z], x[z], atol=2e-2)

@@ -93,7 +93,7 @@ class Result:
         pos, path, m = self.positions[b], self.model.paths[k], self.model
         if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
             # exact strings: straight pieces and arcs through the bridge points
-            from .physics import path_points
+            from .paths import path_points
             caps = [(pos[i], pos[j], r) for (i, j), r in zip(m.bone_nodes, self.radii(b))]
             st = self.state
             n = int(st.bridge_count[b, k]) if st.bridge_count is not None else 0

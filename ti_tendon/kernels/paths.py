@@ -22,7 +22,7 @@ path (the bridge points live in the solver's state):
    free space where the length is smooth.
 
 Prototype on the finger's 24 chain-model equilibria (NumPy, this module's
-twin `ti_tendon.physics.string_path`): every string needs at most one bridge
+twin `ti_tendon.paths.string_path`): every string needs at most one bridge
 point (the lateral bands over the flexed PIP); a wrap round one capsule is
 the closed form with none.  The bridge step: Newton with the Hessian by
 central differences of the exact gradient (the geometric stiffness of the
@@ -49,7 +49,7 @@ from .physics import segment_axis_parameters, solve_sym3, vec3, wrapped_segment_
 # depth (× r) that cuts a bone, the central-difference step (mm), and where a new
 # bridge point starts (× r off the bone: in free space, where the length is
 # smooth; on the surface the two-bone test case gathered points that never moved)
-from ..physics import CUT_EPS, FD_STEP, MAX_BRIDGES, PATH_TOL, TOUCH_MARGIN  # noqa: E402
+from ..paths import CUT_EPS, FD_STEP, MAX_BRIDGES, PATH_TOL, TOUCH_MARGIN  # noqa: E402
 
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0

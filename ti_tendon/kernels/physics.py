@@ -6,10 +6,10 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, CROSSING_DONE, CROSSING_MARGIN, CROSSING_SCAN,  # noqa: F401
-                       CROSSING_POLISH, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
-                       LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,
+from ..physics import (BONE, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,  # noqa: F401
                        XX, XY, XZ, YY, YZ, ZZ)  # named constants
+from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
+                        CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS)
 
 vec2 = ti.math.vec2
 vec3 = ti.math.vec3
@@ -177,7 +177,7 @@ def segment_axis_parameters(p, q, a, b):
 def _wrap_around(p, q, origin, u, r, cylinder, side_in):
     """(length, dir_p, dir_q, wraps, straight_p, straight_q) of the shortest
     path p → q around the infinite cylinder through ``origin`` along ``u`` or
-    the sphere centred at ``origin`` (`ti_tendon.physics._wrap_around`);
+    the sphere centred at ``origin`` (`ti_tendon.wrapping._wrap_around`);
     straight_p, straight_q: the lengths of its straight ends (mm); ``side_in``
     ±1 holds a cylinder wrap to that sense of rotation about ``u`` (0: the
     shorter way)."""
@@ -255,7 +255,7 @@ def _rim_basis(u):
 def _rim_crossing(pc, ps, a, u, end, r, side_c):
     """The point c on the rim circle (centre ``end``, axis u, radius r) where the
     path pc → c (on the cylinder through a, held to ``side_c``) → ps (on the
-    end sphere) is shortest (`ti_tendon.physics._capsule_wrap`): a coarse scan
+    end sphere) is shortest (`ti_tendon.wrapping._capsule_wrap`): a coarse scan
     round the chord's middle, golden section between the best point's
     neighbours, then secant steps on the exact slope."""
     e1, e2 = _rim_basis(u)
@@ -284,7 +284,7 @@ def _rim_crossing(pc, ps, a, u, end, r, side_c):
     phi_sec = 0.0
     left = 0   # the secant left phi_g ± CROSSING_POLISH: phi_g stands
     # then secant steps on the slope from the golden section's point
-    # (`ti_tendon.physics._secant_crossing`)
+    # (`ti_tendon.wrapping._secant_crossing`)
     n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
     for k in range(n_golden + 2 + CROSSING_SECANT):
         at = lo + k * step
@@ -353,7 +353,7 @@ def _rim_crossing(pc, ps, a, u, end, r, side_c):
 @ti.func
 def _capsule_wrap(p, q, a, b, r, side):
     """(kind, end, c, lever) of the shortest path p → q around capsule a–b
-    (`ti_tendon.physics._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
+    (`ti_tendon.wrapping._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
     2 on the end sphere at ``end``, 3 across the rim at c (p → c on the
     cylinder, c → q on the sphere), 4 the other way (p → c on the sphere)."""
     s, t = segment_axis_parameters(p, q, a, b)
@@ -403,7 +403,7 @@ def _capsule_wrap(p, q, a, b, r, side):
 @ti.func
 def _through(pc, ps, a, u, end, e1, e2, r, phi, side):
     """(length, d/dφ of it) of the path pc → rim point c(φ) (cylinder) → ps
-    (sphere); the slope −(dir_q₁ + dir_p₂) · dc/dφ (`physics._crossing_slope`)."""
+    (sphere); the slope −(dir_q₁ + dir_p₂) · dc/dφ (`wrapping._crossing_slope`)."""
     c = end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
     l1, d1, d2, w1, s1, s2 = _wrap_around(pc, c, a, u, r, True, side)
     l2, d3, d4, w2, s3, s4 = _wrap_around(c, ps, end, u, r, False, 0.0)
@@ -431,7 +431,7 @@ def _pieces(p, q, a, b, radius, side):
 def wrapped_segment(p, q, a, b, radius):
     """(length, dir_p, dir_q, lever_t, wraps, straight_p, straight_q) of the
     shortest path of segment p → q around capsule a–b
-    (`ti_tendon.physics.wrapped_segment`); straight_p, straight_q: the lengths
+    (`ti_tendon.wrapping.wrapped_segment`); straight_p, straight_q: the lengths
     of its straight ends, p and q to their tangent points (mm)."""
     return wrapped_segment_side(p, q, a, b, radius, 0.0)
 
@@ -488,7 +488,7 @@ def _point_around(p, q, origin, u, r, cylinder, s):
 @ti.func
 def wrapped_segment_point(p, q, a, b, radius, frac):
     """The point ``frac`` of the way (by length) along `wrapped_segment`'s path
-    from p to q (`ti_tendon.physics.wrapped_segment_point`)."""
+    from p to q (`ti_tendon.wrapping.wrapped_segment_point`)."""
     kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius, 0.0)
     u = (b - a).normalized()
     point = p + frac * (q - p)

@@ -26,7 +26,7 @@ L̃; `solve_network` minimises Π = Σ W(L̃) − Σ F·x over the free nodes *a
 every string's polyline points at once: a string has one length and one
 tension T = W′(L̃), and its force on an end node is T along its end piece.
 
-It shares no code with the kernels or with `ti_tendon.physics.wrapped_segment`
+It shares no code with the kernels or with `ti_tendon.wrapping.wrapped_segment`
 (which it checks); from `ti_tendon.physics` it takes the element law only.
 Units: mm, N, N·mm for energies.
 

@@ -93,7 +93,7 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
     length on its path, in place in x (B, N, 3): with exact strings they are
     samples of the path (what a result reports and draws), not unknowns.
     ``radii``: (B, n_bones) mm."""
-    from ..physics import wrapped_segment_point
+    from ..wrapping import wrapped_segment_point
     for k, el in enumerate(model.elements):
         if el.kind != STRING or seg_count[k] < 2:
             continue

@@ -13,21 +13,26 @@ every sampled finger, variant, insertion, posture and loading of that structure
 (`finger.solve_networks`; the form-found variants' settling likewise, one call
 per variant and topology).  Each network keeps its own finger's bone radii and
 step caps, so every answer is bit for bit the one its finger gives solved alone
-(tests/test_robustness.py).
+(tests/test_robustness.py).  Chunks run side by side in worker processes
+(``--workers``, `ti_tendon.pool`; Taichi holds the GIL while a kernel runs, so
+one process could not overlap its one-core Python with the solve) and are
+written in sample order.
 
 Sample ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so
 any sample can be rebuilt from (seed, i) (`sample_geometry`) whatever N is.
 
-Outputs in DIR, written atomically after every chunk, so an interruption
-(Ctrl-C) loses at most the chunk being solved: ``summary.json`` —
+Outputs in DIR, written atomically, so an interruption (Ctrl-C) loses at most
+the chunks being solved: ``summary.json`` (after a chunk at most every
+`SUMMARY_EVERY_S`, after the last one and when interrupted) —
 ``complete`` (false until the last sample is done), ``n_done``, ``samples``
 (each sample's parameters and, per variant, its statistics: the sensitivity
 study's ``changes``, slip ratios and validity checks, and whether all 24 cases
 converged), ``ranges``, ``converged_fraction`` (per variant), ``conclusions``
 (the default variant's; ``conclusions_by_variant`` for all), each
 ``{"fraction", "definition", "n"}`` over the samples whose variant converged;
-``checkpoint.npz`` (`ti_tendon.checkpoint`: the finished samples and the run's
-identity — seed, variants, postures, sweeps, ranges), from which ``--resume``
+``checkpoint.npz`` (after every chunk; `ti_tendon.checkpoint`: the finished
+samples and the run's identity — seed, variants, postures, sweeps, ranges),
+from which ``--resume``
 continues (with another ``--samples`` too: sample i depends on (seed, i) only);
 ``fig_robustness.png`` (at the end); and ``robustness.rrd`` (one sample per
 step of the ``sample`` timeline: the default variant's flexed, extensor-loaded
@@ -106,6 +111,11 @@ RANGES = {
 MAX_ITER = 10_000
 CHUNK = 25           # samples per chunk: 25 × 60 networks in the largest solve call
 CHECKPOINT = "checkpoint.npz"
+# summary.json is rewritten after a chunk at most this often (and after the last
+# chunk, and when interrupted); checkpoint.npz after every chunk.  Rounding and
+# writing the whole summary cost 0.6 s of the driver's CPU at 250 samples, and
+# growing: after every chunk of a 1,000-sample run, ~50 s taken from the workers.
+SUMMARY_EVERY_S = 30.0
 BAND = ("transverse_r", "transverse_u")
 BAND_TAUT = 0.01   # N: above this the transverse band carries tension
 BAND_DEFINITION = ("the transverse band (either side) carries more than 0.01 N in at least one "
@@ -334,12 +344,17 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
     bar = progress_bar(total=samples, desc="robustness", unit="sample", initial=len(done),
                        enabled=progress)
 
-    def write(complete: bool) -> dict:
+    last_summary = [-math.inf, 0]   # when summary.json was last written, with how many samples
+
+    def write(complete: bool, force: bool = False) -> dict:
         elapsed = before + time.perf_counter() - t0
         summary = _summary(done, samples, seed, variants, ranges, elapsed, complete)
         save_study_checkpoint(ckpt, ident, {"samples": done if len(done) >= len(kept) else kept,
                                             "seconds": elapsed}, {})
-        write_json(out / "summary.json", summary)
+        now = time.perf_counter()
+        if complete or force or now - last_summary[0] >= SUMMARY_EVERY_S:
+            write_json(out / "summary.json", summary)
+            last_summary[:] = [now, len(done)]
         return summary
 
     n0 = len(done)
@@ -376,6 +391,8 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
             drive(open_pool(workers), first, on_result)
     finally:
         bar.close()
+        if done and last_summary[1] != len(done):   # (interrupted): the samples finished
+            write(False, force=True)
         if rec is not None:
             rec.flush()
             rec.disconnect()
