@@ -42,6 +42,7 @@ those fixed the draped finger's 24 cases converge in 168–2,155 sweeps.
 """
 import taichi as ti
 
+from .access import get3
 from .physics import segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
 
 # the path's constants are the NumPy twin's (ti_tendon.physics): bridge points per
@@ -53,11 +54,6 @@ from ..paths import CUT_EPS, FD_STEP, MAX_BRIDGES, PATH_TOL, TOUCH_MARGIN  # noq
 
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
-
-
-@ti.func
-def _get3(a: ti.template(), b, i):
-    return vec3(a[b, i, 0], a[b, i, 1], a[b, i, 2])
 
 
 @ti.func
@@ -98,8 +94,8 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
         ib = bones[c, 1]
         if (bone_r[b, c] > 0.0 and length > 1e-9 and node_p != ia and node_p != ib
                 and node_q != ia and node_q != ib):
-            a = _get3(x, b, ia)
-            e = _get3(x, b, ib)
+            a = get3(x, b, ia)
+            e = get3(x, b, ib)
             held = 0.0
             if c == stick_bone:
                 held = ti.cast(stick_side, float)
@@ -130,8 +126,8 @@ def deepest_cut(x: ti.template(), b, p, q, skip, node_p, node_q, bones: ti.templ
         ib = bones[c, 1]
         if (c != skip and bone_r[b, c] > 0.0 and node_p != ia and node_p != ib and node_q != ia
                 and node_q != ib):
-            a = _get3(x, b, ia)
-            e = _get3(x, b, ib)
+            a = get3(x, b, ia)
+            e = get3(x, b, ib)
             s, t = segment_axis_parameters(p, q, a, e)
             gap = (p + s * (q - p) - (a + t * (e - a))).norm() - bone_r[b, c]
             # (a cut at an end is the end lying on the bone: a node in contact)
@@ -148,8 +144,8 @@ def push_out(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template()
     radius beyond its surface (two passes)."""
     for _ in range(2):
         for c in range(bones.shape[0]):
-            a = _get3(x, b, bones[c, 0])
-            e = _get3(x, b, bones[c, 1])
+            a = get3(x, b, bones[c, 0])
+            e = get3(x, b, bones[c, 1])
             ab = e - a
             t = ti.math.clamp((p - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
             d = p - (a + t * ab)
@@ -162,10 +158,10 @@ def push_out(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template()
 @ti.func
 def chain_point(x: ti.template(), b, k, j, n, na, nb, bx: ti.template()):
     """Point j of string k's chain A, P_1 … P_n, B and its user node (-1: a bridge point)."""
-    p = _get3(x, b, na)
+    p = get3(x, b, na)
     node = na
     if j == n + 1:
-        p = _get3(x, b, nb)
+        p = get3(x, b, nb)
         node = nb
     elif j > 0:
         p = _get_bridge(bx, b, k, j - 1)

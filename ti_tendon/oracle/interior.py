@@ -243,38 +243,8 @@ class _Problem:
             V = (self.MT @ G).toarray()
             phi0 = self.energy(X) - mu * np.sum(np.log(gap))
             # Levenberg damping (N/mm), raised while the Newton step is cut short
-            done = False
-            while not done:
-                for Kc in Ks:
-                    try:
-                        dz = self._newton(Kc, V, coef, rhs, rho * self.scale)
-                    except RuntimeError:
-                        # a pivot exactly 0 (SuperLU: "Factor is exactly singular";
-                        # met once, on a finger with the transverse band): no
-                        # step from this matrix, so the damping rises
-                        alpha = 0.0
-                        continue
-                    slope = float(-rhs @ dz)
-                    # a trust region: no point moves more than `step_cap` per step
-                    # (a slack string's node would fall to the next contact at once)
-                    move = np.abs(self.M @ dz).max(initial=0.0)
-                    full = min(1.0, self.step_cap / move) if move > 0 else 1.0
-                    alpha = full if slope < 0 and move > 0 else 0.0
-                    for _ in range(10 if slope < 0 else 0):
-                        Xn = self.positions(z + alpha * dz)
-                        gn, nn, sn, tn = self.gaps(Xn)
-                        if np.all(gn > (1 - _TAU) * gap):
-                            phin = self.energy(Xn) - mu * np.sum(np.log(gn))
-                            if phin <= phi0 + 1e-4 * alpha * slope + 1e-15 * abs(phi0):
-                                break
-                        alpha *= 0.5
-                    else:
-                        alpha = 0.0
-                    if alpha >= 0.25 * full or rho >= 1e6:
-                        done = True
-                        break
-                if not done:
-                    rho *= 10.0
+            alpha, full, dz, (Xn, gn, nn, sn, tn), rho = self._damped_step(
+                z, X, gap, Ks, V, coef, rhs, rho, phi0, mu)
             if alpha == 0.0:
                 if restarts < 3:   # no descent even heavily damped: re-centre
                     mu = max(mu, 1e-6 * self.scale)
@@ -294,6 +264,48 @@ class _Problem:
                 lam = np.clip(lam + ad * dlam, mu / gap / _KAPPA, mu / gap * _KAPPA)
         info["min_gap"] = float(gap.min(initial=np.inf))
         return z, lam, info
+
+    def _damped_step(self, z, X, gap, Ks, V, coef, rhs, rho, phi0, mu):
+        """The Newton step with a backtracking search on the barrier energy,
+        Levenberg damping ``rho`` raised until a step of at least a quarter of
+        the trust region's is accepted: (alpha, full, dz, the new point's
+        (X, gaps, normals, support points, t), rho)."""
+        alpha, full, dz = 0.0, 1.0, None
+        new = (X, gap, None, None, None)
+        done = False
+        while not done:
+            for Kc in Ks:
+                try:
+                    dz = self._newton(Kc, V, coef, rhs, rho * self.scale)
+                except RuntimeError:
+                    # a pivot exactly 0 (SuperLU: "Factor is exactly singular";
+                    # met once, on a finger with the transverse band): no
+                    # step from this matrix, so the damping rises
+                    alpha = 0.0
+                    continue
+                slope = float(-rhs @ dz)
+                # a trust region: no point moves more than `step_cap` per step
+                # (a slack string's node would fall to the next contact at once)
+                move = np.abs(self.M @ dz).max(initial=0.0)
+                full = min(1.0, self.step_cap / move) if move > 0 else 1.0
+                alpha = full if slope < 0 and move > 0 else 0.0
+                for _ in range(10 if slope < 0 else 0):
+                    Xn = self.positions(z + alpha * dz)
+                    gn, nn, sn, tn = self.gaps(Xn)
+                    new = (Xn, gn, nn, sn, tn)
+                    if np.all(gn > (1 - _TAU) * gap):
+                        phin = self.energy(Xn) - mu * np.sum(np.log(gn))
+                        if phin <= phi0 + 1e-4 * alpha * slope + 1e-15 * abs(phi0):
+                            break
+                    alpha *= 0.5
+                else:
+                    alpha = 0.0
+                if alpha >= 0.25 * full or rho >= 1e6:
+                    done = True
+                    break
+            if not done:
+                rho *= 10.0
+        return alpha, full, dz, new, rho
 
     def support_forces(self, X, lam):
         """∇Π − Jᵀλ at every point (N_X, 3) (N): ≈ 0 at free points, the

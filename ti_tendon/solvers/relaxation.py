@@ -379,6 +379,6 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 path_res=zeros(bb, sb),
                 # each bone's axis (the row after the last: the bones' drift, mm)
                 # and each node's skin (point, clearance, drift, contact set; -1:
-                # none yet), see kernels/relax.py `bone_axes` and `_place`
+                # none yet), see kernels/placement.py `bone_axes` and `place`
                 axis=zeros(batch, len(model.bone_radius) + 1, 8),
                 skin=np.full((batch, n, 7), -1.0, dtype))

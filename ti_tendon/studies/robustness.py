@@ -304,22 +304,15 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
         chunk: int = CHUNK, max_iter: int = MAX_ITER, rerun: bool = True,
         progress: bool = True, resume: bool = False, workers: int | None = None) -> dict:
     """Sample ``samples`` fingers from ``seed`` and solve every variant's 24 cases on
-    each (``chunk`` samples per batch); write DIR/summary.json and checkpoint.npz
-    after every chunk, fig_robustness.png at the end, and robustness.rrd.
+    each (``chunk`` samples per batch); write DIR/checkpoint.npz after every
+    chunk, summary.json (see the module docstring), fig_robustness.png at the
+    end, and robustness.rrd.
     ``resume``: continue from DIR/checkpoint.npz (same seed, variants, postures,
     sweeps and ranges; any ``samples``).  ``workers``: chunks solved side by side
     in worker processes (`ti_tendon.pool`; default one per CPU, at most one per
     chunk; 1: in this process) — the answers do not depend on it.  Returns the
     summary dict."""
-    if not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise UsageError(f"--samples must be a whole number ≥ 1, got {samples!r}")
-    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise UsageError(f"--chunk must be a whole number ≥ 1, got {chunk!r}")
-    if workers is not None and (not isinstance(workers, (int, np.integer)) or workers < 1):
-        raise UsageError(f"--workers must be a whole number ≥ 1, got {workers!r}")
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder")
+    out = _checked_options(samples, chunk, workers, out)
     variants = list(finger.VARIANTS) if variants is None else list(variants)
     for v in variants:
         finger.get_variant(v)
@@ -327,15 +320,9 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
         variants.insert(0, finger.DEFAULT_VARIANT)
     postures = dict(finger.named_postures(("extended", "flexed")))
     ident = identity(seed, variants, postures, max_iter)
-    done, kept, before = [], [], 0.0
     ckpt = out / CHECKPOINT
-    if resume and ckpt.exists():
-        meta, _ = load_study_checkpoint(ckpt, ident, what="robustness run")
-        kept, before = list(meta["samples"]), float(meta["seconds"])
-        done = kept[:samples]          # (a smaller --samples: the checkpoint keeps the rest)
-    elif resume and progress:
-        print(f"ti-tendon study robustness: no checkpoint in {out}, starting afresh",
-              file=sys.stderr)
+    kept, before = _resumed(ckpt, ident, resume, progress)
+    done = kept[:samples]              # (a smaller --samples: the checkpoint keeps the rest)
     out.mkdir(parents=True, exist_ok=True)
     ranges = {k: {"low": lo, "high": hi, "what": w, "source": src}
               for k, (lo, hi, w, src) in RANGES.items()}
@@ -398,6 +385,33 @@ def run(out="results/robustness", samples: int = 10, seed: int = 0, variants=Non
             rec.disconnect()
     fig_robustness(done, variants, out / "fig_robustness.png")
     return summary
+
+
+def _checked_options(samples, chunk, workers, out) -> Path:
+    """The run's options checked before any work (`UsageError`, one line); the
+    output folder as a Path."""
+    if not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise UsageError(f"--samples must be a whole number ≥ 1, got {samples!r}")
+    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise UsageError(f"--chunk must be a whole number ≥ 1, got {chunk!r}")
+    if workers is not None and (not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise UsageError(f"--workers must be a whole number ≥ 1, got {workers!r}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    return out
+
+
+def _resumed(ckpt: Path, ident: dict, resume: bool, progress: bool) -> tuple[list, float]:
+    """(the samples a checkpoint holds, its seconds) when resuming from one,
+    else ([], 0); a checkpoint of another run is refused (`StudyError`)."""
+    if resume and ckpt.exists():
+        meta, _ = load_study_checkpoint(ckpt, ident, what="robustness run")
+        return list(meta["samples"]), float(meta["seconds"])
+    if resume and progress:
+        print(f"ti-tendon study robustness: no checkpoint in {ckpt.parent}, starting afresh",
+              file=sys.stderr)
+    return [], 0.0
 
 
 def _summary(done, samples, seed, variants, ranges, elapsed, complete) -> dict:

@@ -1,0 +1,117 @@
+"""The exact strings' stages of the relaxation sweep (issue 19;
+`ti_tendon.kernels.relax` composes them): every string one element, its path
+the locally shortest curve over the bones (`ti_tendon.kernels.paths`), one
+tension from its length, pulling its two end nodes along the path's tangents
+(`string_paths`); the wrapped pieces' pressure on their bones
+(`bone_pressure`); and the residual of the paths' bridge points
+(`path_residual`).  Units: mm, N."""
+import taichi as ti
+
+from .access import get3, set3
+from .paths import shortest_path
+from .physics import (STRING, element_stiffness, element_tension,
+                      element_tension_and_stiffness, lever_weights, vec3)
+
+
+@ti.func
+def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: ti.template(),
+                   toe_strain: ti.template(), toe_shape: ti.template(), bridge_x: ti.template(),
+                   bridge_n: ti.template(), trial: ti.template(), stick: ti.template(),
+                   pc_int: ti.template(), pc_n: ti.template(), pc_num: ti.template(),
+                   pc_dir: ti.template(), path_res: ti.template(), tension: ti.template(),
+                   fe: ti.template(), fe_end: ti.template(), ke: ti.template(),
+                   ke_end: ti.template(), bones: ti.template(), bone_r: ti.template(),
+                   straight_floor, path_iter, has_toe: ti.template()):
+    """String k (internal elements e0 … e0 + n_seg − 1) as one element: its path,
+    length and tension T; T along the path's tangent on its first node (fe of
+    e0) and on its last (fe_end of its last element), with the stiffness of
+    the straight piece at each end, ``k' t tᵀ + T/ℓ (I − t tᵀ)`` (ℓ floored at
+    ``straight_floor`` × the radius of a bone the piece wraps)."""
+    na = strs[k, 2]
+    nb = strs[k, 3]
+    total, gmax, n = shortest_path(y, b, k, na, nb, path_iter, bridge_x, bridge_n, trial, stick,
+                                   bones, bone_r, pc_num, pc_int, pc_dir)
+    pc_n[b, k] = n
+    path_res[b, k] = gmax
+    own[b, k, 2] = total
+    k_axial = own[b, k, 1]
+    t = 0.0
+    dt = k_axial
+    if ti.static(has_toe):
+        t, dt = element_tension_and_stiffness(total, own[b, k, 0], k_axial, True,
+                                              toe_strain[e0], toe_shape[e0])
+    else:
+        t = element_tension(total, own[b, k, 0], k_axial, True)
+    e_last = e0 + n_seg - 1
+    for e in range(e0, e_last + 1):
+        tension[b, e] = t
+        set3(fe, b, e, vec3(0.0))
+        set3(fe_end, b, e, vec3(0.0))
+        for c in ti.static(range(6)):
+            ke[b, e, c] = 0.0
+            ke_end[b, e, c] = 0.0
+    for end in ti.static(range(2)):
+        j = 0 if end == 0 else n
+        d = vec3(pc_dir[b, k, j, 3 * end], pc_dir[b, k, j, 3 * end + 1],
+                 pc_dir[b, k, j, 3 * end + 2])
+        ell = pc_num[b, k, j, 0]
+        c = pc_int[b, k, j, 0]
+        if c >= 0:
+            ell = ti.max(pc_num[b, k, j, 2 + end], straight_floor * bone_r[b, c])
+        kb = element_stiffness(d, ell, t, dt, t <= 0.0, 1.0, True)
+        if end == 0:
+            set3(fe, b, e0, t * d)
+            for m in ti.static(range(6)):
+                ke[b, e0, m] = kb[m]
+        else:
+            set3(fe_end, b, e_last, t * d)
+            for m in ti.static(range(6)):
+                ke_end[b, e_last, m] = kb[m]
+
+
+
+@ti.func
+def string_paths(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+                 straight_floor, path_iter, has_toe: ti.template()):
+    """Every string one element: its shortest path (kernels/paths.py), one tension
+    from its length, pulling its two end nodes along the path's tangents there
+    (the length's gradient)."""
+    for k in range(m.strs.shape[0]):
+        e0 = m.strs[k, 0]
+        if m.kind[e0] == STRING:
+            _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.toe_strain,
+                           m.toe_shape, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
+                           w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
+                           w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
+                           has_toe)
+
+
+@ti.func
+def bone_pressure(m: ti.template(), w: ti.template(), b):
+    """Each exact string's wrapped piece presses its bone: −T (dir_p + dir_q), to
+    the bone's end nodes by the lever rule."""
+    for k in range(m.strs.shape[0]):
+        e0 = m.strs[k, 0]
+        if m.kind[e0] == STRING:
+            for j in range(w.pc_n[b, k] + 1):
+                c = w.pc_int[b, k, j, 0]
+                if c >= 0:
+                    push = w.tension[b, e0] * vec3(
+                        w.pc_dir[b, k, j, 0] + w.pc_dir[b, k, j, 3],
+                        w.pc_dir[b, k, j, 1] + w.pc_dir[b, k, j, 4],
+                        w.pc_dir[b, k, j, 2] + w.pc_dir[b, k, j, 5])
+                    lw = lever_weights(w.pc_num[b, k, j, 1])
+                    ia = m.bones[c, 0]
+                    ib = m.bones[c, 1]
+                    set3(w.force, b, ia, get3(w.force, b, ia) - lw[0] * push)
+                    set3(w.force, b, ib, get3(w.force, b, ib) - lw[1] * push)
+
+
+@ti.func
+def path_residual(m: ti.template(), w: ti.template(), b, res):
+    """The residual with each exact string's bridge points: a point off its
+    shortest path is a massless point with the unbalanced force T |∇L|."""
+    for k in range(m.strs.shape[0]):
+        if m.kind[m.strs[k, 0]] == STRING:
+            res = ti.max(res, w.tension[b, m.strs[k, 0]] * w.path_res[b, k])
+    return res
