@@ -1,5 +1,7 @@
 """The solver API (Params / State / solver objects) and the specialised planar
 kernel against the general one on the same batch."""
+import os
+
 import numpy as np
 import pytest
 
@@ -72,3 +74,39 @@ def test_callback_chunks_do_not_change_the_relaxation():
         assert r.iterations[0] == whole.iterations[0]
         assert np.array_equal(r.positions, whole.positions)
         assert seen[0] == min(every, whole.iterations[0]) and seen[-1] == whole.iterations[0]
+
+
+def test_relaxation_stays_in_bounds_under_taichi_debug():
+    """Every array access of the relaxation kernel in bounds (Taichi's debug mode
+    checks each one, ``TI_DEBUG=1`` in a child process): a model without bones
+    (its placeholder bone) and a finger network with bones, chain strings.  It
+    caught a read and a write of the bones' drift one row past a boneless
+    model's bone axes (issue 22's skin)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import numpy as np
+        import ti_tendon as tt
+        from ti_tendon import finger
+        b = tt.ModelBuilder("two")
+        b.add_node("a", [0, 0, 0], fixed=True)
+        b.add_node("m", [10, 0, 0])
+        b.add_node("c", [20, 0, 0], fixed=True)
+        b.add_string("s1", "a", "m", modulus=100.0, area=1.0, rest_length=9.0)
+        b.add_string("s2", "m", "c", modulus=100.0, area=1.0, rest_length=9.0)
+        b.add_load("m", [0, -1, 0])
+        m = b.finalize()
+        r = tt.solve(m, method="relax", max_iter=2000, loads=np.stack([m.loads] * 3))
+        assert r.converged.all()
+        case = finger.with_loading(finger.networks("transverse_c2_l", "with_transverse")[0],
+                                   next(iter(finger.LOADINGS)))
+        tt.solve(case, method="relax", max_iter=300, loads=np.stack([case.loads] * 2),
+                 positions=np.stack([case.positions] * 2))
+        print("in bounds")
+    """)
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON", TI_DEBUG="1")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=600)
+    assert out.returncode == 0 and "in bounds" in out.stdout, out.stderr[-2000:]

@@ -362,7 +362,9 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
         if slot % grain == 0 and s.done[b] == 0:
             # how far the bones' ends have moved (mm; `place`'s skin), kept
             # across a callback's launches in the row after the bones' axes
-            drift = w.axis[b, m.bones.shape[0], 0]
+            drift = 0.0
+            if ti.static(has_bones):
+                drift = w.axis[b, m.bones.shape[0], 0]
             if ti.static(has_bones):
                 if init_contacts != 0:
                     drift += bone_axes(m, s.x, w, b)
@@ -399,7 +401,8 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     k_count = momentum_count(k_count, power)
                     s.kcount[b] = k_count
                     s.iters[b] = n_iter + 1
-                    w.axis[b, m.bones.shape[0], 0] = drift
+                    if ti.static(has_bones):
+                        w.axis[b, m.bones.shape[0], 0] = drift
                     break
                 if converged(res, tol_b) or it == max_iter:
                     s.residual[b] = res
@@ -409,7 +412,8 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     s.kcount[b] = k_count
                     s.iters[b] = n_iter
                     stop_at_y(m, s, w, b, res, tol_b)
-                    w.axis[b, m.bones.shape[0], 0] = drift
+                    if ti.static(has_bones):
+                        w.axis[b, m.bones.shape[0], 0] = drift
                     break
                 k_count = momentum_count(k_count, power)
                 n_iter += 1

@@ -377,8 +377,9 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 pc_int=pc_int, pc_n=np.zeros((bb, sb), np.int32),
                 pc_num=zeros(bb, sb, PIECE_SLOTS, 4), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
                 path_res=zeros(bb, sb),
-                # each bone's axis (the row after the last: the bones' drift, mm)
-                # and each node's skin (point, clearance, drift, contact set; -1:
-                # none yet), see kernels/placement.py `bone_axes` and `place`
-                axis=zeros(batch, len(model.bone_radius) + 1, 8),
+                # each bone's axis (the row after the last — a model without bones
+                # has one placeholder, `model_arrays` — the bones' drift, mm) and
+                # each node's skin (point, clearance, drift, contact set; -1: none
+                # yet), see kernels/placement.py `bone_axes` and `place`
+                axis=zeros(batch, max(len(model.bone_radius), 1) + 1, 8),
                 skin=np.full((batch, n, 7), -1.0, dtype))
