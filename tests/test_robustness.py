@@ -196,8 +196,11 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
     env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
     cmd = [sys.executable, "-m", "ti_tendon.cli", "study", "robustness", "--samples", "4",
            "--chunk", "1", "--seed", str(SEED), "--out", str(out), "--no-rerun"]
+    # (Ctrl-C's default in the child even where this process ignores SIGINT, as
+    # pytest-xdist's workers do when pytest runs as a background job)
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             env=env)
+                             env=env,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     summary_path = out / "summary.json"
     deadline = time.monotonic() + 600
     n_done = 0
