@@ -113,9 +113,10 @@ CHUNK = 25           # samples per chunk: 25 × 60 networks in the largest solve
 CHECKPOINT = "checkpoint.npz"
 # summary.json is rewritten after a chunk at most this often (and after the last
 # chunk, and when interrupted); checkpoint.npz after every chunk.  Rounding and
-# writing the whole summary cost 0.6 s of the driver's CPU at 250 samples, and
-# growing: after every chunk of a 1,000-sample run, ~50 s taken from the workers.
-SUMMARY_EVERY_S = 30.0
+# writing the whole summary cost the driver 0.6 s of CPU at 250 samples, growing
+# with the run: after each of the 40 chunks of a 1,000-sample run (one every
+# ~40 s with two workers) ~50 s in all, taken from the workers' cores.
+SUMMARY_EVERY_S = 120.0
 BAND = ("transverse_r", "transverse_u")
 BAND_TAUT = 0.01   # N: above this the transverse band carries tension
 BAND_DEFINITION = ("the transverse band (either side) carries more than 0.01 N in at least one "
