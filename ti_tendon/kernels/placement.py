@@ -69,6 +69,17 @@ def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.templa
 
 
 @ti.func
+def _record(contact_bone: ti.template(), contact_t: ti.template(), contact_n: ti.template(),
+            b, i, slot, c, t, n):
+    """Node i's contact slot ``slot`` (0 or 1): bone c, its axis parameter t and
+    outward normal n there."""
+    contact_bone[b, i, slot] = c
+    contact_t[b, i, slot] = t
+    for k in ti.static(range(3)):
+        contact_n[b, i, 3 * slot + k] = n[k]
+
+
+@ti.func
 def _skin_holds(w: ti.template(), b, i, p, drift):
     """Whether node i's skin (`place`) still keeps every bone outside its contact
     set beyond reach of the point p, the bones having drifted to ``drift``."""
@@ -121,11 +132,8 @@ def place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.t
         if dist > 1e-12 * r and room > 0.0:
             n = d / dist
             q = p + (r - dist) * n
-            contact_bone[b, i, 0] = c
+            _record(contact_bone, contact_t, contact_n, b, i, 0, c, t, n)
             contact_bone[b, i, 1] = -1
-            contact_t[b, i, 0] = t
-            for k in ti.static(range(3)):
-                contact_n[b, i, k] = n[k]
             fast = True
     if not fast:
         q = _place_scan(x, w, b, i, p, keep0, keep1, bones, bone_r, n_bones, contact_bone,
@@ -181,10 +189,7 @@ def _place_scan(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones
             on_bone = c == a0 and a1 < 0    # the bone p was just put on: it touches
             if on_bone:
                 if s < 2:
-                    contact_bone[b, i, s] = c
-                    contact_t[b, i, s] = t_on
-                    for k in ti.static(range(3)):
-                        contact_n[b, i, 3 * s + k] = n_on[k]
+                    _record(contact_bone, contact_t, contact_n, b, i, s, c, t_on, n_on)
                     s += 1
                     recorded = True
                 else:
@@ -198,10 +203,7 @@ def _place_scan(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones
                     dist = bone_r[b, c]
                     pushed = True
                 if dist <= reach and s < 2:
-                    contact_bone[b, i, s] = c
-                    contact_t[b, i, s] = t
-                    for k in ti.static(range(3)):
-                        contact_n[b, i, 3 * s + k] = n[k]
+                    _record(contact_bone, contact_t, contact_n, b, i, s, c, t, n)
                     s += 1
                     recorded = True
             if not recorded and not on_bone:
