@@ -229,6 +229,7 @@ def solve(model: Model, *, rest_length=None, modulus=None, loads=None, positions
                                 step_cap=step_cap,
                                 batch=default_batch)
     st = make_state(model, params, start, state)
-    options = SolverOptions(tol=tol, abs_tol=abs_tol, max_iter=int(max_iter))
+    options = SolverOptions(tol=tol, abs_tol=abs_tol, max_iter=int(max_iter),
+                            warm=state is not None)
     solver = choose_solver(model, params, st, method, options, callback, callback_every)
     return solver.solve(model, params, st)

@@ -29,6 +29,15 @@ from .physics import (element_energy, element_stiffness, element_tension,
 
 RUNNING, CONVERGED, FALLBACK, NOT_CONVERGED = 0, 1, 2, 3
 EPS_START, EPS_FACTOR, EPS_MIN = 0.1, 0.3, 1e-6
+# From a warm start (a nearby equilibrium: solve's ``state``, e.g. a child's
+# parent) the slack set is nearly right and the continuation only slows Newton.
+# Measured on 47,373 children of an estimation–exploration run, iterations a
+# network: from their parents 4.37 (ε from 0.1), 2.90 (1e-3), 3.01 (1e-6); the
+# same networks from their drawing 10.75 (0.1), 12.98 (1e-3).  (ε scaled by the
+# start's residual over the load: 3.6–4.0 warm — a child's start is 50–100 %
+# out of balance.  "Any string taut" cannot tell them apart: a lattice drawn at
+# its spans has taut strings.)
+EPS_WARM = 1e-3
 ARMIJO = 1e-4
 MAX_HALVINGS = 40
 
@@ -176,9 +185,11 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
            status: ti.types.ndarray(), tension: ti.types.ndarray(),
            force: ti.types.ndarray(), H: ti.types.ndarray(), g: ti.types.ndarray(),
            step: ti.types.ndarray(), max_iter: ti.i32, n_dof: ti.i32, bw: ti.i32,
+           slack_start: float,
            dim: ti.template(), has_toe: ti.template(), grain: ti.template()):
     """Newton iterations for every network b with status[b] == RUNNING
-    (``grain``: loop slots per network, see kernels/relax.py)."""
+    (``grain``: loop slots per network, see kernels/relax.py); the slack
+    continuation starts at ``slack_start`` (EPS_START cold, EPS_WARM warm)."""
     n_net = x.shape[0]
     n_nodes = x.shape[1]
     for slot in range(n_net * grain):
@@ -186,7 +197,7 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
         if slot % grain == 0 and status[b] == RUNNING:
             energy, res = evaluate(x, load, rest, k_axial, is_string, toe_strain, toe_shape,
                                    ends, dof, tension, force, g, b, dim, has_toe)
-            slack_scale = EPS_START
+            slack_scale = slack_start
             n_iter = 0
             for it in range(max_iter + 1):
                 if res <= tol[b]:

@@ -25,11 +25,14 @@ class SolverOptions:
     """Convergence test shared by every method: a network has converged when
     every free degree of freedom's unbalanced force (after its constraint) is
     at most ``tol × max |load|`` N, or ``abs_tol`` N when it carries no load.
-    ``None`` takes the precision's default (f64: 1e-6 and 1e-9 N)."""
+    ``None`` takes the precision's default (f64: 1e-6 and 1e-9 N).  ``warm``:
+    the start is a nearby equilibrium (`solve`'s ``state``), which Newton's
+    slack continuation uses (`ti_tendon.kernels.newton.EPS_WARM`)."""
 
     tol: float | None = None
     abs_tol: float | None = None
     max_iter: int = 200_000
+    warm: bool = False
 
     def tolerances(self, params: Params) -> np.ndarray:
         """(B,) absolute force tolerance of each network, N."""

@@ -74,7 +74,7 @@ class Newton:
         """Solve the B networks of ``params`` from ``state``; networks Newton
         cannot finish are relaxed (``Result.fallback``)."""
         runtime.started()
-        from ..kernels.newton import CONVERGED, newton
+        from ..kernels.newton import CONVERGED, EPS_START, EPS_WARM, newton
         from ..kernels.relax import CPU_GRAIN
 
         opts = self.options
@@ -99,7 +99,8 @@ class Newton:
                tension_only(model.kind).astype(np.int32), c(model.toe_strain),
                c(model.toe_shape), np.ascontiguousarray(model.ends), dof, c(tol_b), iters,
                residual, status, tension, force, H, g, step,
-               min(int(opts.max_iter), MAX_ITER), n_dof, bw, dim, model.has_toe, grain)
+               min(int(opts.max_iter), MAX_ITER), n_dof, bw,
+               EPS_WARM if opts.warm else EPS_START, dim, model.has_toe, grain)
         xs = x.astype(float)
         result = Result(model=model, state=State(xs, np.zeros_like(xs),
                                                  np.zeros(batch, np.int32),
