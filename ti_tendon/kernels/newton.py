@@ -8,7 +8,7 @@ numbers in a per-network scratch array).  Each iteration:
 1. the stiffness  K = Σ_e k' n nᵀ + T/L (I − n nᵀ)  is assembled (the element
    stiffness of `ti_tendon.physics`, exact geometric term), with slack strings
    kept at ``ε k n nᵀ`` — the slack-stiffness continuation: ε = 0.1 · 0.3^k down
-   to 1e-6.  (Keeping slack strings at full k, the relaxation's safeguard,
+   to 1e-6 (from a warm start 1e-3 · 0.3^k: `EPS_WARM`).  (Keeping slack strings at full k, the relaxation's safeguard,
    stopped Newton converging on 99.95 % of GA lattices in the prototype; the
    continuation converged on all of them in 15–21 iterations.)
 2. a banded Cholesky factor solves K p = f, with f the unbalanced force;
