@@ -43,7 +43,7 @@ def relax_net(x: ti.types.ndarray(dtype=vec3, ndim=1), load: ti.types.ndarray(dt
                 length = d.norm()
                 n = d / length
                 t, dt = tk.element_tension_and_stiffness(length, rest[e], k_axial[e], True,
-                                                         0.0, tk.TOE_SHAPE)
+                                                         tk.LINEAR, ti.math.vec2(0.0))
                 kb = tk.element_stiffness(n, length, t, dt, t <= 0.0, 1.0, True)
                 force[a] += t * n
                 force[b] -= t * n

@@ -165,8 +165,8 @@ from ti_tendon.errors import InputError
 @ti.kernel
 def tension(length: ti.f64) -> ti.f64:
     t, dt = tk.element_tension_and_stiffness(length=length, rest_length=10.0, k_axial=2.0,
-                                             is_string=True, toe_strain=0.0,
-                                             toe_shape=tk.TOE_SHAPE)
+                                             is_string=True, law=tk.LINEAR,
+                                             params=ti.math.vec2(0.0, 0.0))
     kb = tk.element_stiffness(n=ti.math.vec3(1.0, 0.0, 0.0), length=length, tension=t,
                               k_axial=dt, is_slack=t <= 0.0, slack_scale=1.0,
                               positive_geometric=True)

@@ -10,7 +10,7 @@ from ti_tendon.kernels import physics as tp
 
 @ti.kernel
 def _elements(d: ti.types.ndarray(), rest: ti.types.ndarray(), k: ti.types.ndarray(),
-              is_string: ti.types.ndarray(), toe_strain: ti.types.ndarray(), toe_shape: float,
+              is_string: ti.types.ndarray(), law: ti.types.ndarray(), law_params: ti.types.ndarray(),
               slack_scale: float,
               t_out: ti.types.ndarray(), e_out: ti.types.ndarray(), k_out: ti.types.ndarray(),
               kpos_out: ti.types.ndarray(), tlin_out: ti.types.ndarray(),
@@ -20,12 +20,12 @@ def _elements(d: ti.types.ndarray(), rest: ti.types.ndarray(), k: ti.types.ndarr
         length = v.norm()
         n = v / length
         tlin_out[i] = tp.element_tension(length, rest[i], k[i], is_string[i] != 0)
+        p = tp.law_params_at(law_params, i)
         t, dt = tp.element_tension_and_stiffness(length, rest[i], k[i], is_string[i] != 0,
-                                                 toe_strain[i], toe_shape)
+                                                 law[i], p)
         t_out[i] = t
         dt_out[i] = dt
-        e_out[i] = tp.element_energy(length, rest[i], k[i], is_string[i] != 0, toe_strain[i],
-                                     toe_shape)
+        e_out[i] = tp.element_energy(length, rest[i], k[i], is_string[i] != 0, law[i], p)
         slack = is_string[i] != 0 and t <= 0.0
         kb = tp.element_stiffness(n, length, t, dt, slack, slack_scale, False)
         kp = tp.element_stiffness(n, length, t, dt, slack, slack_scale, True)
@@ -88,14 +88,16 @@ def test_element_law_and_stiffness_twins():
     k = rng.uniform(1.0, 500.0, n)
     is_string = rng.random(n) < 0.6
     toe = np.where(is_string & (rng.random(n) < 0.5), 0.03, 0.0)
+    law = np.where(toe > 0, physics.TOE, physics.LINEAR).astype(np.int32)
+    params = np.zeros((n, physics.LAW_SLOTS))
+    params[toe > 0] = physics.LAWS["toe"].slots()
     for slack_scale in (1.0, 1e-3):
         t, e, K, Kp, tlin, dt = (np.zeros(n), np.zeros(n), np.zeros((n, 6)), np.zeros((n, 6)),
                                  np.zeros(n), np.zeros(n))
-        _elements(d, rest, k, is_string.astype(np.int32), toe, physics.TOE_SHAPE, slack_scale,
+        _elements(d, rest, k, is_string.astype(np.int32), law, params, slack_scale,
                   t, e, K, Kp, tlin, dt)
-        law = dict(toe_strain=toe, toe_shape=physics.TOE_SHAPE)
         t_np, dt_np = physics.element_tension_and_stiffness(length, rest, k * rest, is_string,
-                                                            **law)
+                                                            law, params)
         scale = np.abs(t_np).max()
         assert np.allclose(t, t_np, rtol=1e-12, atol=1e-12 * scale)
         assert np.allclose(dt, dt_np, rtol=1e-12, atol=1e-12)
@@ -105,7 +107,8 @@ def test_element_law_and_stiffness_twins():
         assert np.any(t_np == 0) and np.any(t_np < 0) and np.any(t_np > 0)
         assert np.any((toe > 0) & (strain > 0) & (strain < 0.03))   # inside the toe
         assert np.any((toe > 0) & (strain > 0.03))                  # past it
-        assert np.allclose(e, physics.element_energy(length, rest, k * rest, is_string, **law),
+        assert np.allclose(e, physics.element_energy(length, rest, k * rest, is_string, law,
+                                                     params),
                            rtol=1e-11, atol=1e-10)
         slack = is_string & (t_np <= 0)
         for blocks, pos in ((K, False), (Kp, True)):
@@ -121,7 +124,8 @@ def test_toe_law_closed_form():
     ea, L0, et, kshape = 785.4, 80.0, 0.03, 3.0
     strain = np.linspace(-0.01, 0.08, 9001)
     L = L0 * (1 + strain)
-    t, dt = physics.element_tension_and_stiffness(L, L0, ea, True, et, kshape)
+    toe_law = (physics.TOE, [et, kshape])
+    t, dt = physics.element_tension_and_stiffness(L, L0, ea, True, *toe_law)
     toe = (strain > 0) & (strain <= et)
     want = ea * et * (np.exp(kshape * strain / et) - 1) / (kshape * np.exp(kshape))
     assert np.allclose(t[toe], want[toe], rtol=1e-12)
@@ -134,7 +138,7 @@ def test_toe_law_closed_form():
     assert dt[i] == pytest.approx(ea / L0, rel=1e-3)                       # C¹ at the join
     assert np.allclose(np.gradient(t, L)[1:-1][strain[1:-1] > 1e-3],
                        dt[1:-1][strain[1:-1] > 1e-3], rtol=2e-3)
-    w = physics.element_energy(L, L0, ea, True, et, kshape)
+    w = physics.element_energy(L, L0, ea, True, *toe_law)
     assert np.allclose(np.gradient(w, L)[strain > 1e-3], t[strain > 1e-3], rtol=2e-3,
                        atol=1e-6)
 

@@ -9,6 +9,7 @@ import ti_tendon as tt
 from ti_tendon import physics
 from ti_tendon.builder import ModelBuilder
 from ti_tendon.reference import solve_reference
+from ti_tendon.model import law_arrays
 
 EA = 1000.0 * np.pi * 0.25      # N (E = 1000 MPa, r = 0.5 mm)
 L0 = 50.0
@@ -55,16 +56,18 @@ def _toe_network(seed, dim):
     toe = np.where(m.kind == physics.STRING, 0.03, 0.0)
     toe[::3] = 0.0                       # a mix of laws
     elements = tuple(dataclasses.replace(e, law="toe" if toe[k] else "linear",
-                                         toe_strain=float(toe[k]))
+                                         law_params=(float(toe[k]), physics.TOE_SHAPE)
+                                         if toe[k] else ())
                      for k, e in enumerate(m.elements))
-    return dataclasses.replace(m, elements=elements, toe_strain=toe)
+    kinds, params = law_arrays(elements, m.owner)
+    return dataclasses.replace(m, elements=elements, law=kinds, law_params=params)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_random_toe_networks_match_the_energy_oracle(dim, seed):
     m = _toe_network(seed, dim)
-    assert m.has_toe
+    assert m.nonlinear_law
     peak = np.linalg.norm(m.loads, axis=1).max()
     x_ref, _, res = solve_reference(m, tol=1e-9)
     assert res <= 1e-6 * peak             # trust-exact may stop a little short of 1e-9
@@ -87,7 +90,8 @@ def test_toe_law_in_model_files(tmp_path):
     path = tmp_path / "toe.toml"
     path.write_text(model_to_toml(m))
     back = load_model(path)
-    assert back.elements[0].law == "toe" and back.toe_strain[0] == pytest.approx(0.03)
+    assert back.elements[0].law == "toe" and back.law_params[0, 0] == pytest.approx(0.03)
+    assert back.elements[0].law_parameters == {"toe_strain": 0.03, "toe_shape": 3.0}
     bad = path.read_text().replace('law = "toe"', 'law = "spring"')
     (tmp_path / "bad.toml").write_text(bad)
     with pytest.raises(tt.ModelError, match="law"):

@@ -9,8 +9,8 @@ import math
 import numpy as np
 
 from .errors import ModelError
-from .model import BONE_MODULUS, Element, Model, _readonly, _replace, internal_rest
-from .physics import BONE, KIND_NAMES, LAWS, ROD, STRING, TOE_SHAPE, TOE_STRAIN
+from .model import BONE_MODULUS, Element, Model, _readonly, _replace, internal_rest, law_arrays
+from .physics import BONE, KIND_NAMES, LAWS, ROD, STRING
 
 
 def _is_number(x) -> bool:
@@ -163,13 +163,13 @@ class ModelBuilder:
         return len(self._elements) - 1
 
     def add_string(self, name, a, b, modulus, radius=None, area=None, rest_length=None,
-                   segments: int = 1, law: str = "linear", toe_strain=None,
-                   toe_shape=None) -> int:
+                   segments: int = 1, law: str = "linear", **law_params) -> int:
         """Tension-only elastic string from node ``a`` to ``b``.
 
         ``modulus`` MPa; ``radius`` mm or ``area`` mm²; ``rest_length`` mm
         (default: initial distance); ``segments`` > 1 lets it wrap over bones;
-        ``law`` 'linear' or 'toe' (an exponential toe region up to the strain
+        ``law`` a name in `ti_tendon.physics.LAWS` with its parameters by name:
+        'linear', or 'toe' (an exponential toe region up to the strain
         ``toe_strain``, default 0.03, shape ``toe_shape``, default 3, then linear
         with ``modulus``; see `ti_tendon.physics`).
         """
@@ -177,17 +177,13 @@ class ModelBuilder:
         if not isinstance(law, str) or law not in LAWS:
             raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}",
                              where)
-        if law == "linear" and (toe_strain is not None or toe_shape is not None):
-            raise ModelError("toe_strain and toe_shape go with law = 'toe'", where)
+        try:
+            slots = LAWS[law].slots(law_params)
+        except ValueError as exc:
+            raise ModelError(f"law {law!r}: {exc}", where) from None
         k = self._add_element(STRING, name, a, b, modulus, radius, area, rest_length, segments)
-        if law == "toe":
-            e = self._elements[k]
-            self._elements[k] = _replace(
-                e, law="toe",
-                toe_strain=TOE_STRAIN if toe_strain is None else _positive(
-                    toe_strain, "toe_strain", where),
-                toe_shape=TOE_SHAPE if toe_shape is None else _positive(
-                    toe_shape, "toe_shape", where))
+        self._elements[k] = _replace(self._elements[k], law=law,
+                                     law_params=slots[:len(LAWS[law].params)])
         return k
 
     def add_rod(self, name, a, b, modulus, radius=None, area=None, rest_length=None) -> int:
@@ -264,7 +260,7 @@ class ModelBuilder:
         kind = [order[k].kind for k in owner]
         stiff = per("modulus") * per("area")
         rest = internal_rest([e.rest_length for e in order], [e.segments for e in order], owner)
-        toe_strain, toe_shape = per("toe_strain"), per("toe_shape")
+        law, law_params = law_arrays(order, owner)
         n = len(pos)
         fixed = np.array(fixed, bool)
         contact = np.zeros(n, bool)
@@ -300,8 +296,8 @@ class ModelBuilder:
             stiffness=ro(np.array(stiff, float)),
             rest_length=ro(np.array(rest, float)),
             owner=ro(np.array(owner, np.int32)),
-            toe_strain=ro(np.array(toe_strain, float)),
-            toe_shape=ro(np.array(toe_shape, float)),
+            law=law,
+            law_params=law_params,
             paths=tuple(paths),
             bone_nodes=ro(np.array([e.nodes for e in bones], np.int32).reshape(-1, 2)),
             bone_radius=ro(np.array([e.radius for e in bones], float)),

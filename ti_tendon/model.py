@@ -33,7 +33,7 @@ import numpy as np
 
 from .errors import ModelError
 
-from .physics import (BONE, KIND_NAMES, LAWS, ROD, STRING, TOE_SHAPE,  # noqa: F401
+from .physics import (BONE, KIND_NAMES, LAW_SLOTS, LAWS, ROD, STRING, TOE_SHAPE,  # noqa: F401
                       TOE_STRAIN)
 
 BONE_MODULUS = 8000.0  # MPa, paper §II-C ("high stiffness of 8 GPa")
@@ -53,9 +53,13 @@ class Element:
     rest_length: float        # mm
     segments: int = 1
     radius: float = 0.0       # bone capsule radius, mm (0 for strings/rods)
-    law: str = "linear"       # strings: "linear" or "toe" (ti_tendon.physics)
-    toe_strain: float = 0.0   # toe law: strain where the toe region ends (0: linear law)
-    toe_shape: float = TOE_SHAPE   # toe law: exponential shape factor
+    law: str = "linear"       # strings: a name in ti_tendon.physics.LAWS ("linear", "toe")
+    law_params: tuple = ()    # the law's parameters in the order LAWS[law] names them
+
+    @property
+    def law_parameters(self) -> dict:
+        """The law's parameters by name (e.g. {'toe_strain': 0.03, 'toe_shape': 3.0})."""
+        return dict(zip(LAWS[self.law].names, self.law_params))
 
 
 @dataclass(frozen=True)
@@ -84,8 +88,8 @@ class Model:
     stiffness: np.ndarray                # (E,) E·A in N
     rest_length: np.ndarray              # (E,) mm
     owner: np.ndarray                    # (E,) int32 index into `elements`
-    toe_strain: np.ndarray               # (E,) toe-law strain limit, 0 for the linear law
-    toe_shape: np.ndarray                # (E,) toe-law shape factor
+    law: np.ndarray                      # (E,) int32 law kind (ti_tendon.physics: LINEAR, TOE)
+    law_params: np.ndarray               # (E, LAW_SLOTS) the law's parameters (physics.LAWS)
     paths: tuple[np.ndarray, ...]        # per named element: node indices from first to last node
     bone_nodes: np.ndarray               # (n_bones, 2) int32
     bone_radius: np.ndarray              # (n_bones,) mm
@@ -106,8 +110,9 @@ class Model:
     has_bones: bool = field(init=False, repr=False, compare=False)
     has_segmented: bool = field(init=False, repr=False, compare=False)
     """Whether any string has segments > 1 (particles)."""
-    has_toe: bool = field(init=False, repr=False, compare=False)
-    """Whether any string follows the toe law."""
+    nonlinear_law: bool = field(init=False, repr=False, compare=False)
+    """Whether any element follows a law other than the linear one (kernels drop
+    the law dispatch otherwise)."""
     free_rank: np.ndarray = field(init=False, repr=False, compare=False)
     """(N,) int32 position of each free node in reverse Cuthill–McKee order over the
     elements (-1 for fixed nodes): the numbering that keeps Newton's stiffness banded."""
@@ -129,7 +134,7 @@ class Model:
         for k, v in derived.items():
             object.__setattr__(self, k, v)
         object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
-        object.__setattr__(self, "has_toe", bool(np.any(self.toe_strain > 0)))
+        object.__setattr__(self, "nonlinear_law", bool(np.any(self.law != LAWS["linear"].kind)))
         object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
         object.__setattr__(self, "has_segmented",
                            any(e.kind == STRING and e.segments > 1 for e in self.elements))
@@ -192,25 +197,38 @@ class Model:
         rest = self.internal_rest_lengths(named)
         return _replace(self, elements=elements, rest_length=_readonly(rest))
 
-    def with_tendon_law(self, law: str = "toe", strings=None, toe_strain: float = TOE_STRAIN,
-                        toe_shape: float = TOE_SHAPE) -> "Model":
+    def with_tendon_law(self, law: str = "toe", strings=None, **params) -> "Model":
         """A copy whose strings (all, or those named in ``strings``) follow ``law``
-        ('linear' or 'toe', see `ti_tendon.physics`); rods and bones keep theirs."""
+        (a name in `ti_tendon.physics.LAWS`: 'linear', 'toe') with the law's
+        parameters ``params`` by name (defaults: the law's; e.g. toe_strain=0.02);
+        rods and bones keep theirs."""
         if law not in LAWS:
             raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}")
+        try:
+            slots = LAWS[law].slots(params)
+        except ValueError as exc:
+            raise ModelError(f"law {law!r}: {exc}") from None
         names = None if strings is None else set(strings)
         unknown = (names or set()) - {e.name for e in self.elements if e.kind == STRING}
         if unknown:
             raise ModelError(f"no string named {', '.join(sorted(map(repr, unknown)))}")
         elements = tuple(
-            _replace(e, law=law, toe_strain=toe_strain if law == "toe" else 0.0,
-                     toe_shape=toe_shape)
+            _replace(e, law=law, law_params=slots[:len(LAWS[law].params)])
             if e.kind == STRING and (names is None or e.name in names) else e
             for e in self.elements)
-        strain = np.array([elements[k].toe_strain for k in self.owner], float)
-        shape = np.array([elements[k].toe_shape for k in self.owner], float)
-        return _replace(self, elements=elements, toe_strain=_readonly(strain),
-                        toe_shape=_readonly(shape))
+        kinds, values = law_arrays(elements, self.owner)
+        return _replace(self, elements=elements, law=kinds, law_params=values)
+
+
+def law_arrays(elements, owner) -> tuple[np.ndarray, np.ndarray]:
+    """(law (E,) int32, law_params (E, LAW_SLOTS)) of the internal elements
+    (``owner``: each one's named element), read-only."""
+    kinds = np.array([LAWS[elements[k].law].kind for k in owner], np.int32).reshape(-1)
+    values = np.zeros((len(kinds), LAW_SLOTS))
+    for i, k in enumerate(owner):
+        p = elements[k].law_params
+        values[i, :len(p)] = p
+    return _readonly(kinds), _readonly(values)
 
 
 def internal_rest(named, segments, owner) -> np.ndarray:

@@ -17,10 +17,12 @@ import numpy as np
 
 from .builder import ModelBuilder
 from .model import BONE, ROD, STRING, Model, ModelError
+from .physics import LAWS
 
 _NODE_KEYS = {"name", "position", "fixed", "plane"}
 _ELEM_KEYS = {"name", "nodes", "modulus", "radius", "area", "rest_length", "segments"}
-_LAW_KEYS = ("law", "toe_strain", "toe_shape")   # strings only: the tendon law
+# strings only: the tendon law and every law's parameters (ti_tendon.physics.LAWS)
+_LAW_KEYS = ("law",) + tuple(dict.fromkeys(n for law in LAWS.values() for n in law.names))
 _BONE_KEYS = {"name", "nodes", "radius", "modulus"}
 _LOAD_KEYS = {"node", "force"}
 _TOP_KEYS = {"name", "nodes", "strings", "rods", "bones", "loads"}
@@ -183,8 +185,8 @@ def model_to_toml(model: Model, *, loads=None, positions=None, rest_length=None,
         if e.segments > 1:
             lines.append(f"segments = {e.segments}")
         if e.law != "linear":
-            lines += [f"law = {_toml_value(e.law)}", f"toe_strain = {_fmt(e.toe_strain)}",
-                      f"toe_shape = {_fmt(e.toe_shape)}"]
+            lines += [f"law = {_toml_value(e.law)}"] + [
+                f"{k} = {_fmt(v)}" for k, v in e.law_parameters.items()]
     load = model.loads if loads is None else np.asarray(loads, float)
     for i in range(model.n_user_nodes):
         if np.any(load[i] != 0):

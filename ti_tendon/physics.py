@@ -37,8 +37,15 @@ the toe strain ε_t (default 3 %):
 
 so dT/dε rises from EA e^{−k} (5 % of EA) to EA at ε_t and the toe law is the
 more compliant one everywhere (T_toe(ε) < EA ε).  Both laws are monotone in
-L, so a network of tension-only strings keeps a convex energy.  An element's
-``toe_strain`` is 0 for the linear law.
+L, so a network of tension-only strings keeps a convex energy.
+
+Laws are kinds.  Each element carries a law kind (`Model.law`) and
+`LAW_SLOTS` parameters (`Model.law_params`, in the order its `Law` names
+them); `LAWS` is the registry (name → `Law`) that the builder, the model file
+and `Model.with_tendon_law` read, and `element_law` the one dispatch.  A new
+law is an entry in `LAWS`, its function in `_LAW_FUNCTIONS` (T, dT/dL and the
+energy from the strain), its branch in `ti_tendon.kernels.physics.element_law`
+and a test against a closed form.
 
 Packed symmetric 3×3 blocks are stored as 6 numbers in the slot order
 `SYM3_SLOTS` = (xx, yy, zz, xy, xz, yz).
@@ -52,17 +59,57 @@ point).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 # element kinds (Model.kind)
 STRING, ROD, BONE = 0, 1, 2
 KIND_NAMES = {STRING: "string", ROD: "rod", BONE: "bone"}
 
-# tendon laws (per string); toe defaults: Thelen 2003 shape, toe up to 3 % strain
+# tendon laws (per element): kinds, parameter slots; toe defaults: Thelen 2003
+# shape, toe up to 3 % strain
 LINEAR, TOE = 0, 1
-LAWS = {"linear": LINEAR, "toe": TOE}
+LAW_SLOTS = 2
 TOE_STRAIN = 0.03
 TOE_SHAPE = 3.0
+
+
+@dataclass(frozen=True)
+class Law:
+    """A tendon law: its kind (`Model.law`) and its parameters, ((name,
+    default), ...) in slot order (`Model.law_params`; every one positive)."""
+
+    kind: int
+    params: tuple = ()
+
+    @property
+    def names(self) -> tuple:
+        return tuple(name for name, _ in self.params)
+
+    def slots(self, given: dict | None = None) -> tuple:
+        """The `LAW_SLOTS` parameter values: ``given`` (name → value) over the
+        defaults, unused slots 0.  ValueError for an unknown name or a value
+        that is not a positive number."""
+        given = dict(given or {})
+        unknown = sorted(set(given) - set(self.names))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {', '.join(unknown)} for this law"
+                             + (f" (it takes {', '.join(self.names)})" if self.names
+                                else " (it takes none)"))
+        out = []
+        for name, default in self.params:
+            v = given.get(name, default)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
+                    or v <= 0:
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+            out.append(float(v))
+        return tuple(out) + (0.0,) * (LAW_SLOTS - len(out))
+
+
+LAWS = {"linear": Law(LINEAR),
+        "toe": Law(TOE, (("toe_strain", TOE_STRAIN), ("toe_shape", TOE_SHAPE)))}
+LAW_NAMES = {law.kind: name for name, law in LAWS.items()}
 
 # packed symmetric 3×3 slots
 XX, YY, ZZ, XY, XZ, YZ = range(6)
@@ -74,61 +121,71 @@ def tension_only(kind) -> np.ndarray:
     return np.asarray(kind) == STRING
 
 
-def element_tension(length, rest_length, ea, is_string, toe_strain=0.0,
-                    toe_shape=TOE_SHAPE) -> np.ndarray:
-    """Axial force T (N) of elements of length L (mm), rest length L0 (mm) and
-    E·A (N): ``EA/L0 · (L − L0)``, zero for a slack string (negative = compression);
-    the toe law where ``toe_strain`` > 0 (see the module)."""
-    return element_tension_and_stiffness(length, rest_length, ea, is_string, toe_strain,
-                                         toe_shape)[0]
+def _toe_law(strain, ea, rest_length, params):
+    """The toe law (module docstring): (T, dT/dL, energy) from the strain, with
+    ``params`` = (toe strain ε_t, shape k)."""
+    et, k = params[..., 0], params[..., 1]
+    inside = np.minimum(np.maximum(strain, 0.0), et)
+    t = ea * et * np.expm1(k * inside / et) / (k * np.exp(k))
+    dt = ea * np.exp(k * (inside / et - 1.0)) / rest_length
+    t_et = ea * et * -np.expm1(-k) / k
+    over = np.maximum(strain - et, 0.0)
+    w = rest_length * (ea * et / (k * np.exp(k)) * (et / k * np.expm1(k * inside / et) - inside)
+                       + t_et * over + 0.5 * ea * over ** 2)
+    beyond = strain > et
+    return (np.where(beyond, t_et + ea * (strain - et), t),
+            np.where(beyond, ea / rest_length, dt), w)
 
 
-def element_tension_and_stiffness(length, rest_length, ea, is_string, toe_strain=0.0,
-                                  toe_shape=TOE_SHAPE):
-    """(T, dT/dL): the tension (N) and the axial tangent stiffness (N/mm) of each
-    element; dT/dL = EA/L0 for the linear law (also when slack: the material
-    stiffness a solver may keep, see `element_stiffness`)."""
+# kind → (strain, EA, L0, params (…, LAW_SLOTS)) → (T, dT/dL, energy); the
+# linear law is element_law's start
+_LAW_FUNCTIONS = {TOE: _toe_law}
+
+
+def element_law(length, rest_length, ea, is_string, law=LINEAR, law_params=None):
+    """(T, dT/dL, energy) of each element: the tension (N; zero for a slack
+    string, negative = compression), the axial tangent stiffness (N/mm; EA/L0
+    for the linear law, also when slack: the material stiffness a solver may
+    keep, see `element_stiffness`) and the strain energy ∫ T dL (N·mm) of an
+    element of length L (mm), rest length L0 (mm), E·A (N) following law kind
+    ``law`` with parameters ``law_params`` (…, `LAW_SLOTS`) (module docstring)."""
     length, rest_length, ea = (np.asarray(a, float) for a in (length, rest_length, ea))
-    toe_strain = np.asarray(toe_strain, float)
-    k = np.asarray(toe_shape, float)
-    strain = length / rest_length - 1.0
-    linear_t = ea * strain
-    t, dt = linear_t, ea / rest_length + 0.0 * strain
-    if np.any(toe_strain > 0):
-        et = np.where(toe_strain > 0, toe_strain, 1.0)
-        inside = np.minimum(np.maximum(strain, 0.0), et)
-        toe_t = ea * et * np.expm1(k * inside / et) / (k * np.exp(k))
-        toe_dt = ea * np.exp(k * (inside / et - 1.0)) / rest_length
-        beyond = strain > et
-        toe_t = np.where(beyond, ea * et * -np.expm1(-k) / k + ea * (strain - et), toe_t)
-        toe_dt = np.where(beyond, ea / rest_length, toe_dt)
-        toe = toe_strain > 0
-        t = np.where(toe, toe_t, t)
-        dt = np.where(toe, toe_dt, dt)
-    return np.where(np.asarray(is_string) & (t <= 0.0), 0.0, t), dt
-
-
-def element_energy(length, rest_length, ea, is_string, toe_strain=0.0,
-                   toe_shape=TOE_SHAPE) -> np.ndarray:
-    """Strain energy ∫ T dL (N·mm) of each element: ½ k (L − L0)² for the
-    linear law; 0 for a slack string."""
-    length, rest_length, ea = (np.asarray(a, float) for a in (length, rest_length, ea))
+    law = np.asarray(law)
     stretch = length - rest_length
-    active = ~np.asarray(is_string) | (stretch > 0.0)
-    energy = 0.5 * ea / rest_length * stretch ** 2
-    toe_strain = np.asarray(toe_strain, float)
-    if np.any(toe_strain > 0):
-        k = np.asarray(toe_shape, float)
-        et = np.where(toe_strain > 0, toe_strain, 1.0)
-        strain = stretch / rest_length
-        inside = np.minimum(np.maximum(strain, 0.0), et)
-        c = ea * et / (k * np.exp(k))
-        toe_w = rest_length * c * (et / k * np.expm1(k * inside / et) - inside)
-        t_et = ea * et * -np.expm1(-k) / k
-        over = np.maximum(strain - et, 0.0)
-        toe_w = toe_w + rest_length * (t_et * over + 0.5 * ea * over ** 2)
-        energy = np.where(toe_strain > 0, toe_w, energy)
-    return np.where(active, energy, 0.0)
+    strain = length / rest_length - 1.0
+    t = ea * strain
+    dt = ea / rest_length + 0.0 * strain
+    w = 0.5 * ea / rest_length * stretch ** 2
+    for kind, fn in _LAW_FUNCTIONS.items():
+        mine = law == kind
+        if np.any(mine):
+            p = np.broadcast_to(np.asarray(law_params, float),
+                                np.shape(mine) + (LAW_SLOTS,))
+            p = np.where(mine[..., None], p, 1.0)          # (no 0/0 where unused)
+            kt, kdt, kw = fn(strain, ea, rest_length, p)
+            t, dt, w = np.where(mine, kt, t), np.where(mine, kdt, dt), np.where(mine, kw, w)
+    slack = np.asarray(is_string) & (stretch <= 0.0)
+    return np.where(slack | (np.asarray(is_string) & (t <= 0.0)), 0.0, t), dt, \
+        np.where(slack, 0.0, w)
+
+
+def element_tension(length, rest_length, ea, is_string, law=LINEAR,
+                    law_params=None) -> np.ndarray:
+    """Axial force T (N) of each element (`element_law`)."""
+    return element_law(length, rest_length, ea, is_string, law, law_params)[0]
+
+
+def element_tension_and_stiffness(length, rest_length, ea, is_string, law=LINEAR,
+                                  law_params=None):
+    """(T, dT/dL) of each element (`element_law`)."""
+    return element_law(length, rest_length, ea, is_string, law, law_params)[:2]
+
+
+def element_energy(length, rest_length, ea, is_string, law=LINEAR,
+                   law_params=None) -> np.ndarray:
+    """Strain energy ∫ T dL (N·mm) of each element: ½ k (L − L0)² for the
+    linear law; 0 for a slack string (`element_law`)."""
+    return element_law(length, rest_length, ea, is_string, law, law_params)[2]
 
 
 def element_stiffness(direction, length, tension, k_axial, is_slack=False,

@@ -27,7 +27,7 @@ def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
     d = x[ends[:, 1]] - x[ends[:, 0]]
     length = np.linalg.norm(d, axis=1)
     n = d / length[:, None]
-    law = dict(toe_strain=model.toe_strain, toe_shape=model.toe_shape)
+    law = dict(law=model.law, law_params=model.law_params)
     t, dt = element_tension_and_stiffness(length, rest, ea, is_string, **law)
     energy = np.sum(element_energy(length, rest, ea, is_string, **law)) - np.sum(loads * x)
     grad = -loads.copy()

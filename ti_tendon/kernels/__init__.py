@@ -13,12 +13,14 @@ Start-up:
 Element law (`ti_tendon.kernels.physics`):
   element_tension(L, L0, k, is_string) -> T
       linear law T = k (L − L0), k = EA/L0; 0 for a slack string.
-  element_tension_and_stiffness(length, rest_length, k_axial, is_string, toe_strain,
-                                toe_shape) -> (T, dT/dL)
-      the linear law, or the toe law where toe_strain > 0 (a strain, e.g. 0.03; 0.0 =
-      linear; toe_shape dimensionless, TOE_SHAPE = 3); is_string: tension-only (True)
-      or two-sided like a rod (False).  Keyword names work inside a kernel.
-  element_energy(L, L0, k, is_string, toe_strain, toe_shape) -> ∫ T dL (N·mm)
+  element_tension_and_stiffness(length, rest_length, k_axial, is_string, law,
+                                params) -> (T, dT/dL)
+      the element's law: kind ``law`` (LINEAR or TOE) with ``params`` a vector of
+      LAW_SLOTS numbers in the order `ti_tendon.physics.LAWS` names them (the toe
+      law: toe strain, e.g. TOE_STRAIN = 0.03, and shape, TOE_SHAPE = 3; the linear
+      law ignores them); is_string: tension-only (True) or two-sided like a rod
+      (False).  Keyword names work inside a kernel.
+  element_energy(L, L0, k, is_string, law, params) -> ∫ T dL (N·mm)
   element_stiffness(n, length, tension, k_axial, is_slack, slack_scale,
                     positive_geometric) -> 6 numbers
       the packed block k' n nᵀ + T/L (I − n nᵀ) in SYM3_SLOTS order (XX, YY, ZZ, XY, XZ, YZ);
@@ -38,8 +40,8 @@ Frictionless contact (`ti_tendon.kernels.contact`):
 Node step and convergence (`ti_tendon.kernels.node`):
   capped_step(K, r, cap), capped_step2(kxx, kyy, kxy, r, cap): block-Jacobi step, capped
   capped(v, cap);  nesterov_beta(k, beta_max);  converged(residual, tol)
-Constants: STRING, ROD, BONE (element kinds), XX … YZ (packed slots), TOE_STRAIN,
-TOE_SHAPE (toe-law defaults).
+Constants: STRING, ROD, BONE (element kinds), XX … YZ (packed slots), LINEAR, TOE
+(law kinds), LAW_SLOTS (parameters per law), TOE_STRAIN, TOE_SHAPE (toe-law defaults).
 
 The package's own kernels (`relax`, `planar`, `newton`) are in the modules of the
 same names; examples/custom_kernel.py writes a relaxation of its own from these.
@@ -48,7 +50,8 @@ from ..errors import BackendError
 from .contact import capsule_gap, contact_forces, onto_crease
 from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,
                    project_to_plane, restrict_to_plane, tangential)
-from .physics import (BONE, ROD, STRING, TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ,
+from .physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN, XX,
+                      XY, XZ, YY, YZ, ZZ,
                       capsule_parameter, capsule_surface_point, element_energy,
                       element_stiffness, element_tension, element_tension_and_stiffness,
                       lever_weights, solve_sym2, solve_sym3, unpack_sym3)
@@ -116,5 +119,6 @@ __all__ = [
     # node step and convergence
     "capped_step", "capped_step2", "capped", "nesterov_beta", "converged",
     # constants
-    "STRING", "ROD", "BONE", "XX", "YY", "ZZ", "XY", "XZ", "YZ", "TOE_STRAIN", "TOE_SHAPE",
+    "STRING", "ROD", "BONE", "XX", "YY", "ZZ", "XY", "XZ", "YZ", "LINEAR", "TOE",
+    "LAW_SLOTS", "TOE_STRAIN", "TOE_SHAPE",
 ]

@@ -8,9 +8,10 @@ numbers in a per-network scratch array).  Each iteration:
 1. the stiffness  K = Σ_e k' n nᵀ + T/L (I − n nᵀ)  is assembled (the element
    stiffness of `ti_tendon.physics`, exact geometric term), with slack strings
    kept at ``ε k n nᵀ`` — the slack-stiffness continuation: ε = 0.1 · 0.3^k down
-   to 1e-6 (from a warm start 1e-3 · 0.3^k: `EPS_WARM`).  (Keeping slack strings at full k, the relaxation's safeguard,
-   stopped Newton converging on 99.95 % of GA lattices in the prototype; the
-   continuation converged on all of them in 15–21 iterations.)
+   to 1e-6 (from a warm start 1e-3 · 0.3^k: `EPS_WARM`).  (Keeping slack
+   strings at full k, the relaxation's safeguard, stopped Newton converging on
+   99.95 % of GA lattices in the prototype; the continuation converged on all
+   of them in 15–21 iterations.)
 2. a banded Cholesky factor solves K p = f, with f the unbalanced force;
 3. a backtracking line search on the total potential energy
    Π = Σ ½ k (L − L0)² − Σ F·x (convex for tension-only strings) accepts the
@@ -25,7 +26,7 @@ status `FALLBACK`; the driver hands it to the relaxation.
 import taichi as ti
 
 from .physics import (element_energy, element_stiffness, element_tension,
-                      element_tension_and_stiffness, unpack_sym3)
+                      element_tension_and_stiffness, law_params_at, unpack_sym3)
 
 RUNNING, CONVERGED, FALLBACK, NOT_CONVERGED = 0, 1, 2, 3
 EPS_START, EPS_FACTOR, EPS_MIN = 0.1, 0.3, 1e-6
@@ -48,14 +49,14 @@ def _position(x: ti.template(), b, i):
 
 
 @ti.func
-def _law(length, rest, k, is_string, toe_strain: ti.template(), toe_shape: ti.template(), e,
-         has_toe: ti.template()):
+def _law(length, rest, k, is_string, law: ti.template(), law_params: ti.template(), e,
+         nonlinear_law: ti.template()):
     """(T, dT/dL) of element e: the linear law, or each string's own (toe) law."""
     t = 0.0
     dt = k
-    if ti.static(has_toe):
-        t, dt = element_tension_and_stiffness(length, rest, k, is_string, toe_strain[e],
-                                              toe_shape[e])
+    if ti.static(nonlinear_law):
+        t, dt = element_tension_and_stiffness(length, rest, k, is_string, law[e],
+                                              law_params_at(law_params, e))
     else:
         t = element_tension(length, rest, k, is_string)
     return t, dt
@@ -63,10 +64,10 @@ def _law(length, rest, k, is_string, toe_strain: ti.template(), toe_shape: ti.te
 
 @ti.func
 def evaluate(x: ti.template(), load: ti.template(), rest: ti.template(),
-             k_axial: ti.template(), is_string: ti.template(), toe_strain: ti.template(),
-             toe_shape: ti.template(), ends: ti.template(),
+             k_axial: ti.template(), is_string: ti.template(), law: ti.template(),
+             law_params: ti.template(), ends: ti.template(),
              dof: ti.template(), tension: ti.template(), force: ti.template(),
-             g: ti.template(), b, dim: ti.template(), has_toe: ti.template()):
+             g: ti.template(), b, dim: ti.template(), nonlinear_law: ti.template()):
     """Tensions, the gathered force at every node (load + elements), the free
     DOFs' unbalanced force ``g``; returns (Π, largest free-node |force|)."""
     n_nodes = x.shape[1]
@@ -81,10 +82,10 @@ def evaluate(x: ti.template(), load: ti.template(), rest: ti.template(),
         d = _position(x, b, ib) - _position(x, b, ia)
         length = d.norm()
         n = d / ti.max(length, 1e-30)
-        t, _ = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, toe_strain,
-                    toe_shape, e, has_toe)
+        t, _ = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, law,
+                    law_params, e, nonlinear_law)
         energy += element_energy(length, rest[b, e], k_axial[b, e], is_string[e] != 0,
-                                 toe_strain[e], toe_shape[e])
+                                 law[e], law_params_at(law_params, e))
         tension[b, e] = t
         for c in ti.static(range(3)):   # one thread per network: plain (non-atomic) sums
             force[b, ia, c] = force[b, ia, c] + t * n[c]
@@ -108,9 +109,9 @@ def _band_add(H: ti.template(), b, row, col, value, bw):
 
 @ti.func
 def assemble(x: ti.template(), rest: ti.template(), k_axial: ti.template(),
-             is_string: ti.template(), toe_strain: ti.template(), toe_shape: ti.template(),
+             is_string: ti.template(), law: ti.template(), law_params: ti.template(),
              ends: ti.template(), dof: ti.template(), H: ti.template(), b, n_dof, bw,
-             slack_scale, dim: ti.template(), has_toe: ti.template()):
+             slack_scale, dim: ti.template(), nonlinear_law: ti.template()):
     """The reduced stiffness of network b (lower band), slack strings at slack_scale·k."""
     for r in range(n_dof):
         for c in range(bw + 1):
@@ -124,8 +125,8 @@ def assemble(x: ti.template(), rest: ti.template(), k_axial: ti.template(),
             d = _position(x, b, ib) - _position(x, b, ia)
             length = ti.max(d.norm(), 1e-30)
             n = d / length
-            t, dt = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, toe_strain,
-                         toe_shape, e, has_toe)
+            t, dt = _law(length, rest[b, e], k_axial[b, e], is_string[e] != 0, law,
+                         law_params, e, nonlinear_law)
             slack = is_string[e] != 0 and t <= 0.0
             K = unpack_sym3(element_stiffness(n, length, t, dt, slack, slack_scale, False))
             for p in ti.static(range(dim)):
@@ -179,14 +180,14 @@ def cholesky_solve(H: ti.template(), g: ti.template(), step: ti.template(), b, n
 @ti.kernel
 def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray(),
            rest: ti.types.ndarray(), k_axial: ti.types.ndarray(),
-           is_string: ti.types.ndarray(), toe_strain: ti.types.ndarray(),
-           toe_shape: ti.types.ndarray(), ends: ti.types.ndarray(), dof: ti.types.ndarray(),
+           is_string: ti.types.ndarray(), law: ti.types.ndarray(),
+           law_params: ti.types.ndarray(), ends: ti.types.ndarray(), dof: ti.types.ndarray(),
            tol: ti.types.ndarray(), iters: ti.types.ndarray(), residual: ti.types.ndarray(),
            status: ti.types.ndarray(), tension: ti.types.ndarray(),
            force: ti.types.ndarray(), H: ti.types.ndarray(), g: ti.types.ndarray(),
            step: ti.types.ndarray(), max_iter: ti.i32, n_dof: ti.i32, bw: ti.i32,
            slack_start: float,
-           dim: ti.template(), has_toe: ti.template(), grain: ti.template()):
+           dim: ti.template(), nonlinear_law: ti.template(), grain: ti.template()):
     """Newton iterations for every network b with status[b] == RUNNING
     (``grain``: loop slots per network, see kernels/relax.py); the slack
     continuation starts at ``slack_start`` (EPS_START cold, EPS_WARM warm)."""
@@ -195,8 +196,8 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
     for slot in range(n_net * grain):
         b = slot // grain
         if slot % grain == 0 and status[b] == RUNNING:
-            energy, res = evaluate(x, load, rest, k_axial, is_string, toe_strain, toe_shape,
-                                   ends, dof, tension, force, g, b, dim, has_toe)
+            energy, res = evaluate(x, load, rest, k_axial, is_string, law, law_params,
+                                   ends, dof, tension, force, g, b, dim, nonlinear_law)
             slack_scale = slack_start
             n_iter = 0
             for it in range(max_iter + 1):
@@ -206,8 +207,8 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                 if it == max_iter:
                     status[b] = NOT_CONVERGED
                     break
-                assemble(x, rest, k_axial, is_string, toe_strain, toe_shape, ends, dof, H, b,
-                         n_dof, bw, slack_scale, dim, has_toe)
+                assemble(x, rest, k_axial, is_string, law, law_params, ends, dof, H, b,
+                         n_dof, bw, slack_scale, dim, nonlinear_law)
                 if not cholesky_solve(H, g, step, b, n_dof, bw):
                     status[b] = FALLBACK
                     break
@@ -226,9 +227,9 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                         if dof[i] >= 0:
                             for c in ti.static(range(dim)):
                                 x[b, i, c] = x0[b, i, c] + alpha * step[b, dof[i] + c]
-                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, toe_strain,
-                                            toe_shape, ends, dof, tension, force, g, b, dim,
-                                            has_toe)
+                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, law,
+                                            law_params, ends, dof, tension, force, g, b, dim,
+                                            nonlinear_law)
                     # Armijo; or, where Π cannot resolve the decrease (its rounding
                     # ~1e-13 |Π| exceeds α f·p near the solution), a smaller force
                     if (e_new - energy <= -ARMIJO * alpha * slope
@@ -241,9 +242,9 @@ def newton(x: ti.types.ndarray(), x0: ti.types.ndarray(), load: ti.types.ndarray
                     for i in range(n_nodes):
                         for c in ti.static(range(3)):
                             x[b, i, c] = x0[b, i, c]
-                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, toe_strain,
-                                            toe_shape, ends, dof, tension, force, g, b, dim,
-                                            has_toe)
+                    e_new, r_new = evaluate(x, load, rest, k_axial, is_string, law,
+                                            law_params, ends, dof, tension, force, g, b, dim,
+                                            nonlinear_law)
                     status[b] = FALLBACK
                     res = r_new
                     break

@@ -6,8 +6,8 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN,  # noqa: F401
-                       XX, XY, XZ, YY, YZ, ZZ)  # named constants
+from ..physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE,  # noqa: F401
+                       TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # named constants
 from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
                         CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS)
 
@@ -31,47 +31,67 @@ def element_tension(length, rest_length, k_axial, is_string):
 
 
 @ti.func
-def element_tension_and_stiffness(length, rest_length, k_axial, is_string, toe_strain,
-                                  toe_shape):
-    """(T, dT/dL) of an element (N, N/mm) with ``k_axial`` = EA/L0: the linear law,
-    or the toe law where ``toe_strain`` > 0 (`ti_tendon.physics`)."""
+def law_params_at(law_params: ti.template(), e):
+    """Row e of a (E, LAW_SLOTS) array of law parameters, as a vector."""
+    return ti.Vector([law_params[e, j] for j in ti.static(range(LAW_SLOTS))])
+
+
+@ti.func
+def element_tension_and_stiffness(length, rest_length, k_axial, is_string, law, params):
+    """(T, dT/dL) of an element (N, N/mm) with ``k_axial`` = EA/L0 following law
+    kind ``law`` with ``params`` (a `LAW_SLOTS`-vector: `ti_tendon.physics.LAWS`):
+    the one dispatch of the laws in kernels (twin of `ti_tendon.physics.element_law`)."""
     t = k_axial * (length - rest_length)
     dt = k_axial
-    if toe_strain > 0.0:
-        ea = k_axial * rest_length
-        strain = length / rest_length - 1.0
-        if strain > toe_strain:
-            t = ea * (toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
-                      + (strain - toe_strain))
-        else:
-            inside = ti.max(strain, 0.0) / ti.max(toe_strain, 1e-30)   # no 0/0 warning
-            t = ea * toe_strain * (ti.exp(toe_shape * inside) - 1.0) / (
-                toe_shape * ti.exp(toe_shape))
-            dt = k_axial * ti.exp(toe_shape * (inside - 1.0))
+    if law == TOE:
+        t, dt = _toe_tension_and_stiffness(length, rest_length, k_axial, params[0], params[1])
     if is_string and t <= 0.0:
         t = 0.0
     return t, dt
 
 
 @ti.func
-def element_energy(length, rest_length, k_axial, is_string, toe_strain, toe_shape):
-    """∫ T dL (N·mm): ½ k (L − L0)² for the linear law; 0 for a slack string."""
+def element_energy(length, rest_length, k_axial, is_string, law, params):
+    """∫ T dL (N·mm) of an element following law kind ``law`` (as
+    `element_tension_and_stiffness`): ½ k (L − L0)² for the linear law; 0 for a
+    slack string."""
     s = length - rest_length
     e = 0.5 * k_axial * s * s
-    if toe_strain > 0.0:
-        ea = k_axial * rest_length
-        strain = s / rest_length
-        inside = ti.min(ti.max(strain, 0.0), toe_strain)
-        c = ea * toe_strain / (toe_shape * ti.exp(toe_shape))
-        e = rest_length * c * (toe_strain / toe_shape
-                               * (ti.exp(toe_shape * inside / ti.max(toe_strain, 1e-30))
-                                  - 1.0) - inside)
-        over = ti.max(strain - toe_strain, 0.0)
-        t_et = ea * toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
-        e += rest_length * (t_et * over + 0.5 * ea * over * over)
+    if law == TOE:
+        e = _toe_energy(length, rest_length, k_axial, params[0], params[1])
     if is_string and s <= 0.0:
         e = 0.0
     return e
+
+
+@ti.func
+def _toe_tension_and_stiffness(length, rest_length, k_axial, toe_strain, toe_shape):
+    ea = k_axial * rest_length
+    strain = length / rest_length - 1.0
+    t = 0.0
+    dt = k_axial
+    if strain > toe_strain:
+        t = ea * (toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape + (strain - toe_strain))
+    else:
+        inside = ti.max(strain, 0.0) / ti.max(toe_strain, 1e-30)   # no 0/0 warning
+        t = ea * toe_strain * (ti.exp(toe_shape * inside) - 1.0) / (
+            toe_shape * ti.exp(toe_shape))
+        dt = k_axial * ti.exp(toe_shape * (inside - 1.0))
+    return t, dt
+
+
+@ti.func
+def _toe_energy(length, rest_length, k_axial, toe_strain, toe_shape):
+    ea = k_axial * rest_length
+    strain = (length - rest_length) / rest_length
+    inside = ti.min(ti.max(strain, 0.0), toe_strain)
+    c = ea * toe_strain / (toe_shape * ti.exp(toe_shape))
+    e = rest_length * c * (toe_strain / toe_shape
+                           * (ti.exp(toe_shape * inside / ti.max(toe_strain, 1e-30)) - 1.0)
+                           - inside)
+    over = ti.max(strain - toe_strain, 0.0)
+    t_et = ea * toe_strain * (1.0 - ti.exp(-toe_shape)) / toe_shape
+    return e + rest_length * (t_et * over + 0.5 * ea * over * over)
 
 
 @ti.func

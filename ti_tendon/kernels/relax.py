@@ -57,7 +57,7 @@ from .node import (capped, converged, momentum_count, nesterov_beta, project_to_
                    restrict_to_plane, tangential)
 from .physics import (STRING, XX, YY, ZZ,
                       element_stiffness, element_tension,
-                      element_tension_and_stiffness, lever_weights,
+                      element_tension_and_stiffness, law_params_at, lever_weights,
                       solve_sym3, unpack_sym3, vec3)
 from .placement import bone_axes, place
 from .strings import bone_pressure, path_residual, string_paths
@@ -65,11 +65,11 @@ from .strings import bone_pressure, path_residual, string_paths
 mat3 = ti.math.mat3
 
 _array = ti.types.ndarray()
-# the Model's fixed arrays: element ends, kinds and toe law; the node-element
+# the Model's fixed arrays: element ends, kinds and laws (kind, parameters); the node-element
 # incidence (CSR); supports; bones (node pairs); each named string's first
 # internal element, its count and end nodes (`strs`)
 ModelArrays = ti.types.argpack(
-    ends=_array, kind=_array, toe_strain=_array, toe_shape=_array, inc_ptr=_array,
+    ends=_array, kind=_array, law=_array, law_params=_array, inc_ptr=_array,
     inc_elem=_array, inc_sign=_array, fixed=_array, plane_n=_array, plane_p=_array,
     can_contact=_array, bones=_array, strs=_array)
 # per network: loads (N), rest lengths (mm), EA/L0 and the stiffness floor (N/mm),
@@ -135,7 +135,7 @@ def slide_onto_bones(m: ti.template(), p: ti.template(), s: ti.template(), w: ti
 
 @ti.func
 def element_forces(m: ti.template(), p: ti.template(), w: ti.template(), b,
-                   exact_strings: ti.template(), has_toe: ti.template()):
+                   exact_strings: ti.template(), nonlinear_law: ti.template()):
     """Each straight element's tension (tension-only for strings; two-sided for
     rods and bones), its force on its first node and its stiffness block."""
     for e in range(m.ends.shape[0]):
@@ -146,10 +146,10 @@ def element_forces(m: ti.template(), p: ti.template(), w: ti.template(), b,
             k = p.k_axial[b, e]
             t = 0.0
             dt = k
-            if ti.static(has_toe):
+            if ti.static(nonlinear_law):
                 t, dt = element_tension_and_stiffness(length, p.rest[b, e], k,
-                                                      m.kind[e] == STRING,
-                                                      m.toe_strain[e], m.toe_shape[e])
+                                                      m.kind[e] == STRING, m.law[e],
+                                                      law_params_at(m.law_params, e))
             else:
                 t = element_tension(length, p.rest[b, e], k, m.kind[e] == STRING)
             w.tension[b, e] = t
@@ -337,7 +337,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
           final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32, init_contacts: ti.i32,
           contact_eps: float, straight_floor: float, path_iter: ti.i32,
           exact_strings: ti.template(), has_bones: ti.template(), has_planes: ti.template(),
-          has_toe: ti.template(), grain: ti.template()):
+          nonlinear_law: ti.template(), grain: ti.template()):
     """Relax networks ``b`` with ``s.done[b] == 0`` for up to ``max_iter`` sweeps.
 
     ``final`` = 0 marks a chunk that a callback interrupts: its last sweep (index
@@ -351,7 +351,7 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
     core; with ``grain = CPU_GRAIN`` every network is its own block (the idle
     iterations cost a compare).  On GPUs ``grain = 1``.
 
-    ``exact_strings`` / ``has_bones`` / ``has_planes`` / ``has_toe``
+    ``exact_strings`` / ``has_bones`` / ``has_planes`` / ``nonlinear_law``
     (compile-time) pick the string model and drop the contact, plane and toe-law
     code for networks without them (e.g. GA lattices).  ``path_iter``: inner
     iterations of each exact string's path per sweep; ``straight_floor``: the
@@ -383,8 +383,8 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                     drift += bone_axes(m, w.y, w, b)
                     slide_onto_bones(m, p, s, w, b, contact_eps, drift)
                 if ti.static(exact_strings):
-                    string_paths(m, p, s, w, b, straight_floor, path_iter, has_toe)
-                element_forces(m, p, w, b, exact_strings, has_toe)
+                    string_paths(m, p, s, w, b, straight_floor, path_iter, nonlinear_law)
+                element_forces(m, p, w, b, exact_strings, nonlinear_law)
                 gather(m, p, w, b, exact_strings)
                 if ti.static(has_bones and exact_strings):
                     bone_pressure(m, w, b)

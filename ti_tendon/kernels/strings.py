@@ -10,18 +10,18 @@ import taichi as ti
 from .access import get3, set3
 from .paths import shortest_path
 from .physics import (STRING, element_stiffness, element_tension,
-                      element_tension_and_stiffness, lever_weights, vec3)
+                      element_tension_and_stiffness, law_params_at, lever_weights, vec3)
 
 
 @ti.func
 def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: ti.template(),
-                   toe_strain: ti.template(), toe_shape: ti.template(), bridge_x: ti.template(),
+                   law: ti.template(), law_params: ti.template(), bridge_x: ti.template(),
                    bridge_n: ti.template(), trial: ti.template(), stick: ti.template(),
                    pc_int: ti.template(), pc_n: ti.template(), pc_num: ti.template(),
                    pc_dir: ti.template(), path_res: ti.template(), tension: ti.template(),
                    fe: ti.template(), fe_end: ti.template(), ke: ti.template(),
                    ke_end: ti.template(), bones: ti.template(), bone_r: ti.template(),
-                   straight_floor, path_iter, has_toe: ti.template()):
+                   straight_floor, path_iter, nonlinear_law: ti.template()):
     """String k (internal elements e0 … e0 + n_seg − 1) as one element: its path,
     length and tension T; T along the path's tangent on its first node (fe of
     e0) and on its last (fe_end of its last element), with the stiffness of
@@ -37,9 +37,9 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
     k_axial = own[b, k, 1]
     t = 0.0
     dt = k_axial
-    if ti.static(has_toe):
-        t, dt = element_tension_and_stiffness(total, own[b, k, 0], k_axial, True,
-                                              toe_strain[e0], toe_shape[e0])
+    if ti.static(nonlinear_law):
+        t, dt = element_tension_and_stiffness(total, own[b, k, 0], k_axial, True, law[e0],
+                                              law_params_at(law_params, e0))
     else:
         t = element_tension(total, own[b, k, 0], k_axial, True)
     e_last = e0 + n_seg - 1
@@ -72,18 +72,18 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
 
 @ti.func
 def string_paths(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
-                 straight_floor, path_iter, has_toe: ti.template()):
+                 straight_floor, path_iter, nonlinear_law: ti.template()):
     """Every string one element: its shortest path (kernels/paths.py), one tension
     from its length, pulling its two end nodes along the path's tangents there
     (the length's gradient)."""
     for k in range(m.strs.shape[0]):
         e0 = m.strs[k, 0]
         if m.kind[e0] == STRING:
-            _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.toe_strain,
-                           m.toe_shape, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
+            _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.law,
+                           m.law_params, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
                            w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
                            w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
-                           has_toe)
+                           nonlinear_law)
 
 
 @ti.func

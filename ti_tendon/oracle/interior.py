@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from ..physics import element_energy, element_tension_and_stiffness
+from ..physics import element_law
 from .geometry import _dot, segment_capsule_gap
 
 _TAU = 0.995          # fraction-to-boundary rule of the interior point steps
@@ -23,7 +23,7 @@ class _Problem:
 
     ``chains``: polylines (index arrays into X, first to last point), each an
     element with the law ``laws`` (arrays per chain: rest, ea, string,
-    toe_strain, toe_shape; eps a vanishing virtual tension that keeps slack
+    law, law_params; eps a vanishing virtual tension that keeps slack
     strings' polylines geodesics) or, with ``length_only``, W = L̃.  ``caps``:
     (index of p0, index of p1, radius) into X.  ``scale``: the force scale (N)."""
 
@@ -125,10 +125,8 @@ class _Problem:
         if self.length_only:
             return d, L, np.ones(self.n_chain), np.zeros(self.n_chain), L.copy()
         lw = self.laws
-        T, k = element_tension_and_stiffness(L, lw["rest"], lw["ea"], lw["string"],
-                                             lw["toe_strain"], lw["toe_shape"])
-        W = element_energy(L, lw["rest"], lw["ea"], lw["string"], lw["toe_strain"],
-                           lw["toe_shape"])
+        T, k, W = element_law(L, lw["rest"], lw["ea"], lw["string"], lw["law"],
+                              lw["law_params"])
         k = np.where(lw["string"] & (T <= 0), 0.0, k)
         return d, L, T, k, W
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..model import BONE, STRING, Model
+from ..model import BONE, STRING, Model, law_arrays
 from .geometry import (_perpendicular, _point_gap, _push_out, outside_capsules,
                        segment_capsule_gap)
 from .interior import _Problem
@@ -209,8 +209,8 @@ def _network_setup(model: Model, loads, start, rest_length):
                              bone=e.kind == BONE))
     ea = np.array([e.modulus * e.area for e in model.elements])
     laws = dict(rest=rest, ea=ea, string=np.array([e.kind == STRING for e in model.elements]),
-                toe_strain=np.array([e.toe_strain for e in model.elements], float),
-                toe_shape=np.array([e.toe_shape for e in model.elements], float))
+                **dict(zip(("law", "law_params"),
+                           law_arrays(model.elements, range(len(model.elements))))))
     return x, F, caps, held, planar, contact, elements, laws
 
 

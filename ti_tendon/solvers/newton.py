@@ -96,11 +96,12 @@ class Newton:
         step = np.empty_like(g)
         grain = CPU_GRAIN if runtime.on_cpu() and batch * CPU_GRAIN < 2**31 else 1
         newton(x, x0, c(params.loads), c(params.rest_length), c(params.k_axial),
-               tension_only(model.kind).astype(np.int32), c(model.toe_strain),
-               c(model.toe_shape), np.ascontiguousarray(model.ends), dof, c(tol_b), iters,
+               tension_only(model.kind).astype(np.int32),
+               np.ascontiguousarray(model.law, np.int32), c(model.law_params),
+               np.ascontiguousarray(model.ends), dof, c(tol_b), iters,
                residual, status, tension, force, H, g, step,
                min(int(opts.max_iter), MAX_ITER), n_dof, bw,
-               EPS_WARM if opts.warm else EPS_START, dim, model.has_toe, grain)
+               EPS_WARM if opts.warm else EPS_START, dim, model.nonlinear_law, grain)
         xs = x.astype(float)
         result = Result(model=model, state=State(xs, np.zeros_like(xs),
                                                  np.zeros(batch, np.int32),

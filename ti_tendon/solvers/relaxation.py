@@ -44,7 +44,7 @@ def planar_applies(model: Model, params: Params, state: State) -> bool:
     """The specialised 2-D kernel applies: a planar model (no bones, no planes),
     no particles, and every start position and load in the plane z = 0."""
     return (not model.has_bones and not model.has_planes and not model.has_segmented
-            and not model.has_toe
+            and not model.nonlinear_law
             and bool(np.all(state.positions[..., 2] == 0.0))
             and bool(np.all(params.loads[..., 2] == 0.0)))
 
@@ -237,7 +237,7 @@ class Relaxation:
             relax(*packs, this if final else this - 1, 1 if final else 0, ALPHA[self.momentum],
                   BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
                   STRAIGHT_FLOOR, PATH_ITER, exact, model.has_bones, model.has_planes,
-                  model.has_toe, grain)
+                  model.nonlinear_law, grain)
             first = False
             remaining -= this
             if callback is not None:
@@ -305,7 +305,7 @@ def model_arrays(model: Model, exact: bool) -> dict:
         can_contact[model.n_user_nodes:] = 0
     return dict(ends=np.ascontiguousarray(model.ends, np.int32),
                 kind=np.ascontiguousarray(model.kind, np.int32),
-                toe_strain=c(model.toe_strain), toe_shape=c(model.toe_shape),
+                law=np.ascontiguousarray(model.law, np.int32), law_params=c(model.law_params),
                 inc_ptr=model.incidence_ptr, inc_elem=model.incidence_element,
                 inc_sign=c(model.incidence_sign), fixed=fixed,
                 plane_n=c(model.plane_normal), plane_p=c(model.plane_point),
