@@ -355,6 +355,44 @@ def test_held_side_is_the_paths_sense_either_way():
             assert L == pytest.approx(length[i], rel=1e-8)
 
 
+def test_a_held_wrap_in_a_plane_through_the_axis_takes_no_extra_turn():
+    """A path in a plane through the bone's axis (its rotation about the axis
+    is 0 up to rounding) held to either sense is the short path, not a full
+    turn round the bone — both twins.  The finger's case: the proximal slip
+    from C2 (dorsal midline of the proximal phalanx, r = 8 mm, MCP at the
+    origin) over the PIP's end sphere to PS on the middle phalanx, flexed 45°,
+    all in y = 0; C2 moved by ~0.01 mm.  Held always (before the fix), the
+    kernel sent 5 % of these a full turn round the phalanx: 63.9 mm for 22.7
+    (1,714 N for 100; the case chattered and never converged).  Past a quarter
+    turn the held sense still counts: a wrap past half a turn goes on round."""
+    a, b, r = np.array([0.0, 0.0, 0.0]), np.array([28.14284989, 0.0, -28.14284989]), 8.0
+    c2, ps = np.array([26.73389796, 0.0, -15.42018946]), np.array([34.14284989, 0.0, -34.14284989])
+    rng = np.random.default_rng(0)
+    n = 2000
+    p = c2 + np.column_stack([rng.normal(0, 0.01, n),
+                              rng.choice([0.0, 1e-15, -1e-15, 1e-12, -1e-12], n),
+                              rng.normal(0, 0.01, n)])
+    q = np.tile(ps, (n, 1))
+    A, B, R = np.tile(a, (n, 1)), np.tile(b, (n, 1)), np.full(n, r)
+    short = np.array([wrapping.wrapped_segment(p[i], q[i], a, b, r)[0] for i in range(n)])
+    assert np.all(short < 23.0)
+    for side in (1, -1):
+        held = np.zeros((n, 11))
+        _wraps(p, q, A, B, R, np.full(n, float(side)), held)
+        assert np.allclose(held[:, 0], short, rtol=1e-9)
+        for i in range(0, n, 50):
+            assert wrapping.wrapped_segment(p[i], q[i], a, b, r, side)[0] == pytest.approx(
+                short[i], rel=1e-9)
+    # ends 120° apart round the cylinder: held to the other sense, the long way
+    p3 = np.array([15.0, 0.0, 9.0])
+    q3 = np.array([15.0, 9.0 * np.sin(2 * np.pi / 3), 9.0 * np.cos(2 * np.pi / 3)])
+    b3 = np.array([30.0, 0.0, 0.0])
+    short3 = wrapping.wrapped_segment(p3, q3, a, b3, r)[0]
+    both = sorted(wrapping.wrapped_segment(p3, q3, a, b3, r, s)[0] for s in (1, -1))
+    assert both[0] == pytest.approx(short3, rel=1e-12)
+    assert both[1] == pytest.approx(short3 + r * 2 * np.pi / 3, rel=1e-9)   # 240° − 120°
+
+
 @ti.kernel
 def _wrap_points(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
                  b: ti.types.ndarray(), r: ti.types.ndarray(), frac: ti.types.ndarray(),

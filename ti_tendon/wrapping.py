@@ -14,6 +14,9 @@ import numpy as np
 
 
 # --- a string segment wrapped around a capsule (issue 10) -----------------------------
+HOLD_ANGLE = 0.5 * np.pi   # rad: a wrap's held sense of rotation counts past this (`_wrap_around`)
+
+
 def segment_axis_parameters(p, q, a, b):
     """(s, t): parameters of the closest points of segments p–q and a–b (each in
     [0, 1]; parallel segments: s = 0).  One pair of segments (3-vectors)."""
@@ -66,7 +69,14 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     # round the axis the short way, from P's angle by Δ to Q's; the chord cuts
     # the circle when |Δ| exceeds the two tangent half-angles (else straight)
     delta = float(np.arctan2(P[0] * Q[1] - P[1] * Q[0], P @ Q))
-    if cylinder and side_in * delta < 0.0:   # held to one sense of rotation about u
+    # held to one sense of rotation about u: the short way's rotation flips sign
+    # at half a turn, where a held wrap goes on the long way; near zero the sense
+    # changes continuously (a path swinging into a plane through the axis, over
+    # an end cap), so it is held only past HOLD_ANGLE.  Held always, a finger's
+    # proximal slip lying in the midline (Δ = ±1e-17 by rounding) was sent a
+    # full turn round the phalanx now and then: 64 mm for 22.7, 1,714 N for 100
+    # (issue 19's distal/flexed/interosseous chatter).
+    if cylinder and side_in * delta < 0.0 and abs(delta) > HOLD_ANGLE:
         delta += side_in * 2.0 * np.pi
     theta = abs(delta) - gp - gq
     if theta <= 0.0:

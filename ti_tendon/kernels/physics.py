@@ -9,7 +9,8 @@ import taichi as ti
 from ..physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE,  # noqa: F401
                        TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # named constants
 from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
-                        CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS)
+                        CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
+                        HOLD_ANGLE)
 
 vec2 = ti.math.vec2
 vec3 = ti.math.vec3
@@ -237,8 +238,8 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in):
     gp = ti.atan2(lp, r)   # (not acos(r/ρ): ill-conditioned at the surface, see the twin)
     gq = ti.atan2(lq, r)
     delta = ti.atan2(P[0] * Q[1] - P[1] * Q[0], P.dot(Q))
-    if cylinder and side_in * delta < 0.0:
-        delta += side_in * 2.0 * ti.math.pi
+    if cylinder and side_in * delta < 0.0 and ti.abs(delta) > HOLD_ANGLE:
+        delta += side_in * 2.0 * ti.math.pi   # (see the twin)
     theta = ti.abs(delta) - gp - gq
     if theta > 0.0:
         wraps = True
