@@ -90,7 +90,7 @@ def test_element_law_and_stiffness_twins():
     toe = np.where(is_string & (rng.random(n) < 0.5), 0.03, 0.0)
     law = np.where(toe > 0, physics.TOE, physics.LINEAR).astype(np.int32)
     params = np.zeros((n, physics.LAW_SLOTS))
-    params[toe > 0] = physics.LAWS["toe"].slots()
+    params[toe > 0] = physics.LAWS["toe"].values()
     for slack_scale in (1.0, 1e-3):
         t, e, K, Kp, tlin, dt = (np.zeros(n), np.zeros(n), np.zeros((n, 6)), np.zeros((n, 6)),
                                  np.zeros(n), np.zeros(n))

@@ -178,12 +178,11 @@ class ModelBuilder:
             raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}",
                              where)
         try:
-            slots = LAWS[law].slots(law_params)
+            values = LAWS[law].values(law_params)
         except ValueError as exc:
             raise ModelError(f"law {law!r}: {exc}", where) from None
         k = self._add_element(STRING, name, a, b, modulus, radius, area, rest_length, segments)
-        self._elements[k] = _replace(self._elements[k], law=law,
-                                     law_params=slots[:len(LAWS[law].params)])
+        self._elements[k] = _replace(self._elements[k], law=law, law_params=values)
         return k
 
     def add_rod(self, name, a, b, modulus, radius=None, area=None, rest_length=None) -> int:

@@ -205,7 +205,7 @@ class Model:
         if law not in LAWS:
             raise ModelError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}")
         try:
-            slots = LAWS[law].slots(params)
+            values = LAWS[law].values(params)
         except ValueError as exc:
             raise ModelError(f"law {law!r}: {exc}") from None
         names = None if strings is None else set(strings)
@@ -213,7 +213,7 @@ class Model:
         if unknown:
             raise ModelError(f"no string named {', '.join(sorted(map(repr, unknown)))}")
         elements = tuple(
-            _replace(e, law=law, law_params=slots[:len(LAWS[law].params)])
+            _replace(e, law=law, law_params=values)
             if e.kind == STRING and (names is None or e.name in names) else e
             for e in self.elements)
         kinds, values = law_arrays(elements, self.owner)

@@ -44,8 +44,9 @@ Laws are kinds.  Each element carries a law kind (`Model.law`) and
 them); `LAWS` is the registry (name → `Law`) that the builder, the model file
 and `Model.with_tendon_law` read, and `element_law` the one dispatch.  A new
 law is an entry in `LAWS`, its function in `_LAW_FUNCTIONS` (T, dT/dL and the
-energy from the strain), its branch in `ti_tendon.kernels.physics.element_law`
-and a test against a closed form.
+energy from the strain), its branches in `ti_tendon.kernels.physics`
+(`element_tension_and_stiffness`, `element_energy`) and a test against a
+closed form.
 
 Packed symmetric 3×3 blocks are stored as 6 numbers in the slot order
 `SYM3_SLOTS` = (xx, yy, zz, xy, xz, yz).
@@ -87,10 +88,10 @@ class Law:
     def names(self) -> tuple:
         return tuple(name for name, _ in self.params)
 
-    def slots(self, given: dict | None = None) -> tuple:
-        """The `LAW_SLOTS` parameter values: ``given`` (name → value) over the
-        defaults, unused slots 0.  ValueError for an unknown name or a value
-        that is not a positive number."""
+    def values(self, given: dict | None = None) -> tuple:
+        """The law's parameter values in slot order: ``given`` (name → value)
+        over the defaults.  ValueError for an unknown name or a value that is
+        not a positive number."""
         given = dict(given or {})
         unknown = sorted(set(given) - set(self.names))
         if unknown:
@@ -104,12 +105,11 @@ class Law:
                     or v <= 0:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
             out.append(float(v))
-        return tuple(out) + (0.0,) * (LAW_SLOTS - len(out))
+        return tuple(out)
 
 
 LAWS = {"linear": Law(LINEAR),
         "toe": Law(TOE, (("toe_strain", TOE_STRAIN), ("toe_shape", TOE_SHAPE)))}
-LAW_NAMES = {law.kind: name for name, law in LAWS.items()}
 
 # packed symmetric 3×3 slots
 XX, YY, ZZ, XY, XZ, YZ = range(6)

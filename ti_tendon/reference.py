@@ -16,8 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .model import BONE, Model
-from .physics import (capsule_closest_point, element_energy, element_stiffness,
-                      element_tension_and_stiffness, tension_only)
+from .physics import capsule_closest_point, element_law, element_stiffness, tension_only
 
 
 def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
@@ -27,9 +26,8 @@ def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
     d = x[ends[:, 1]] - x[ends[:, 0]]
     length = np.linalg.norm(d, axis=1)
     n = d / length[:, None]
-    law = dict(law=model.law, law_params=model.law_params)
-    t, dt = element_tension_and_stiffness(length, rest, ea, is_string, **law)
-    energy = np.sum(element_energy(length, rest, ea, is_string, **law)) - np.sum(loads * x)
+    t, dt, w = element_law(length, rest, ea, is_string, model.law, model.law_params)
+    energy = np.sum(w) - np.sum(loads * x)
     grad = -loads.copy()
     np.add.at(grad, ends[:, 1], t[:, None] * n)
     np.add.at(grad, ends[:, 0], -t[:, None] * n)

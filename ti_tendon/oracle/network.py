@@ -208,9 +208,9 @@ def _network_setup(model: Model, loads, start, rest_length):
         elements.append(dict(k=k, a=ia, b=ib, string=e.kind == STRING, seed=seed,
                              bone=e.kind == BONE))
     ea = np.array([e.modulus * e.area for e in model.elements])
+    law, law_params = law_arrays(model.elements, range(len(model.elements)))
     laws = dict(rest=rest, ea=ea, string=np.array([e.kind == STRING for e in model.elements]),
-                **dict(zip(("law", "law_params"),
-                           law_arrays(model.elements, range(len(model.elements))))))
+                law=law, law_params=law_params)
     return x, F, caps, held, planar, contact, elements, laws
 
 
