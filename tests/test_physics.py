@@ -238,14 +238,19 @@ def test_derived_arrays_follow_rest_lengths():
 @ti.kernel
 def _wraps(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
            b: ti.types.ndarray(), r: ti.types.ndarray(), side: ti.types.ndarray(),
-           out: ti.types.ndarray()):
+           out: ti.types.ndarray(), guess: ti.types.ndarray(), guess_rim: ti.types.ndarray()):
+    """`wrapped_segment_side` on rows i: out[i] = length, dir_p, dir_q, lever,
+    wraps, straight ends, and the rim crossing's angle and rim (columns 11, 12)
+    found from ``guess``/``guess_rim`` (rim 0: a full search)."""
     for i in range(p.shape[0]):
         pi = ti.Vector([p[i, 0], p[i, 1], p[i, 2]])
         qi = ti.Vector([q[i, 0], q[i, 1], q[i, 2]])
         ai = ti.Vector([a[i, 0], a[i, 1], a[i, 2]])
         bi = ti.Vector([b[i, 0], b[i, 1], b[i, 2]])
-        length, dp, dq, lever, w, sp, sq = tp.wrapped_segment_side(pi, qi, ai, bi, r[i],
-                                                                   side[i])
+        length, dp, dq, lever, w, sp, sq, phi, rim = tp.wrapped_segment_side(
+            pi, qi, ai, bi, r[i], side[i], guess[i], guess_rim[i])
+        out[i, 11] = phi
+        out[i, 12] = rim
         out[i, 9] = sp
         out[i, 10] = sq
         out[i, 0] = length
@@ -254,6 +259,17 @@ def _wraps(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarray(),
             out[i, 4 + c] = dq[c]
         out[i, 7] = lever
         out[i, 8] = 1.0 if w else 0.0
+
+
+def _wrap_rows(p, q, a, b, r, side, guess=None, guess_rim=None):
+    """`_wraps` on rows of NumPy arrays: (n, 13), a full crossing search unless
+    a guess is given."""
+    n = len(p)
+    out = np.zeros((n, 13))
+    _wraps(p, q, a, b, r, np.asarray(side, float), out,
+           np.zeros(n) if guess is None else np.asarray(guess, float),
+           np.zeros(n, np.int32) if guess_rim is None else np.asarray(guess_rim, np.int32))
+    return out
 
 
 def test_wrapped_segment_twins_and_geometry():
@@ -271,8 +287,7 @@ def test_wrapped_segment_twins_and_geometry():
     q = mid + rng.normal(size=(n, 3)) * 12
     # keep the ends outside the capsule
     _push_ends_out(p, q, a, b, r, rng)
-    out = np.zeros((n, 11))
-    _wraps(p, q, a, b, r, np.zeros(n), out)
+    out = _wrap_rows(p, q, a, b, r, np.zeros(n))
     n_wrapped = 0
     for i in range(n):
         L, dp, dq, lev, tp_, tq_, w = wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
@@ -289,7 +304,7 @@ def test_wrapped_segment_twins_and_geometry():
         if not w:
             assert L == pytest.approx(chord)
             continue
-        assert np.allclose(out[i, 9:], [np.linalg.norm(tp_ - p[i]), np.linalg.norm(tq_ - q[i])],
+        assert np.allclose(out[i, 9:11], [np.linalg.norm(tp_ - p[i]), np.linalg.norm(tq_ - q[i])],
                            rtol=1e-9, atol=1e-3 if crossing else 1e-9)
         n_wrapped += 1
         # tangent points at the radius from the axis line (cylinder) or an end
@@ -344,15 +359,68 @@ def test_held_side_is_the_paths_sense_either_way():
     crossing = np.array([len(wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]) > 1
                          for i in range(n)])
     assert wrapped.sum() > 300 and (crossing & wrapped).sum() > 50
-    held = np.zeros((n, 11))
-    back = np.zeros((n, 11))
-    _wraps(p, q, a, b, r, side, held)
-    _wraps(q, p, a, b, r, -side, back)
+    held = _wrap_rows(p, q, a, b, r, side)
+    back = _wrap_rows(q, p, a, b, r, -side)
     for i in np.flatnonzero(wrapped):
         for L in (wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i], int(side[i]))[0],
                   wrapping.wrapped_segment(q[i], p[i], a[i], b[i], r[i], -int(side[i]))[0],
                   held[i, 0], back[i, 0]):
             assert L == pytest.approx(length[i], rel=1e-8)
+
+
+def test_a_warm_rim_crossing_is_the_full_searchs():
+    """Started from a nearby crossing angle (the piece one sweep earlier), the
+    secant alone finds the rim crossing the full search finds, in both twins,
+    with a fraction of its length evaluations; from a guess on the other rim,
+    or too far off to converge, the full search runs and finds it too."""
+    rng = np.random.default_rng(11)
+    n = 1000
+    a = rng.normal(size=(n, 3)) * 10
+    b = a + rng.normal(size=(n, 3)) * 30
+    r = rng.uniform(2, 8, n)
+    mid = a + rng.choice([-0.05, 1.05], (n, 1)) * (b - a)     # near the ends: rims
+    off = rng.normal(size=(n, 3)) * 8
+    p = mid + off + rng.normal(size=(n, 3)) * 3
+    q = mid - off + rng.normal(size=(n, 3)) * 3
+    _push_ends_out(p, q, a, b, r, rng)
+    cold = [wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i]) for i in range(n)]
+    rows = np.array([i for i in range(n) if cold[i][2][1] != wrapping.RIM_NONE])
+    assert len(rows) > 100
+    phi = np.array([cold[i][2][0] for i in rows])
+    rim = np.array([cold[i][2][1] for i in rows])
+    p, q, a, b, r = p[rows], q[rows], a[rows], b[rows], r[rows]
+    length = np.array([wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])[0]
+                       for i in range(len(rows))])
+    counted = {"n": 0}
+    real = wrapping._wrap_around
+
+    def counting(*args, **kw):
+        counted["n"] += 1
+        return real(*args, **kw)
+
+    near = phi + rng.uniform(-0.02, 0.02, len(rows))
+    for guess, guess_rim, warm in ((near, rim, True), (near, 3 - rim, False),
+                                   (phi + 1.0, rim, False)):
+        out = _wrap_rows(p, q, a, b, r, np.zeros(len(rows)), guess, guess_rim)
+        assert np.allclose(out[:, 0], length, rtol=1e-12)        # the kernel's
+        assert np.allclose(out[:, 11], phi, atol=1e-9) and np.array_equal(out[:, 12], rim)
+        for i in range(0, len(rows), 10):                         # and NumPy's
+            wrapping._wrap_around = counting
+            try:
+                counted["n"] = 0
+                found = wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i],
+                                               guess=(guess[i], guess_rim[i]))[2]
+                warm_count = counted["n"]
+                counted["n"] = 0
+                wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])
+                cold_count = counted["n"]
+            finally:
+                wrapping._wrap_around = real
+            assert found[0] == pytest.approx(phi[i], abs=1e-9) and found[1] == rim[i]
+            if warm:
+                assert warm_count < cold_count / 4
+            elif guess_rim[i] != rim[i]:
+                assert warm_count == cold_count
 
 
 def test_a_held_wrap_in_a_plane_through_the_axis_takes_no_extra_turn():
@@ -377,8 +445,7 @@ def test_a_held_wrap_in_a_plane_through_the_axis_takes_no_extra_turn():
     short = np.array([wrapping.wrapped_segment(p[i], q[i], a, b, r)[0] for i in range(n)])
     assert np.all(short < 23.0)
     for side in (1, -1):
-        held = np.zeros((n, 11))
-        _wraps(p, q, A, B, R, np.full(n, float(side)), held)
+        held = _wrap_rows(p, q, A, B, R, np.full(n, float(side)))
         assert np.allclose(held[:, 0], short, rtol=1e-9)
         for i in range(0, n, 50):
             assert wrapping.wrapped_segment(p[i], q[i], a, b, r, side)[0] == pytest.approx(
@@ -427,7 +494,7 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     _wrap_points(p, q, a, b, r, frac, out)
     n_wrapped = n_crossing = 0
     for i in range(n):
-        pieces, _ = wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])
+        pieces = wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])[0]
         x = wrapping.wrapped_segment_point(p[i], q[i], a[i], b[i], r[i], frac[i])
         np.testing.assert_allclose(out[i], x, atol=1e-3 if len(pieces) > 1 else 1e-9)
         if not pieces:

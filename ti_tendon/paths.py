@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .physics import capsule_surface_point
-from .wrapping import segment_axis_parameters, wrapped_segment, wrapped_segment_point
+from .wrapping import segment_axis_parameters, wrapped_segment, wrapped_segment_points
 
 # --- exact strings (issue 19): a string's shortest path over several bones -------------
 MAX_BRIDGES = 3         # bridge points per string (kernels/paths.py)
@@ -213,6 +213,6 @@ def path_points(a, b, capsules, bridges=(), skip_a=(), skip_b=(),
         ca, cb, r = capsules[pc[3]]
         side = stick[1] if pc[3] == stick[0] else 0
         n = max(2, int(np.ceil(pc[0] / spacing)))
-        pts += [wrapped_segment_point(p, q, ca, cb, r, f, side) for f in np.arange(n) / n]
+        pts += list(wrapped_segment_points(p, q, ca, cb, r, np.arange(n) / n, side))
     pts.append(nodes[-1])
     return np.array(pts)

@@ -127,6 +127,15 @@ CROSSING_DONE = 1e-14         # rad: a secant step this small ends the search
 # rad: the secant polishes the golden section's point and stays this close to it
 # (where the slope is nearly flat, a step from a minimum once jumped 1.25 rad)
 CROSSING_POLISH = 1e-3
+# A warm crossing (issue 19's speed): a piece evaluated again one sweep later
+# crosses the rim near where it did, so the secant starts from the last
+# crossing angle (within ±CROSSING_WARM rad of it, and inside the full search's
+# bracket) and the scan and golden section run only where it does not converge
+# to a minimum there.  A cold crossing costs 40–55 length evaluations, a warm
+# one ~6: over the finger, a crossing was ~40 times a single wrap's cost (10.7
+# against 0.25 µs a call, 2 threads) and most of an exact-strings sweep.
+CROSSING_WARM = 0.05
+RIM_NONE, RIM_AT_A, RIM_AT_B = 0, 1, 2   # where a piece crossed a rim: no rim, a's, b's
 
 
 def _crossing_slope(pc, ps, a, u, end, r, e1, e2, phi, side):
@@ -138,45 +147,54 @@ def _crossing_slope(pc, ps, a, u, end, r, e1, e2, phi, side):
     return float(-(first[2] + second[1]) @ (r * (-np.sin(phi) * e1 + np.cos(phi) * e2)))
 
 
-def _secant_crossing(slope, phi):
-    """The crossing angle where ``slope`` vanishes, by `CROSSING_SECANT` secant
-    steps from ``phi`` ± `CROSSING_SECANT_BASE`; ``phi`` itself where a step
-    leaves ``phi`` ± `CROSSING_POLISH`."""
-    lo, hi = phi - CROSSING_POLISH, phi + CROSSING_POLISH
+def _secant_crossing(slope, phi, window=CROSSING_POLISH):
+    """(angle, converged): the crossing angle where ``slope`` vanishes, by
+    `CROSSING_SECANT` secant steps from ``phi`` ± `CROSSING_SECANT_BASE`;
+    ``phi`` itself (not converged) where a step leaves ``phi`` ± ``window``.
+    Converged: a step ≤ `CROSSING_DONE` (or a flat slope) where the slope
+    rises (a minimum of the length)."""
+    lo, hi = phi - window, phi + window
     x0, x1 = phi - CROSSING_SECANT_BASE, phi + CROSSING_SECANT_BASE
     f0, f1 = slope(x0), slope(x1)
     for _ in range(CROSSING_SECANT):
         if f1 == f0:
-            break
+            return x1, True
+        rising = (f1 - f0) / (x1 - x0) > 0.0
         x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
         if not lo <= x1 <= hi:
-            return phi
+            return phi, False
         if abs(x1 - x0) <= CROSSING_DONE:
-            break
+            return x1, rising
         f1 = slope(x1)
-    return x1
+    return x1, False
 
 
-def _capsule_wrap(p, q, a, b, r, side=0):
+def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     """The pieces of the shortest path p → q around capsule a–b: a list of
     (start, end, origin, u, cylinder) primitives it runs on in turn (empty: the
-    chord), and the lever parameter of its push.  See `wrapped_segment`."""
+    chord), the lever parameter of its push, and where it crosses a rim,
+    ``(angle, RIM_AT_A or RIM_AT_B)`` (``(0, RIM_NONE)`` where it does not).
+    ``guess``: such a crossing of the piece found before, where the search for
+    this one starts (`CROSSING_WARM`).  See `wrapped_segment`."""
     s, t = segment_axis_parameters(p, q, a, b)
     ax = b - a
     axl = float(np.linalg.norm(ax))
     u = ax / axl
+    none = (0.0, RIM_NONE)
     if side == 0 and np.linalg.norm(p + s * (q - p) - (a + t * ax)) >= r:
-        return [], t
+        return [], t, none
     cyl = _wrap_around(p, q, a, u, r, True, side)
     z = [(cyl[3] - a) @ u, (cyl[4] - a) @ u] if cyl[5] else [(p - a) @ u, (q - a) @ u]
     if cyl[5] and 0.0 <= min(z) and max(z) <= axl:          # on the cylinder
-        return [(p, q, a, u, True)], float(np.clip(0.5 * (z[0] + z[1]) / axl, 0.0, 1.0))
-    end, out, lever = (b, u, 1.0) if max(z) - axl >= -min(z) else (a, -u, 0.0)
+        return [(p, q, a, u, True)], float(np.clip(0.5 * (z[0] + z[1]) / axl, 0.0, 1.0)), none
+    at_b = max(z) - axl >= -min(z)
+    end, out, lever = (b, u, 1.0) if at_b else (a, -u, 0.0)
     sph = _wrap_around(p, q, end, None, r, False)
     if sph[5] and (sph[3] - end) @ out >= 0.0 and (sph[4] - end) @ out >= 0.0:
-        return [(p, q, end, None, False)], lever             # on the end sphere
+        return [(p, q, end, None, False)], lever, none       # on the end sphere
     if not cyl[5] and not sph[5]:
-        return [], t
+        return [], t, none
+    rim_code = RIM_AT_B if at_b else RIM_AT_A
     # across the rim: from the cylinder (the end nearer the bone) onto the sphere
     # at the crossing point c on the rim circle that makes the path shortest
     swap = (p - end) @ out > (q - end) @ out
@@ -209,6 +227,12 @@ def _capsule_wrap(p, q, a, b, r, side=0):
     half = min(np.pi, float(np.linalg.norm(ps - pc)) / r + CROSSING_MARGIN)
     centre = float(np.arctan2(mid @ e2, mid @ e1))
     lo, hi = centre - half, centre + half
+    slope = lambda f: _crossing_slope(pc, ps, a, u, end, r, e1, e2, f, side_c)  # noqa: E731
+    phi, warm = None, guess[1] == rim_code
+    if warm:
+        phi, warm = _secant_crossing(slope, float(guess[0]), CROSSING_WARM)
+    if warm and lo <= phi <= hi:
+        return _rim_pieces(pc, ps, rim(phi), a, u, end, swap), lever, (phi, rim_code)
     # a coarse scan first (the length is not unimodal over so wide a bracket),
     # then golden section between the best scan point's neighbours
     step = (hi - lo) / (CROSSING_SCAN - 1)
@@ -226,13 +250,16 @@ def _capsule_wrap(p, q, a, b, r, side=0):
             lo, x1, f1 = x1, x2, f2
             x2 = lo + g * (hi - lo)
             f2 = through(x2)
-    phi = _secant_crossing(lambda f: _crossing_slope(pc, ps, a, u, end, r, e1, e2, f, side_c),
-                           0.5 * (lo + hi))
-    c = rim(phi)
-    pieces = [(pc, c, a, u, True), (c, ps, end, None, False)]
+    phi = _secant_crossing(slope, 0.5 * (lo + hi))[0]
+    return _rim_pieces(pc, ps, rim(phi), a, u, end, swap), lever, (phi, rim_code)
+
+
+def _rim_pieces(pc, ps, c, a, u, end, swap):
+    """The two primitives of a path across the rim at c: pc → c on the
+    cylinder, c → ps on the sphere (in the path's order: reversed if ``swap``)."""
     if swap:
-        pieces = [(ps, c, end, None, False), (c, pc, a, u, True)]
-    return pieces, lever
+        return [(ps, c, end, None, False), (c, pc, a, u, True)]
+    return [(pc, c, a, u, True), (c, ps, end, None, False)]
 
 
 def wrapped_segment(p, q, a, b, radius, side=0):
@@ -274,7 +301,7 @@ def wrapped_segment(p, q, a, b, radius, side=0):
     """
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
     r = float(radius)
-    pieces, lever = _capsule_wrap(p, q, a, b, r, side)
+    pieces, lever, _ = _capsule_wrap(p, q, a, b, r, side)
     if not pieces:
         d = q - p
         chord = float(np.linalg.norm(d))
@@ -316,13 +343,25 @@ def wrapped_segment_point(p, q, a, b, radius, frac, side=0):
     path's constant slope), a great circle on an end sphere.  The frictionless
     string's re-spacing puts particles there (issue 10): a point of the path
     splits it into two paths whose lengths add up to the whole."""
+    return wrapped_segment_points(p, q, a, b, radius, [frac], side)[0]
+
+
+def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NONE)):
+    """(F, 3): `wrapped_segment_point` at every fraction of ``fracs``, the path
+    found once (its rim crossing is a search of ~60 length evaluations: per
+    point, placing the finger's particles took 90 % of an exact-strings solve);
+    ``guess``: a rim crossing to start from (`_capsule_wrap`)."""
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    fracs = np.asarray(fracs, float)
     r = float(radius)
-    pieces, _ = _capsule_wrap(p, q, a, b, r, side)
+    pieces = _capsule_wrap(p, q, a, b, r, side, guess)[0]
     if not pieces:
-        return p + float(frac) * (q - p)
+        return p + fracs[:, None] * (q - p)
     lengths = [_wrap_around(*pc[:4], r, pc[4], side)[0] for pc in pieces]
-    s = float(frac) * sum(lengths)
-    if len(pieces) > 1 and s > lengths[0]:
-        return _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0], side)
-    return _point_around(*pieces[0][:4], r, pieces[0][4], s, side)
+    points = np.empty((len(fracs), 3))
+    for i, s in enumerate(fracs * sum(lengths)):
+        if len(pieces) > 1 and s > lengths[0]:
+            points[i] = _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0], side)
+        else:
+            points[i] = _point_around(*pieces[0][:4], r, pieces[0][4], s, side)
+    return points

@@ -43,7 +43,7 @@ those fixed the draped finger's 24 cases converge in 168–2,155 sweeps.
 import taichi as ti
 
 from .access import get3
-from .physics import segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
+from .physics import RIM_NONE, segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
 
 # the path's constants are the NumPy twin's (ti_tendon.physics): bridge points per
 # string (the finger needs at most 1), |∇L| below which a path is shortest, the
@@ -68,8 +68,8 @@ def _set_bridge(bx: ti.template(), b, k, j, p):
 
 
 @ti.func
-def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
-          bones: ti.template(), bone_r: ti.template()):
+def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side, guess,
+          guess_rim, bones: ti.template(), bone_r: ti.template()):
     """(length, dir_p, dir_q, bone, lever_t, straight_p, straight_q, side) of the
     shortest path p → q round at most one bone: the chord, or the
     `wrapped_segment` round the bone it bends most around (bone -1: the chord).
@@ -79,7 +79,9 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
     sense of rotation about the bone's axis (±1), held while it stays wrapped
     — "the shorter way round" flips when a wrap passes half a turn (a free end
     hanging below its bone went round the other side).  ``side``: the sense
-    of the wrap found (0 for the chord)."""
+    of the wrap found (0 for the chord).  ``guess``, ``guess_rim``: where the
+    piece crossed a rim of its held bone last (`wrapped_segment_side`); the
+    returned φ, rim: where it crosses now."""
     d = q - p
     length = d.norm()
     dir_p = d / ti.max(length, 1e-30)
@@ -89,6 +91,8 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
     sp = length
     sq = length
     side = 0
+    phi = 0.0
+    rim = RIM_NONE
     for c in range(bones.shape[0]):
         ia = bones[c, 0]
         ib = bones[c, 1]
@@ -97,9 +101,12 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
             a = get3(x, b, ia)
             e = get3(x, b, ib)
             held = 0.0
+            g_rim = RIM_NONE
             if c == stick_bone:
                 held = ti.cast(stick_side, float)
-            lw, da, db, lev, w, s_a, s_b = wrapped_segment_side(p, q, a, e, bone_r[b, c], held)
+                g_rim = guess_rim
+            lw, da, db, lev, w, s_a, s_b, f, at = wrapped_segment_side(p, q, a, e, bone_r[b, c],
+                                                                       held, guess, g_rim)
             if w and lw > length:
                 length = lw
                 dir_p = da
@@ -108,9 +115,11 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side,
                 lever = lev
                 sp = s_a
                 sq = s_b
+                phi = f
+                rim = at
                 turn = (p - a).cross(da).dot((e - a).normalized())
                 side = ti.select(turn > 0.0, 1, -1)
-    return length, dir_p, dir_q, bone, lever, sp, sq, side
+    return length, dir_p, dir_q, bone, lever, sp, sq, side, phi, rim
 
 
 @ti.func
@@ -190,8 +199,10 @@ def _trial_point(x: ti.template(), b, k, j, t, trial: ti.template(), bones: ti.t
 
 @ti.func
 def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.template(),
-             stick: ti.template(), bones: ti.template(), bone_r: ti.template()):
-    """(p, q, node_p, node_q, stick bone, stick side) of piece request r of string
+             stick: ti.template(), pc_num: ti.template(), bones: ti.template(),
+             bone_r: ti.template()):
+    """(p, q, node_p, node_q, stick bone, stick side, crossing guess, its rim) of
+    piece request r of string
     k's chain with n bridge points.  Requests 0 … n: the chain's pieces j → j+1;
     n+1 … 2n: the merged pieces j−1 → j+1 of bridge point j (lift-off);
     2n+1 … 14n, twelve per bridge point j: its two pieces from P_j ± h e_m
@@ -205,11 +216,13 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
     node_q = -1
     sb = -1
     ss = 0
+    at = -1        # the piece whose last crossing is the guess (-1: none)
     if r <= n:
         p, node_p = chain_point(x, b, k, r, n, na, nb, bx)
         q, node_q = chain_point(x, b, k, r + 1, n, na, nb, bx)
         sb = stick[b, k, r, 0]
         ss = stick[b, k, r, 1]
+        at = r
     elif r <= 2 * n:
         j = r - n
         p, node_p = chain_point(x, b, k, j - 1, n, na, nb, bx)
@@ -237,7 +250,13 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
         # towards P_{j−1}: piece j−1 run backwards (the other sense of rotation)
         sb = stick[b, k, j - 1 + side, 0]
         ss = stick[b, k, j - 1 + side, 1] * (2 * side - 1)
-    return p, q, node_p, node_q, sb, ss
+        at = j - 1 + side
+    guess = 0.0
+    guess_rim = RIM_NONE
+    if at >= 0:
+        guess = pc_num[b, k, at, 4]
+        guess_rim = ti.cast(pc_num[b, k, at, 5], ti.i32)
+    return p, q, node_p, node_q, sb, ss, guess, guess_rim
 
 
 @ti.func
@@ -248,12 +267,14 @@ def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template()
     """Piece requests first … first + count − 1 into the piece scratch: length,
     bone (and, for the chain's pieces, their held bone and side), lever, the
     directions it leaves its two ends in (pc_dir[…, 0:3] at its start, 3:6 at
-    its end) and its straight ends."""
+    its end) and its straight ends; the chain's pieces keep their rim crossings."""
     for r in range(first, first + count):
-        p, q, node_p, node_q, sb, ss = _request(x, b, k, r, n, na, nb, bx, trial, stick,
-                                                bones, bone_r)
-        length, dp, dq, c, lev, sp, sq, side = piece(x, b, p, q, node_p, node_q, sb, ss,
-                                                     bones, bone_r)
+        p, q, node_p, node_q, sb, ss, guess, guess_rim = _request(x, b, k, r, n, na, nb, bx,
+                                                                  trial, stick, pc_num,
+                                                                  bones, bone_r)
+        length, dp, dq, c, lev, sp, sq, side, phi, at = piece(x, b, p, q, node_p, node_q, sb,
+                                                              ss, guess, guess_rim, bones,
+                                                              bone_r)
         pc_num[b, k, r, 0] = length
         pc_int[b, k, r, 0] = c
         pc_num[b, k, r, 1] = lev
@@ -262,6 +283,8 @@ def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template()
             pc_dir[b, k, r, 3 + i] = dq[i]
         pc_num[b, k, r, 2] = sp
         pc_num[b, k, r, 3] = sq
+        pc_num[b, k, r, 4] = phi
+        pc_num[b, k, r, 5] = ti.cast(at, float)
         pc_int[b, k, r, 1] = side
         if r <= n:   # the chain's pieces hold the bone and side they wrap
             stick[b, k, r, 0] = c
@@ -302,8 +325,8 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
     # lift-off: P_j whose neighbours' merged piece is valid and no longer
     for j in range(1, n + 1):
         if new_n == n:
-            p, q, node_p, node_q, sb, ss = _request(x, b, k, n + j, n, na, nb, bx, trial,
-                                                    stick, bones, bone_r)
+            p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, n + j, n, na, nb, bx,
+                                                              trial, stick, pc_num, bones, bone_r)
             cut, u, v, s = _piece_cut(x, b, k, n + j, p, q, node_p, node_q, bones, bone_r,
                                       pc_int, pc_dir, pc_num)
             # lift-off is a wrap shrinking to nothing: one of the two pieces
@@ -326,8 +349,9 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
     if new_n == n and n < MAX_BRIDGES:
         for j in range(n + 1):
             if new_n == n:
-                p, q, node_p, node_q, sb, ss = _request(x, b, k, j, n, na, nb, bx, trial,
-                                                        stick, bones, bone_r)
+                p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, j, n, na, nb, bx,
+                                                                  trial, stick, pc_num,
+                                                                  bones, bone_r)
                 cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
                                           pc_int, pc_dir, pc_num)
                 if cut >= 0:
@@ -462,6 +486,8 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                                      pc_num, pc_int, pc_dir)
                 if new_n != n:
                     bn[b, k] = new_n
+                    for j in range(MAX_BRIDGES + 1):   # the pieces moved: search afresh
+                        pc_num[b, k, j, 5] = ti.cast(RIM_NONE, float)
                     gmax = 1.0
                 elif gmax > PATH_TOL:
                     moving = 1

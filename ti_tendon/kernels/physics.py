@@ -10,7 +10,7 @@ from ..physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE,  # 
                        TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # named constants
 from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
                         CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
-                        HOLD_ANGLE)
+                        CROSSING_WARM, HOLD_ANGLE, RIM_AT_A, RIM_AT_B, RIM_NONE)
 
 vec2 = ti.math.vec2
 vec3 = ti.math.vec3
@@ -273,110 +273,135 @@ def _rim_basis(u):
 
 
 @ti.func
-def _rim_crossing(pc, ps, a, u, end, r, side_c):
-    """The point c on the rim circle (centre ``end``, axis u, radius r) where the
-    path pc → c (on the cylinder through a, held to ``side_c``) → ps (on the
-    end sphere) is shortest (`ti_tendon.wrapping._capsule_wrap`): a coarse scan
-    round the chord's middle, golden section between the best point's
-    neighbours, then secant steps on the exact slope."""
+def _rim_crossing(pc, ps, a, u, end, r, side_c, guess, warm):
+    """(c, φ): the point c = c(φ) on the rim circle (centre ``end``, axis u,
+    radius r) where the path pc → c (on the cylinder through a, held to
+    ``side_c``) → ps (on the end sphere) is shortest
+    (`ti_tendon.wrapping._capsule_wrap`): a coarse scan round the chord's
+    middle, golden section between the best point's neighbours, then secant
+    steps on the exact slope.  ``warm``: first the secant alone from the angle
+    ``guess`` (`CROSSING_WARM`); the full search only where it does not end
+    at a minimum inside the scan's bracket."""
     e1, e2 = _rim_basis(u)
     mid = 0.5 * (pc + ps) - end
     half = ti.min(ti.math.pi, (ps - pc).norm() / r + CROSSING_MARGIN)
     centre = ti.atan2(mid.dot(e2), mid.dot(e1))
-    lo = centre - half
-    hi = centre + half
-    step = (hi - lo) / (CROSSING_SCAN - 1)
-    best = 0
-    f_best = 0.0
     g = 0.5 * (ti.sqrt(5.0) - 1.0)
-    x1 = 0.0
-    x2 = 0.0
-    f1 = 0.0
-    f2 = 0.0
-    # a coarse scan, then golden section between the best point's
-    # neighbours; one evaluation per step (one call site: Taichi
-    # inlines every call, and each costs compile time)
-    lo_scan = lo
-    hi_scan = hi
-    phi_g = 0.0
-    x0 = 0.0
-    s0 = 0.0
-    xs = 0.0
-    phi_sec = 0.0
-    left = 0   # the secant left phi_g ± CROSSING_POLISH: phi_g stands
-    # then secant steps on the slope from the golden section's point
-    # (`ti_tendon.wrapping._secant_crossing`)
     n_golden = CROSSING_SCAN + 2 + CROSSING_STEPS
-    for k in range(n_golden + 2 + CROSSING_SECANT):
-        at = lo + k * step
-        j = k - CROSSING_SCAN
-        js = k - n_golden
-        if js == 0:
-            phi_g = 0.5 * (lo + hi)
-            lo_scan = phi_g - CROSSING_POLISH
-            hi_scan = phi_g + CROSSING_POLISH
-            at = phi_g - CROSSING_SECANT_BASE
-        elif js == 1:
-            at = phi_g + CROSSING_SECANT_BASE
-        elif js >= 2:
-            at = xs
-        if j == 0:   # the scan is done: bracket its best point
-            lo0 = lo
-            lo = lo0 + ti.max(best - 1, 0) * step
-            hi = lo0 + ti.min(best + 1, CROSSING_SCAN - 1) * step
-            x1 = hi - g * (hi - lo)
-            x2 = lo + g * (hi - lo)
-            at = x1
-        elif j == 1 and js < 0:
-            at = x2
-        elif j >= 2 and js < 0:
-            if f1 <= f2:
-                hi = x2
-                x2 = x1
-                f2 = f1
-                x1 = hi - g * (hi - lo)
-                at = x1
-            else:
-                lo = x1
-                x1 = x2
-                f1 = f2
-                x2 = lo + g * (hi - lo)
-                at = x2
-        f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
-        if js >= 0:
-            phi_sec = at
-            if js >= 1 and js <= CROSSING_SECANT:
-                if slope == s0:
-                    break          # a flat slope: this point
-                xs = at - slope * (at - x0) / (slope - s0)
-                if xs < lo_scan or xs > hi_scan:
-                    left = 1
-                    break
-                if ti.abs(xs - at) <= CROSSING_DONE:
-                    phi_sec = xs   # converged: no more evaluations
-                    break
-            x0 = at
-            s0 = slope
-        elif j < 0:
-            if k == 0 or f < f_best:
-                best = k
-                f_best = f
-        elif at == x1:
-            f1 = f
-        else:
-            f2 = f
-    phi = phi_sec
-    if left != 0:
-        phi = phi_g
-    return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
+    phi = 0.0
+    found = 0
+    for attempt in range(2):   # 0: warm (if asked), 1: the full search (if needed)
+        if found == 0 and (attempt == 1 or warm != 0):
+            lo = centre - half
+            hi = centre + half
+            step = (hi - lo) / (CROSSING_SCAN - 1)
+            best = 0
+            f_best = 0.0
+            x1 = 0.0
+            x2 = 0.0
+            f1 = 0.0
+            f2 = 0.0
+            # a coarse scan, then golden section between the best point's
+            # neighbours; one evaluation per step (one call site: Taichi
+            # inlines every call, and each costs compile time)
+            lo_scan = lo
+            hi_scan = hi
+            phi_g = guess
+            window = CROSSING_WARM
+            k0 = n_golden
+            if attempt == 1:
+                window = CROSSING_POLISH
+                k0 = 0
+            x0 = 0.0
+            s0 = 0.0
+            xs = 0.0
+            phi_sec = 0.0
+            left = 0   # the secant left phi_g ± window: phi_g stands
+            ends = 0   # the secant ended at a minimum (converged, slope rising)
+            # then secant steps on the slope from the golden section's point
+            # (`ti_tendon.wrapping._secant_crossing`)
+            for k in range(k0, n_golden + 2 + CROSSING_SECANT):
+                at = lo + k * step
+                j = k - CROSSING_SCAN
+                js = k - n_golden
+                if js == 0:
+                    if attempt == 1:
+                        phi_g = 0.5 * (lo + hi)
+                    lo_scan = phi_g - window
+                    hi_scan = phi_g + window
+                    at = phi_g - CROSSING_SECANT_BASE
+                elif js == 1:
+                    at = phi_g + CROSSING_SECANT_BASE
+                elif js >= 2:
+                    at = xs
+                if j == 0:   # the scan is done: bracket its best point
+                    lo0 = lo
+                    lo = lo0 + ti.max(best - 1, 0) * step
+                    hi = lo0 + ti.min(best + 1, CROSSING_SCAN - 1) * step
+                    x1 = hi - g * (hi - lo)
+                    x2 = lo + g * (hi - lo)
+                    at = x1
+                elif j == 1 and js < 0:
+                    at = x2
+                elif j >= 2 and js < 0:
+                    if f1 <= f2:
+                        hi = x2
+                        x2 = x1
+                        f2 = f1
+                        x1 = hi - g * (hi - lo)
+                        at = x1
+                    else:
+                        lo = x1
+                        x1 = x2
+                        f1 = f2
+                        x2 = lo + g * (hi - lo)
+                        at = x2
+                f, slope = _through(pc, ps, a, u, end, e1, e2, r, at, side_c)
+                if js >= 0:
+                    phi_sec = at
+                    if js >= 1 and js <= CROSSING_SECANT:
+                        if slope == s0:
+                            ends = 1
+                            break          # a flat slope: this point
+                        rising = (slope - s0) / (at - x0) > 0.0
+                        xs = at - slope * (at - x0) / (slope - s0)
+                        if xs < lo_scan or xs > hi_scan:
+                            left = 1
+                            break
+                        if ti.abs(xs - at) <= CROSSING_DONE:
+                            phi_sec = xs   # converged: no more evaluations
+                            ends = ti.select(rising, 1, 0)
+                            break
+                    x0 = at
+                    s0 = slope
+                elif j < 0:
+                    if k == 0 or f < f_best:
+                        best = k
+                        f_best = f
+                elif at == x1:
+                    f1 = f
+                else:
+                    f2 = f
+            if attempt == 1:
+                phi = phi_sec
+                if left != 0:
+                    phi = phi_g
+                found = 1
+            elif ends != 0 and left == 0 and phi_sec >= lo and phi_sec <= hi:
+                phi = phi_sec
+                found = 1
+    return end + r * (ti.cos(phi) * e1 + ti.sin(phi) * e2), phi
 
 
 @ti.func
-def _capsule_wrap(p, q, a, b, r, side):
-    """(kind, end, c, lever) of the shortest path p → q around capsule a–b
-    (`ti_tendon.wrapping._capsule_wrap`): kind 0 the chord, 1 on the cylinder,
-    2 on the end sphere at ``end``, 3 across the rim at c (p → c on the
-    cylinder, c → q on the sphere), 4 the other way (p → c on the sphere)."""
+def _capsule_wrap(p, q, a, b, r, side, guess, guess_rim):
+    """(kind, end, c, lever, φ, rim) of the shortest path p → q around capsule
+    a–b (`ti_tendon.wrapping._capsule_wrap`): kind 0 the chord, 1 on the
+    cylinder, 2 on the end sphere at ``end``, 3 across the rim at c (p → c on
+    the cylinder, c → q on the sphere), 4 the other way (p → c on the sphere);
+    φ, rim: the crossing's angle and rim (`RIM_AT_A`/`RIM_AT_B`; `RIM_NONE`
+    for kinds 0–2).  ``guess``, ``guess_rim``: a crossing found before, where
+    the search starts if it is on the same rim."""
     s, t = segment_axis_parameters(p, q, a, b)
     ax = b - a
     axl = ax.norm()
@@ -385,6 +410,8 @@ def _capsule_wrap(p, q, a, b, r, side):
     end = a
     c = vec3(0.0)
     lever = t
+    phi = 0.0
+    rim = RIM_NONE
     if side != 0.0 or (p + s * (q - p) - (a + t * ax)).norm() < r:
         lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True, side)
         z0 = (p - a).dot(u)
@@ -398,10 +425,12 @@ def _capsule_wrap(p, q, a, b, r, side):
         else:
             out = -u
             lever = 0.0
+            at = RIM_AT_A
             if ti.max(z0, z1) - axl >= -ti.min(z0, z1):
                 end = b
                 out = u
                 lever = 1.0
+                at = RIM_AT_B
             ls, dps, dqs, ws, sps, sqs = _wrap_around(p, q, end, u, r, False, 0.0)
             if ws and (p + sps * dps - end).dot(out) >= 0.0 and (
                     q + sqs * dqs - end).dot(out) >= 0.0:
@@ -417,8 +446,10 @@ def _capsule_wrap(p, q, a, b, r, side):
                     ps = p
                     kind = 4
                     side_c = -side
-                c = _rim_crossing(pc, ps, a, u, end, r, side_c)
-    return kind, end, c, lever
+                rim = at
+                c, phi = _rim_crossing(pc, ps, a, u, end, r, side_c, guess,
+                                       ti.select(guess_rim == rim, 1, 0))
+    return kind, end, c, lever, phi, rim
 
 
 @ti.func
@@ -432,11 +463,12 @@ def _through(pc, ps, a, u, end, e1, e2, r, phi, side):
 
 
 @ti.func
-def _pieces(p, q, a, b, radius, side):
+def _pieces(p, q, a, b, radius, side, guess, guess_rim):
     """The (up to two) primitives of `wrapped_segment`'s path: (kind, c, first
-    origin, first is cylinder, second origin, second is cylinder, lever), the
-    first from p to c (to q unless kind ≥ 3), the second from c to q."""
-    kind, end, c, lever = _capsule_wrap(p, q, a, b, radius, side)
+    origin, first is cylinder, second origin, second is cylinder, lever, φ,
+    rim), the first from p to c (to q unless kind ≥ 3), the second from c to
+    q; φ, rim and the guess as in `_capsule_wrap`."""
+    kind, end, c, lever, phi, rim = _capsule_wrap(p, q, a, b, radius, side, guess, guess_rim)
     o1 = a
     o2 = end
     cyl1 = kind == 1 or kind == 3
@@ -445,7 +477,7 @@ def _pieces(p, q, a, b, radius, side):
         o2 = a
     if kind <= 2:
         c = q
-    return kind, c, o1, cyl1, o2, kind == 4, lever
+    return kind, c, o1, cyl1, o2, kind == 4, lever, phi, rim
 
 
 @ti.func
@@ -454,14 +486,20 @@ def wrapped_segment(p, q, a, b, radius):
     shortest path of segment p → q around capsule a–b
     (`ti_tendon.wrapping.wrapped_segment`); straight_p, straight_q: the lengths
     of its straight ends, p and q to their tangent points (mm)."""
-    return wrapped_segment_side(p, q, a, b, radius, 0.0)
+    length, dir_p, dir_q, lever, wraps, straight_p, straight_q, phi, rim = wrapped_segment_side(
+        p, q, a, b, radius, 0.0, 0.0, RIM_NONE)
+    return length, dir_p, dir_q, lever, wraps, straight_p, straight_q
 
 
 @ti.func
-def wrapped_segment_side(p, q, a, b, radius, side):
+def wrapped_segment_side(p, q, a, b, radius, side, guess, guess_rim):
     """`wrapped_segment` held to one side of the bone: ``side`` ±1 the sense of
-    rotation about the axis a → b on its cylinder (0: the shorter way round)."""
-    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius, side)
+    rotation about the axis a → b on its cylinder (0: the shorter way round);
+    ``guess``, ``guess_rim``: the rim crossing this piece had before (its
+    angle and rim, `RIM_NONE`: none), where the crossing's search starts.
+    Returns `wrapped_segment`'s values and the crossing's (φ, rim)."""
+    kind, c, o1, cyl1, o2, cyl2, lever, phi, rim = _pieces(p, q, a, b, radius, side, guess,
+                                                           guess_rim)
     u = (b - a).normalized()
     d = q - p
     length = d.norm()   # the chord (most calls: a chord that misses the capsule)
@@ -478,7 +516,7 @@ def wrapped_segment_side(p, q, a, b, radius, side):
         length += l2
         dir_q = d4
         straight_q = s4
-    return length, dir_p, dir_q, lever, wraps, straight_p, straight_q
+    return length, dir_p, dir_q, lever, wraps, straight_p, straight_q, phi, rim
 
 
 @ti.func
@@ -510,7 +548,8 @@ def _point_around(p, q, origin, u, r, cylinder, s):
 def wrapped_segment_point(p, q, a, b, radius, frac):
     """The point ``frac`` of the way (by length) along `wrapped_segment`'s path
     from p to q (`ti_tendon.wrapping.wrapped_segment_point`)."""
-    kind, c, o1, cyl1, o2, cyl2, lever = _pieces(p, q, a, b, radius, 0.0)
+    kind, c, o1, cyl1, o2, cyl2, lever, phi, rim = _pieces(p, q, a, b, radius, 0.0, 0.0,
+                                                           RIM_NONE)
     u = (b - a).normalized()
     point = p + frac * (q - p)
     if kind > 0:

@@ -88,12 +88,13 @@ def string_step_cap(model: Model, radii: np.ndarray) -> np.ndarray:
 
 
 def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
-                    pc_n, pc_len, pc_bone, stick) -> None:
+                    pc_n, pc_len, pc_bone, stick, pc_rim) -> None:
     """Put every string's particles (the nodes between its segments) evenly by
     length on its path, in place in x (B, N, 3): with exact strings they are
     samples of the path (what a result reports and draws), not unknowns.
-    ``radii``: (B, n_bones) mm."""
-    from ..wrapping import wrapped_segment_point
+    ``radii``: (B, n_bones) mm; ``pc_rim``: each piece's rim crossing in the
+    kernel's last evaluation (angle, rim), where the search for it starts."""
+    from ..wrapping import wrapped_segment_points
     for k, el in enumerate(model.elements):
         if el.kind != STRING or seg_count[k] < 2:
             continue
@@ -108,19 +109,21 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                 chain = [chain[0], chain[-1]]
                 n, lengths = 0, [float(np.linalg.norm(chain[1] - chain[0]))]
             ends = np.cumsum(lengths)
-            for i, node in enumerate(nodes, start=1):
-                s_along = ends[-1] * i / n_seg
-                j = min(int(np.searchsorted(ends, s_along)), n)
-                before = ends[j - 1] if j else 0.0
-                frac = min(max((s_along - before) / max(lengths[j], 1e-30), 0.0), 1.0)
+            s_along = ends[-1] * np.arange(1, n_seg) / n_seg
+            piece = np.minimum(np.searchsorted(ends, s_along), n)
+            before = np.where(piece > 0, ends[piece - 1], 0.0)
+            frac = np.clip((s_along - before) / np.maximum(np.asarray(lengths)[piece], 1e-30),
+                           0.0, 1.0)
+            for j in np.unique(piece):        # one wrap per piece, all its particles
+                on = piece == j
                 p, q, c = chain[j], chain[j + 1], int(pc_bone[b, k, j])
                 if c >= 0 and n == int(pc_n[b, k]):
                     a, z = model.bone_nodes[c]
-                    x[b, node] = wrapped_segment_point(p, q, x[b, a], x[b, z],
-                                                       radii[b, c], frac,
-                                                       int(stick[b, k, j, 1]))
+                    x[b, nodes[on]] = wrapped_segment_points(
+                        p, q, x[b, a], x[b, z], radii[b, c], frac[on], int(stick[b, k, j, 1]),
+                        (float(pc_rim[b, k, j, 0]), int(pc_rim[b, k, j, 1])))
                 else:
-                    x[b, node] = p + frac * (q - p)
+                    x[b, nodes[on]] = p + frac[on, None] * (q - p)
 
 
 def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir) -> np.ndarray:
@@ -257,7 +260,7 @@ class Relaxation:
         if exact and model.has_segmented:
             place_particles(model, radii, s["x"], strs[:, 0], strs[:, 1], strs[:, 2:],
                             s["bridge_n"], s["bridge_x"], w["pc_n"], w["pc_num"][..., 0],
-                            w["pc_int"][..., 0], s["stick"])
+                            w["pc_int"][..., 0], s["stick"], w["pc_num"][..., 4:6])
         if exact:
             press = bone_press(model, w["tension"], strs[:, 0], w["pc_n"], w["pc_int"][..., 0],
                                w["pc_dir"])
@@ -372,10 +375,12 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 force=zeros(batch, n, 3), knode=zeros(batch, n, 6),
                 contact_force=zeros(batch, n, 3), own=own,
                 trial=zeros(bb, sb, MAX_BRIDGES, 6),   # line search: base, step
-                # the piece scratch (kernels/paths.py): length, lever, straight ends;
-                # bone, side; the directions each piece leaves its two ends in
+                # the piece scratch (kernels/paths.py): length, lever, straight ends,
+                # rim crossing (angle, rim: 0 = `RIM_NONE`, so a solve's first
+                # crossing search is a full one); bone, side; the directions each
+                # piece leaves its two ends in
                 pc_int=pc_int, pc_n=np.zeros((bb, sb), np.int32),
-                pc_num=zeros(bb, sb, PIECE_SLOTS, 4), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
+                pc_num=zeros(bb, sb, PIECE_SLOTS, 6), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
                 path_res=zeros(bb, sb),
                 # each bone's axis (the row after the last — a model without bones
                 # has one placeholder, `model_arrays` — the bones' drift, mm) and
