@@ -432,3 +432,38 @@ def test_a_string_lifts_off_and_touches_down_as_its_end_moves():
             push = np.linalg.norm(r.bone_contact_force[0, 0])
             assert (push > 1.0) if wrapped else (push <= 1e-9)
             prev = r
+
+
+@pytest.mark.parametrize("pull", [0.01, 0.002])
+def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
+    """A node on top of a cylinder (r = 8 mm) with two strings leaving it along
+    the bone, round each side to an anchor (T ≈ 50 N), pulled off by a small
+    ``pull``: each string leaves it at an angle θ below the horizontal with
+    cos(90° − θ) = sqrt(1 − (r/ρ)²), so it hovers at ρ − r = r/2 (F / 2T)²
+    (4e-8 and 1.6e-9 mm) with no contact force — which a contact tolerance of
+    1e-9 × r (8e-9 mm) snapped onto the surface, where the pull stayed
+    unbalanced and the relaxation never converged."""
+    from ti_tendon import wrapping
+    r, tension = 8.0, 50.0
+    top = np.array([0.0, r, 0.0])
+    b = ModelBuilder("hover")
+    b.add_node("bone_a", [0.0, 0.0, -20.0], fixed=True)
+    b.add_node("bone_b", [0.0, 0.0, 20.0], fixed=True)
+    b.add_bone("cylinder", "bone_a", "bone_b", radius=r)
+    b.add_node("J", top + [0.0, 0.5, 0.0])
+    for name, x in (("A", -30.0), ("B", 30.0)):
+        anchor = np.array([x, -10.0, 0.0])
+        b.add_node(name, anchor, fixed=True)
+        length = wrapping.wrapped_segment(top, anchor, [0, 0, -20.0], [0, 0, 20.0], r)[0]
+        b.add_string(name.lower(), "J", name, modulus=1000.0, radius=0.5,
+                     rest_length=length / (1 + tension / EA), segments=8)
+    b.add_load("J", [0.0, pull, 0.0])
+    model = b.finalize()
+    res = solve_path(model, max_iter=20_000)
+    x = res.positions[0, model.node_index("J")]
+    rho = np.hypot(x[0], x[1])
+    t = res.tension[0, model.element_index("a")]
+    assert res.tension[0, model.element_index("b")] == pytest.approx(t, rel=1e-9)
+    assert rho - r == pytest.approx(r / 2 * (pull / (2 * t)) ** 2, rel=1e-3)
+    assert 2 * t * np.sqrt(1 - (r / rho) ** 2) == pytest.approx(pull, rel=1e-3)
+    assert np.all(res.contact_force[0, model.node_index("J")] == 0.0)

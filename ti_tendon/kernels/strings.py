@@ -9,8 +9,22 @@ import taichi as ti
 
 from .access import get3, set3
 from .paths import shortest_path
-from .physics import (STRING, element_stiffness, element_tension,
+from .physics import (STRING, capsule_parameter, element_stiffness, element_tension,
                       element_tension_and_stiffness, law_params_at, lever_weights, vec3)
+
+# A wrapped string's straight end of length s, from its node to the tangent
+# point, is stiff across it by T/s.  Along the bone's normal there (the node
+# lifting off or pressing on) that is the length's own curvature, so it is
+# floored only at NORMAL_FLOOR × the radius; sideways (the wrap rolling round
+# the bone, whose lever is the wrap, not s) at the relaxation's `straight_floor`.
+# Measured on the study's 132 distinct finger networks (exact strings, 20,000
+# sweeps at most): one isotropic floor of 0.01 r left three crawling — a
+# junction a hair above a bone, pulled back by T·sqrt(2δ/r), stepped with a
+# stiffness several times too small; 0.001 r everywhere converged them but
+# tripled the sweeps of the rest (median 151–249 → 569–1,245); this split
+# (1e-5 r across the normal, with the exact strings' contact tolerance of
+# `solvers.relaxation.CONTACT_EPS_EXACT`) converges all 132, median 154–260.
+NORMAL_FLOOR = 1e-5
 
 
 @ti.func
@@ -59,6 +73,9 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
         if c >= 0:
             ell = ti.max(pc_num[b, k, j, 2 + end], straight_floor * bone_r[b, c])
         kb = element_stiffness(d, ell, t, dt, t <= 0.0, 1.0, True)
+        if c >= 0 and t > 0.0:
+            kb += _normal_stiffness(y, b, ti.select(end == 0, na, nb), d, pc_num[b, k, j, 2 + end],
+                                    ell, t, bones, bone_r, c)
         if end == 0:
             set3(fe, b, e0, t * d)
             for m in ti.static(range(6)):
@@ -68,6 +85,25 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
             for m in ti.static(range(6)):
                 ke_end[b, e_last, m] = kb[m]
 
+
+
+@ti.func
+def _normal_stiffness(y: ti.template(), b, node, d, straight, ell, t, bones: ti.template(),
+                      bone_r: ti.template(), c):
+    """The packed stiffness a wrapped end adds along bone c's normal at its
+    tangent point, T/s − T/ℓ with s the straight end floored at `NORMAL_FLOOR`
+    × r and ℓ the sideways length (see `NORMAL_FLOOR`)."""
+    a = get3(y, b, bones[c, 0])
+    e = get3(y, b, bones[c, 1])
+    touch = get3(y, b, node) + straight * d
+    nrm = touch - (a + capsule_parameter(touch, a, e) * (e - a))
+    nrm -= nrm.dot(d) * d
+    extra = 0.0
+    if nrm.norm() > 0.0:
+        nrm = nrm.normalized()
+        extra = t / ti.max(straight, NORMAL_FLOOR * bone_r[b, c]) - t / ell
+    return ti.max(extra, 0.0) * ti.Vector([nrm[0] * nrm[0], nrm[1] * nrm[1], nrm[2] * nrm[2],
+                                           nrm[0] * nrm[1], nrm[0] * nrm[2], nrm[1] * nrm[2]])
 
 
 @ti.func

@@ -30,6 +30,14 @@ STRING_MODELS = ("exact", "chain")
 PATH_ITER = 8
 # A node within this relative distance of a bone surface touches it (float rounding).
 CONTACT_EPS = {"f64": 1e-9, "f32": 2e-6}
+# With exact strings a node can hover: a junction whose strings leave it along
+# a bone is pulled back by Σ T·sqrt(2δ/r) at a height δ, so a pull-off F
+# balances at δ = r/2 (F/ΣT)² — 6e-9 mm for 0.005 N against 100 N, inside the
+# 1e-9 × r above, where the node was snapped onto the surface and the 0.005 N
+# stayed unbalanced (a finger network never converged).  So exact strings take
+# the smallest tolerance that stays ~100× above the rounding of a distance from
+# an axis (~1e-13 mm at finger scale), which resolves F down to ~1e-4 N.
+CONTACT_EPS_EXACT = {"f64": 1e-12, "f32": 2e-6}
 # A wrapped segment's straight end of length s adds the geometric stiffness T/s
 # to its node's step; s → 0 where a node reaches the tangent point, so s is
 # floored at STRAIGHT_FLOOR × the bone's radius.  0.1 (10 T/r) under-estimated
@@ -238,7 +246,7 @@ class Relaxation:
             this = min(chunk, remaining)
             final = this >= remaining
             relax(*packs, this if final else this - 1, 1 if final else 0, ALPHA[self.momentum],
-                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, CONTACT_EPS[prec],
+                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, (CONTACT_EPS_EXACT if exact else CONTACT_EPS)[prec],
                   STRAIGHT_FLOOR, PATH_ITER, exact, model.has_bones, model.has_planes,
                   model.nonlinear_law, grain)
             first = False
