@@ -315,14 +315,25 @@ def wrapped_segment(p, q, a, b, radius, side=0):
 
 def _point_around(p, q, origin, u, r, cylinder, s, side=0):
     """The point at length s along `_wrap_around`'s path from p to q."""
+    return _points_around(p, q, origin, u, r, cylinder, np.array([float(s)]), side)[0]
+
+
+def _points_around(p, q, origin, u, r, cylinder, s, side=0):
+    """(len(s), 3): the points at lengths ``s`` along `_wrap_around`'s path from
+    p to q (the path found once)."""
     length, dir_p, dir_q, tangent_p, tangent_q, wraps = _wrap_around(p, q, origin, u, r,
                                                                       cylinder, side)
+    s = np.asarray(s, float)
+    out = p + s[:, None] * dir_p
+    if not wraps:
+        return out
     straight_p = float(np.linalg.norm(tangent_p - p))
     straight_q = float(np.linalg.norm(tangent_q - q))
-    if not wraps or s <= straight_p:
-        return p + s * dir_p
-    if s >= length - straight_q:
-        return q + (length - s) * dir_q
+    last = s >= length - straight_q
+    out[last] = q + (length - s[last])[:, None] * dir_q
+    on = (s > straight_p) & ~last
+    if not on.any():
+        return out
     if cylinder:
         rho = tangent_p - origin - ((tangent_p - origin) @ u) * u
     else:
@@ -331,9 +342,11 @@ def _point_around(p, q, origin, u, r, cylinder, s, side=0):
         u = u / np.linalg.norm(u)
     rad = float(np.linalg.norm(rho))
     w = np.cross(u, rho) / rad
-    arc = s - straight_p
+    arc = s[on] - straight_p
     psi = (dir_p @ w) * arc / rad
-    return tangent_p - rho + (dir_p @ u) * arc * u + np.cos(psi) * rho + np.sin(psi) * rad * w
+    out[on] = (tangent_p - rho + ((dir_p @ u) * arc)[:, None] * u
+               + np.cos(psi)[:, None] * rho + (np.sin(psi) * rad)[:, None] * w)
+    return out
 
 
 def wrapped_segment_point(p, q, a, b, radius, frac, side=0):
@@ -358,10 +371,11 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
     if not pieces:
         return p + fracs[:, None] * (q - p)
     lengths = [_wrap_around(*pc[:4], r, pc[4], side)[0] for pc in pieces]
+    s = fracs * sum(lengths)
+    second = (s > lengths[0]) if len(pieces) > 1 else np.zeros(len(s), bool)
     points = np.empty((len(fracs), 3))
-    for i, s in enumerate(fracs * sum(lengths)):
-        if len(pieces) > 1 and s > lengths[0]:
-            points[i] = _point_around(*pieces[1][:4], r, pieces[1][4], s - lengths[0], side)
-        else:
-            points[i] = _point_around(*pieces[0][:4], r, pieces[0][4], s, side)
+    points[~second] = _points_around(*pieces[0][:4], r, pieces[0][4], s[~second], side)
+    if second.any():
+        points[second] = _points_around(*pieces[1][:4], r, pieces[1][4],
+                                        s[second] - lengths[0], side)
     return points
