@@ -37,6 +37,12 @@ VARIANTS = ("transverse_c2_l", "rest_tone")             # the paper's band; C1 �
 BAND = ("transverse_r", "transverse_u")
 KEY = "prestrain"
 TAUT_MAX_ITER = 20_000   # sweeps for the band pulled taut between fixed ends
+# With exact strings the band's length is its shortest path already: its ends
+# are fixed, so the sweeps only iterate the path (8 inner iterations each; a cold
+# path converges in a few).  The solve never meets its tolerance there — with no
+# loads it is the absolute 1e-9 N, below T·|∇L| at the path's own tolerance
+# (~700 N × 1e-9) — and ran all 20,000 sweeps (13 s of the study's 48).
+TAUT_MAX_ITER_EXACT = 50
 
 
 def taut_lengths(models: list) -> np.ndarray:
@@ -61,7 +67,9 @@ def taut_lengths(models: list) -> np.ndarray:
             rest[k] = 0.95 * float(np.linalg.norm(h.positions[p[-1]] - h.positions[p[0]]))
         held.append(h)
         rests.append(rest)
-    r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=TAUT_MAX_ITER)
+    from ..solvers.relaxation import default_string_model
+    sweeps = TAUT_MAX_ITER_EXACT if default_string_model() == "exact" else TAUT_MAX_ITER
+    r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=sweeps)
     out = np.zeros((len(models), len(BAND)))
     for b, h in enumerate(held):
         lengths = finger.path_lengths(h, r.positions[b])
