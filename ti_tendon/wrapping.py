@@ -313,11 +313,6 @@ def wrapped_segment(p, q, a, b, radius, side=0):
     return length, first[1], last[2], lever, first[3], last[4], True
 
 
-def _point_around(p, q, origin, u, r, cylinder, s, side=0):
-    """The point at length s along `_wrap_around`'s path from p to q."""
-    return _points_around(p, q, origin, u, r, cylinder, np.array([float(s)]), side)[0]
-
-
 def _points_around(p, q, origin, u, r, cylinder, s, side=0):
     """(len(s), 3): the points at lengths ``s`` along `_wrap_around`'s path from
     p to q (the path found once)."""

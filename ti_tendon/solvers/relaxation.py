@@ -242,11 +242,12 @@ class Relaxation:
         first = True
         # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
         grain = CPU_GRAIN if runtime.on_cpu() and params.batch * CPU_GRAIN < 2**31 else 1
+        contact_eps = (CONTACT_EPS_EXACT if exact else CONTACT_EPS)[prec]
         while True:
             this = min(chunk, remaining)
             final = this >= remaining
             relax(*packs, this if final else this - 1, 1 if final else 0, ALPHA[self.momentum],
-                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, (CONTACT_EPS_EXACT if exact else CONTACT_EPS)[prec],
+                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, contact_eps,
                   STRAIGHT_FLOOR, PATH_ITER, exact, model.has_bones, model.has_planes,
                   model.nonlinear_law, grain)
             first = False

@@ -30,6 +30,7 @@ import numpy as np
 from .. import finger
 from ..artifacts import pyplot, save_figure
 from ..model import STRING
+from ..solvers.relaxation import default_string_model
 from .sensitivity_statistics import PAPER, changes
 
 PRESTRAINS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01)   # strain of the band under the tone
@@ -67,7 +68,6 @@ def taut_lengths(models: list) -> np.ndarray:
             rest[k] = 0.95 * float(np.linalg.norm(h.positions[p[-1]] - h.positions[p[0]]))
         held.append(h)
         rests.append(rest)
-    from ..solvers.relaxation import default_string_model
     sweeps = TAUT_MAX_ITER_EXACT if default_string_model() == "exact" else TAUT_MAX_ITER
     r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=sweeps)
     out = np.zeros((len(models), len(BAND)))
