@@ -473,6 +473,35 @@ def _wrap_points(p: ti.types.ndarray(), q: ti.types.ndarray(), a: ti.types.ndarr
             out[i, c] = x[c]
 
 
+def test_a_chord_leaving_a_bone_from_a_point_on_it_does_not_wrap():
+    """A node on a capsule's end sphere (to the contact tolerance, a hair inside)
+    whose chord leaves outward touches the bone only at that end: both twins
+    give the chord (a sampled finger's C1 on the metacarpal's head had its
+    central band sent round the cylinder and back over the rim: 44.2 mm for
+    a 26.3 mm chord).  Turned to leave inward, the same chord wraps."""
+    a, b, r = np.array([-77.0, 0.0, 0.0]), np.zeros(3), 10.5
+    on = r * np.array([np.cos(0.7), 0.0, np.sin(0.7)])
+    normal = on / r
+    tangent = np.array([np.sin(0.7), 0.0, -np.cos(0.7)])
+    for depth in (0.0, 1e-12 * r, 1e-10 * r):
+        p = on - depth * normal
+        rows, want = [], []
+        for tilt, wraps in ((0.04, False), (-0.3, True)):
+            q = p + 26.0 * (tangent + tilt * normal) / np.linalg.norm(tangent + tilt * normal)
+            length, *_, w = wrapping.wrapped_segment(p, q, a, b, r)
+            assert w == wraps
+            if wraps:
+                assert length > 26.0 * (1 + 1e-6)
+            else:
+                assert length == pytest.approx(26.0, rel=1e-12)
+            rows.append((p, q))
+            want.append((length, w))
+        out = _wrap_rows(np.array([x[0] for x in rows]), np.array([x[1] for x in rows]),
+                         np.array([a, a]), np.array([b, b]), np.array([r, r]), np.zeros(2))
+        np.testing.assert_allclose(out[:, 0], [w[0] for w in want], rtol=1e-11)
+        assert list(out[:, 8]) == [float(w[1]) for w in want]
+
+
 def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     """A point of the path (`wrapped_segment_point`, and its twin) splits it into
     two paths whose lengths are ``frac`` and ``1 − frac`` of the whole — so

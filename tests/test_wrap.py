@@ -467,3 +467,47 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
     assert rho - r == pytest.approx(r / 2 * (pull / (2 * t)) ** 2, rel=1e-3)
     assert 2 * t * np.sqrt(1 - (r / rho) ** 2) == pytest.approx(pull, rel=1e-3)
     assert np.all(res.contact_force[0, model.node_index("J")] == 0.0)
+
+
+
+def test_a_sampled_fingers_extensor_finds_its_path():
+    """The state in which a sampled finger's extensor cycled for ever
+    (tests/data/sampled_extensor_cycle.json: every node held, so the path is
+    the only unknown): from its cold start and from the cycling bridge point,
+    the kernel's path is shortest (the residual, T |∇L|, below 1e-6 N) and
+    as long as the NumPy twin's from the same ends — where before the fix it
+    ended every sweep restructured (residual = T, 99.4 N, after 2,000 sweeps)."""
+    import dataclasses
+    import json
+    from pathlib import Path
+    from ti_tendon import paths, runtime
+    from ti_tendon.solver import make_params, make_state
+    from ti_tendon.solvers import Relaxation, SolverOptions
+
+    fix = json.loads((Path(__file__).parent / "data" / "sampled_extensor_cycle.json").read_text())
+    b = ModelBuilder("a sampled finger's extensor")
+    for name, x in fix["nodes"].items():
+        b.add_node(name, x, fixed=True)
+    b.add_bone("metacarpal", "CMC", "MCP", radius=fix["radii"][0])
+    b.add_bone("proximal", "MCP", "PIP", radius=fix["radii"][1])
+    b.add_string("EE", "EE_in", "C1", modulus=1000.0, radius=0.5,
+                 rest_length=fix["rest_length"], segments=16)
+    model = b.finalize()
+    runtime.ensure("cpu", "f64")
+    exact = Relaxation(SolverOptions(max_iter=2000, abs_tol=1e-6), string_model="exact")
+    params, start = make_params(model)
+    cold = make_state(model, params, start)
+    n = len(fix["bridges"])
+    pad = paths.MAX_BRIDGES - n
+    warm = dataclasses.replace(
+        cold, bridge_count=np.array([[n]]),
+        bridge_points=np.array(fix["bridges"] + [[0.0, 0.0, 0.0]] * pad)[None, None],
+        path_stick=np.array(fix["sticks"] + [[-1, 0]] * pad)[None, None])
+    nodes = {k: np.array(v) for k, v in fix["nodes"].items()}
+    caps = [(nodes["CMC"], nodes["MCP"], fix["radii"][0]), (nodes["MCP"], nodes["PIP"], fix["radii"][1])]
+    twin = paths.string_path(nodes["EE_in"], nodes["C1"], caps)
+    assert twin[3] <= 1e-6
+    for state in (cold, warm):
+        r = exact.solve(model, params, state)
+        assert bool(r.converged[0]) and r.residual[0] <= 1e-6
+        assert r.length[0, 0] == pytest.approx(twin[0], rel=1e-9)

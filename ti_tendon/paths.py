@@ -37,7 +37,7 @@ def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
             continue
         lw, dp, dq, lev, tp, tq, wraps = wrapped_segment(p, q, a, b, r,
                                                          stick[1] if c == stick[0] else 0)
-        if wraps and lw > best[0]:
+        if wraps and (lw > best[0] or best[3] < 0):   # (the first wrap even at a tie: kernel)
             best = (lw, dp, dq, c, lev, tp, tq)
     return best
 
@@ -170,8 +170,10 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 trace = float(np.sum(np.abs(np.diag(H))))
                 H = H + trace * np.outer(along, along) + 1e-9 * trace * np.eye(3)
                 if not _positive_definite(H):   # rough where a piece crosses a rim
-                    s1 = max(float(np.linalg.norm(P - t1)), 1e-6)
-                    s2 = max(float(np.linalg.norm(P - t2)), 1e-6)
+                    # (each straight end: a chord's whole length)
+                    s1 = max(pcs[j - 1][0] if pcs[j - 1][3] < 0
+                             else float(np.linalg.norm(P - t1)), 1e-6)
+                    s2 = max(pcs[j][0] if pcs[j][3] < 0 else float(np.linalg.norm(P - t2)), 1e-6)
                     H = ((np.eye(3) - np.outer(d1, d1)) / s1 + (np.eye(3) - np.outer(d2, d2)) / s2
                          + np.outer(along, along) / min(s1, s2))
                 step = -np.linalg.solve(H, g)

@@ -15,6 +15,12 @@ import numpy as np
 
 # --- a string segment wrapped around a capsule (issue 10) -----------------------------
 HOLD_ANGLE = 0.5 * np.pi   # rad: a wrap's held sense of rotation counts past this (`_wrap_around`)
+# a chord nearest the axis at one of its ends, that end within END_TOUCH · r of
+# the surface, touches the capsule there and leaves it: it does not wrap.  (Taken
+# as a cut, a node lying on an end sphere — the finger's C1 on the metacarpal's
+# head, to the contact tolerance — had its string sent round the cylinder and
+# back across the rim: 44.2 mm for a 26.3 mm chord, on a sampled finger.)
+END_TOUCH = 1e-9
 
 
 def segment_axis_parameters(p, q, a, b):
@@ -181,7 +187,8 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     axl = float(np.linalg.norm(ax))
     u = ax / axl
     none = (0.0, RIM_NONE)
-    if side == 0 and np.linalg.norm(p + s * (q - p) - (a + t * ax)) >= r:
+    gap = float(np.linalg.norm(p + s * (q - p) - (a + t * ax)))
+    if side == 0 and (gap >= r or (gap >= r * (1.0 - END_TOUCH) and (s <= 0.0 or s >= 1.0))):
         return [], t, none
     cyl = _wrap_around(p, q, a, u, r, True, side)
     z = [(cyl[3] - a) @ u, (cyl[4] - a) @ u] if cyl[5] else [(p - a) @ u, (q - a) @ u]

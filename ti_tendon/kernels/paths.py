@@ -107,7 +107,11 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side, gue
                 g_rim = guess_rim
             lw, da, db, lev, w, s_a, s_b, f, at = wrapped_segment_side(p, q, a, e, bone_r[b, c],
                                                                        held, guess, g_rim)
-            if w and lw > length:
+            # (the first wrap is taken even where rounding makes it no longer
+            # than the chord: a chord along a bone's surface dips into it by
+            # ~1e-12 mm, and taken as the chord it "cut" the bone, so a
+            # touch-down point went in mid-bone, was lifted off, went in again)
+            if w and (lw > length or bone < 0):
                 length = lw
                 dir_p = da
                 dir_q = db
@@ -378,7 +382,7 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
 
 @ti.func
 def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti.template(),
-                 pc_dir: ti.template()):
+                 pc_int: ti.template(), pc_dir: ti.template()):
     """Bridge point j's Newton step across its bridge (requests 0 … 14n
     evaluated) into ``trial`` (base, step): ∂L/∂P_j = −(d₁ + d₂) with d₁, d₂
     the directions its pieces leave it in; the Hessian by central differences
@@ -388,8 +392,17 @@ def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti
     d1 = _dir(pc_dir, b, k, j - 1, 1)
     d2 = _dir(pc_dir, b, k, j, 0)
     g = -(d1 + d2)
-    t1 = P + pc_num[b, k, j - 1, 3] * d1
-    t2 = P + pc_num[b, k, j, 2] * d2
+    # the bridge: from the tangent point of the wrap before P to that of the wrap
+    # after it, P itself where its piece is a chord (the chord's far end as the
+    # bridge's end re-centred a point over the bone the chord ran along: mid-
+    # metacarpal, where its next piece cut the bone's head — a touch-down, then
+    # a lift-off, every sweep, on a sampled finger)
+    t1 = P
+    if pc_int[b, k, j - 1, 0] >= 0:
+        t1 = P + pc_num[b, k, j - 1, 3] * d1
+    t2 = P
+    if pc_int[b, k, j, 0] >= 0:
+        t2 = P + pc_num[b, k, j, 2] * d2
     along = d2
     if (t2 - t1).norm() > 1e-9:
         along = (t2 - t1).normalized()
@@ -494,7 +507,7 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
             elif moving != 0:
                 for j in range(1, n + 1):
                     if phase == 1:
-                        _newton_step(b, k, n, j, bx, trial, pc_num, pc_dir)
+                        _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
                     else:
                         moved += _line_search(x, b, k, n, j, bx, trial, bones, bone_r, pc_num)
         # shortest, or as short as the length can tell: no trial shortened it

@@ -10,7 +10,7 @@ from ..physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE,  # 
                        TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # named constants
 from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
                         CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
-                        CROSSING_WARM, HOLD_ANGLE, RIM_AT_A, RIM_AT_B, RIM_NONE)
+                        CROSSING_WARM, END_TOUCH, HOLD_ANGLE, RIM_AT_A, RIM_AT_B, RIM_NONE)
 
 vec2 = ti.math.vec2
 vec3 = ti.math.vec3
@@ -412,7 +412,8 @@ def _capsule_wrap(p, q, a, b, r, side, guess, guess_rim):
     lever = t
     phi = 0.0
     rim = RIM_NONE
-    if side != 0.0 or (p + s * (q - p) - (a + t * ax)).norm() < r:
+    gap = (p + s * (q - p) - (a + t * ax)).norm()
+    if side != 0.0 or (gap < r and not (gap >= r * (1.0 - END_TOUCH) and (s <= 0.0 or s >= 1.0))):
         lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True, side)
         z0 = (p - a).dot(u)
         z1 = (q - a).dot(u)
