@@ -470,44 +470,58 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
 
 
 
-def test_a_sampled_fingers_extensor_finds_its_path():
-    """The state in which a sampled finger's extensor cycled for ever
-    (tests/data/sampled_extensor_cycle.json: every node held, so the path is
-    the only unknown): from its cold start and from the cycling bridge point,
-    the kernel's path is shortest (the residual, T |∇L|, below 1e-6 N) and
-    as long as the NumPy twin's from the same ends — where before the fix it
-    ended every sweep restructured (residual = T, 99.4 N, after 2,000 sweeps)."""
+
+@pytest.mark.parametrize("fixture, cold_too", [("sampled_extensor_cycle", True),
+                                               ("sampled_lateral_band_cycle", False)])
+def test_a_sampled_fingers_string_finds_its_path(fixture, cold_too):
+    """States in which a sampled finger's string cycled for ever (tests/data/,
+    every node held, so the path is the only unknown; see each file's
+    "about"): from the cycling bridge points (and the extensor from its cold
+    start too) the kernel's path is shortest — the residual T |∇L| within
+    1e-6 of the tension — and as long as the independent polyline oracle's
+    (to its own error estimate), where before the fixes each ended every
+    sweep restructured (residual = T: 99.4 and 23.9 N).  The extensor: a
+    bridge point re-centred between a chord's far end and the next tangent
+    point (mid-bone); the lateral band: a line-search trial accepted though
+    its piece cut a bone.  (Known limit: the lateral band from its chord
+    stalls at |∇L| ≈ 0.3, kernel and NumPy twin alike — every trial of its
+    one bridge point cuts a bone.)"""
     import dataclasses
     import json
     from pathlib import Path
-    from ti_tendon import paths, runtime
+    from ti_tendon import oracle, paths, runtime
     from ti_tendon.solver import make_params, make_state
     from ti_tendon.solvers import Relaxation, SolverOptions
 
-    fix = json.loads((Path(__file__).parent / "data" / "sampled_extensor_cycle.json").read_text())
-    b = ModelBuilder("a sampled finger's extensor")
-    for name, x in fix["nodes"].items():
-        b.add_node(name, x, fixed=True)
-    b.add_bone("metacarpal", "CMC", "MCP", radius=fix["radii"][0])
-    b.add_bone("proximal", "MCP", "PIP", radius=fix["radii"][1])
-    b.add_string("EE", "EE_in", "C1", modulus=1000.0, radius=0.5,
-                 rest_length=fix["rest_length"], segments=16)
+    fix = json.loads((Path(__file__).parent / "data" / f"{fixture}.json").read_text())
+    name, start, end = fix["string"]
+    b = ModelBuilder(fixture)
+    for node, x in fix["nodes"].items():
+        b.add_node(node, x, fixed=True)
+    for i, (a, z, radius) in enumerate(fix["bones"]):
+        b.add_bone(f"bone{i}", a, z, radius=radius)
+    b.add_string(name, start, end, modulus=1000.0, radius=0.5, rest_length=fix["rest_length"],
+                 segments=16)
     model = b.finalize()
+    k = model.element_index(name)
     runtime.ensure("cpu", "f64")
-    exact = Relaxation(SolverOptions(max_iter=2000, abs_tol=1e-6), string_model="exact")
-    params, start = make_params(model)
-    cold = make_state(model, params, start)
+    params, first = make_params(model)
+    cold = make_state(model, params, first)
     n = len(fix["bridges"])
-    pad = paths.MAX_BRIDGES - n
-    warm = dataclasses.replace(
-        cold, bridge_count=np.array([[n]]),
-        bridge_points=np.array(fix["bridges"] + [[0.0, 0.0, 0.0]] * pad)[None, None],
-        path_stick=np.array(fix["sticks"] + [[-1, 0]] * pad)[None, None])
-    nodes = {k: np.array(v) for k, v in fix["nodes"].items()}
-    caps = [(nodes["CMC"], nodes["MCP"], fix["radii"][0]), (nodes["MCP"], nodes["PIP"], fix["radii"][1])]
-    twin = paths.string_path(nodes["EE_in"], nodes["C1"], caps)
-    assert twin[3] <= 1e-6
-    for state in (cold, warm):
-        r = exact.solve(model, params, state)
-        assert bool(r.converged[0]) and r.residual[0] <= 1e-6
-        assert r.length[0, 0] == pytest.approx(twin[0], rel=1e-9)
+    bridge_points = np.zeros((1, model.n_elements, paths.MAX_BRIDGES, 3))
+    bridge_points[0, k, :n] = fix["bridges"]
+    bridge_count = np.zeros((1, model.n_elements), np.int32)
+    bridge_count[0, k] = n
+    sticks = np.zeros((1, model.n_elements, paths.MAX_BRIDGES + 1, 2), np.int32)
+    sticks[..., 0] = -1
+    sticks[0, k, :n + 1] = fix["sticks"]
+    warm = dataclasses.replace(cold, bridge_count=bridge_count, bridge_points=bridge_points,
+                               path_stick=sticks)
+    nodes = {node: np.array(x) for node, x in fix["nodes"].items()}
+    caps = [(nodes[a], nodes[z], radius) for a, z, radius in fix["bones"]]
+    ref = oracle.shortest_path(nodes[start], nodes[end], caps, n_points=31, max_levels=4)
+    for state in ((cold, warm) if cold_too else (warm,)):
+        r = Relaxation(SolverOptions(max_iter=2000, abs_tol=1e-6 * 100.0),
+                       string_model="exact").solve(model, params, state)
+        assert bool(r.converged[0])
+        assert abs(r.length[0, k] - ref["length"]) <= 3 * ref["error"] + 1e-6

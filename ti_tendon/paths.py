@@ -184,10 +184,14 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
             now = pcs[j - 1][0] + pcs[j][0]
             along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
             base = P + ((0.5 * (t1 + t2) - P) @ along) * along   # to the bridge's middle, along it
+            # (shorter, and neither piece cutting another capsule: kernel)
             for alpha in (1.0, 0.5, 0.25, 0.125, 0.0):
                 trial = _push_out(base + alpha * step, capsules)
-                if (string_piece(trial, nodes[j - 1], capsules)[0]
-                        + string_piece(trial, nodes[j + 1], capsules)[0]) < now * (1 - 1e-15):
+                back = string_piece(trial, nodes[j - 1], capsules)
+                ahead = string_piece(trial, nodes[j + 1], capsules)
+                if (back[0] + ahead[0] < now * (1 - 1e-15)
+                        and _piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
+                        and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(), skips[j + 1])[0] < 0):
                     pts[j - 1] = trial
                     moved = True
                     break

@@ -443,21 +443,33 @@ def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti
 
 
 @ti.func
-def _line_search(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.template(),
-                 bones: ti.template(), bone_r: ti.template(), pc_num: ti.template()):
+def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial: ti.template(),
+                 bones: ti.template(), bone_r: ti.template(), pc_num: ti.template(),
+                 pc_int: ti.template(), pc_dir: ti.template()):
     """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
-    bridge's middle alone) that shortens its two pieces; else it stays.
-    Returns 1 if it moved."""
+    bridge's middle alone) that shortens its two pieces and leaves neither
+    cutting another bone; else it stays.  Returns 1 if it moved.  (Judged by
+    length alone, a lateral band's point over a flexed PIP was moved to where
+    its next piece ran through the proximal phalanx — shorter, and invalid:
+    a touch-down, a lift-off and the same move again, every sweep.)"""
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
     first = 14 * n + 1 + 10 * (j - 1)
-    best = -1
+    moved = 0
     for t in range(LINE_STEPS):
-        if best < 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
-                         < now * (1.0 - 1e-15)):
-            best = t
-    if best >= 0:
-        _set_bridge(bx, b, k, j - 1, _trial_point(x, b, k, j, best, trial, bones, bone_r))
-    return ti.select(best >= 0, 1, 0)
+        if moved == 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
+                           < now * (1.0 - 1e-15)):
+            point = _trial_point(x, b, k, j, t, trial, bones, bone_r)
+            cuts = 0
+            for side in range(2):
+                q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
+                cut, u, v, s = _piece_cut(x, b, k, first + 2 * t + side, point, q, -1, node_q,
+                                          bones, bone_r, pc_int, pc_dir, pc_num)
+                if cut >= 0:
+                    cuts += 1
+            if cuts == 0:
+                _set_bridge(bx, b, k, j - 1, point)
+                moved = 1
+    return moved
 
 
 @ti.func
@@ -509,7 +521,8 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                     if phase == 1:
                         _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
                     else:
-                        moved += _line_search(x, b, k, n, j, bx, trial, bones, bone_r, pc_num)
+                        moved += _line_search(x, b, k, n, j, na, nb, bx, trial, bones, bone_r,
+                                              pc_num, pc_int, pc_dir)
         # shortest, or as short as the length can tell: no trial shortened it
         # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
         # and another iteration would repeat this one
