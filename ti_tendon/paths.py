@@ -184,17 +184,24 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
             now = pcs[j - 1][0] + pcs[j][0]
             along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
             base = P + ((0.5 * (t1 + t2) - P) @ along) * along   # to the bridge's middle, along it
-            # (shorter, and neither piece cutting another capsule: kernel)
+            # (shorter, and neither piece cutting another capsule; failing
+            # that, shorter: kernel)
+            shorter = None
             for alpha in (1.0, 0.5, 0.25, 0.125, 0.0):
                 trial = _push_out(base + alpha * step, capsules)
                 back = string_piece(trial, nodes[j - 1], capsules)
                 ahead = string_piece(trial, nodes[j + 1], capsules)
-                if (back[0] + ahead[0] < now * (1 - 1e-15)
-                        and _piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
-                        and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(), skips[j + 1])[0] < 0):
-                    pts[j - 1] = trial
-                    moved = True
-                    break
+                if back[0] + ahead[0] < now * (1 - 1e-15):
+                    shorter = trial if shorter is None else shorter
+                    if (_piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
+                            and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(),
+                                           skips[j + 1])[0] < 0):
+                        pts[j - 1] = trial
+                        moved = True
+                        break
+            if not moved and shorter is not None:
+                pts[j - 1] = shorter
+                moved = True
         if gmax <= PATH_TOL or not moved:   # (as short as the length can tell)
             break
     pcs = evaluate()

@@ -448,14 +448,22 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
                  pc_int: ti.template(), pc_dir: ti.template()):
     """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
     bridge's middle alone) that shortens its two pieces and leaves neither
-    cutting another bone; else it stays.  Returns 1 if it moved.  (Judged by
+    cutting another bone — failing that, the first that shortens them (the
+    touch-down follows); else it stays.  Returns 1 if it moved.  (Judged by
     length alone, a lateral band's point over a flexed PIP was moved to where
     its next piece ran through the proximal phalanx — shorter, and invalid:
-    a touch-down, a lift-off and the same move again, every sweep.)"""
+    a touch-down, a lift-off and the same move again, every sweep.  With
+    valid trials only, points whose every shorter trial cuts a bone stalled:
+    `study robustness --samples 16` converged less often, 75–88 % of samples
+    per variant against 81–94 %.)"""
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
     first = 14 * n + 1 + 10 * (j - 1)
     moved = 0
+    shorter = -1
     for t in range(LINE_STEPS):
+        if shorter < 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
+                            < now * (1.0 - 1e-15)):
+            shorter = t
         if moved == 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
                            < now * (1.0 - 1e-15)):
             point = _trial_point(x, b, k, j, t, trial, bones, bone_r)
@@ -469,6 +477,9 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
             if cuts == 0:
                 _set_bridge(bx, b, k, j - 1, point)
                 moved = 1
+    if moved == 0 and shorter >= 0:
+        _set_bridge(bx, b, k, j - 1, _trial_point(x, b, k, j, shorter, trial, bones, bone_r))
+        moved = 1
     return moved
 
 
