@@ -461,11 +461,11 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
     moved = 0
     shorter = -1
     for t in range(LINE_STEPS):
-        if shorter < 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
-                            < now * (1.0 - 1e-15)):
+        shortens = (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
+                    < now * (1.0 - 1e-15))
+        if shortens and shorter < 0:
             shorter = t
-        if moved == 0 and (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
-                           < now * (1.0 - 1e-15)):
+        if shortens and moved == 0:
             point = _trial_point(x, b, k, j, t, trial, bones, bone_r)
             cuts = 0
             for side in range(2):
