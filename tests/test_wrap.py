@@ -471,21 +471,19 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
 
 
 
-@pytest.mark.parametrize("fixture, cold_too", [("sampled_extensor_cycle", True),
-                                               ("sampled_lateral_band_cycle", False)])
-def test_a_sampled_fingers_string_finds_its_path(fixture, cold_too):
+@pytest.mark.parametrize("fixture", ["sampled_extensor_cycle", "sampled_lateral_band_cycle"])
+def test_a_sampled_fingers_string_finds_its_path(fixture):
     """States in which a sampled finger's string cycled for ever (tests/data/,
     every node held, so the path is the only unknown; see each file's
-    "about"): from the cycling bridge points (and the extensor from its cold
-    start too) the kernel's path is shortest — the residual T |∇L| within
-    1e-6 of the tension — and as long as the independent polyline oracle's
-    (to its own error estimate), where before the fixes each ended every
-    sweep restructured (residual = T: 99.4 and 23.9 N).  The extensor: a
-    bridge point re-centred between a chord's far end and the next tangent
-    point (mid-bone); the lateral band: a line-search trial accepted though
-    its piece cut a bone.  (Known limit: the lateral band from its chord
-    stalls at |∇L| ≈ 0.3, kernel and NumPy twin alike — every trial of its
-    one bridge point cuts a bone.)"""
+    "about"): from its cold start and from the cycling bridge points the
+    kernel's path is shortest — the residual T |∇L| within 1e-6 of the
+    tension — and as long as the independent polyline oracle's (to its own
+    error estimate), where before the fixes each ended every sweep
+    restructured (residual = T: 99.4 and 23.9 N).  The extensor: a bridge
+    point re-centred between a chord's far end and the next tangent point
+    (mid-bone); the lateral band: a line-search trial taken though its piece
+    cut a bone (with valid trials only, its cold start stalled at
+    |∇L| ≈ 0.3)."""
     import dataclasses
     import json
     from pathlib import Path
@@ -520,7 +518,7 @@ def test_a_sampled_fingers_string_finds_its_path(fixture, cold_too):
     nodes = {node: np.array(x) for node, x in fix["nodes"].items()}
     caps = [(nodes[a], nodes[z], radius) for a, z, radius in fix["bones"]]
     ref = oracle.shortest_path(nodes[start], nodes[end], caps, n_points=31, max_levels=4)
-    for state in ((cold, warm) if cold_too else (warm,)):
+    for state in (cold, warm):
         r = Relaxation(SolverOptions(max_iter=2000, abs_tol=1e-6 * 100.0),
                        string_model="exact").solve(model, params, state)
         assert bool(r.converged[0])
