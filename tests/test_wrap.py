@@ -469,8 +469,6 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
     assert np.all(res.contact_force[0, model.node_index("J")] == 0.0)
 
 
-
-
 @pytest.mark.parametrize("fixture", ["sampled_extensor_cycle", "sampled_lateral_band_cycle"])
 def test_a_sampled_fingers_string_finds_its_path(fixture):
     """States in which a sampled finger's string cycled for ever (tests/data/,

@@ -192,7 +192,8 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 back = string_piece(trial, nodes[j - 1], capsules)
                 ahead = string_piece(trial, nodes[j + 1], capsules)
                 if back[0] + ahead[0] < now * (1 - 1e-15):
-                    shorter = trial if shorter is None else shorter
+                    if shorter is None:
+                        shorter = trial
                     if (_piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
                             and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(),
                                            skips[j + 1])[0] < 0):

@@ -459,14 +459,16 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
     first = 14 * n + 1 + 10 * (j - 1)
     moved = 0
-    shorter = -1
+    shorter = 0
+    fallback = vec3(0.0)
     for t in range(LINE_STEPS):
         shortens = (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
                     < now * (1.0 - 1e-15))
-        if shortens and shorter < 0:
-            shorter = t
         if shortens and moved == 0:
             point = _trial_point(x, b, k, j, t, trial, bones, bone_r)
+            if shorter == 0:
+                shorter = 1
+                fallback = point
             cuts = 0
             for side in range(2):
                 q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
@@ -477,8 +479,8 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
             if cuts == 0:
                 _set_bridge(bx, b, k, j - 1, point)
                 moved = 1
-    if moved == 0 and shorter >= 0:
-        _set_bridge(bx, b, k, j - 1, _trial_point(x, b, k, j, shorter, trial, bones, bone_r))
+    if moved == 0 and shorter != 0:
+        _set_bridge(bx, b, k, j - 1, fallback)
         moved = 1
     return moved
 
