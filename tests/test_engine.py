@@ -76,6 +76,43 @@ def test_callback_chunks_do_not_change_the_relaxation():
         assert seen[0] == min(every, whole.iterations[0]) and seen[-1] == whole.iterations[0]
 
 
+def test_exact_strings_bound_launches_are_taichis_own(monkeypatch):
+    """Exact strings run three kernels a sweep, their arguments bound once
+    (`ti_tendon.solvers.launch`, which reaches into Taichi 1.7.4's launch):
+    the same sweeps and the same bits as Taichi's own launches, and as a run
+    that a callback splits into chunks."""
+    from ti_tendon.solvers import launch, relaxation
+
+    runtime.ensure()
+    m = tt.load("wrap")
+    params, start = make_params(m)
+    state = make_state(m, params, start)
+
+    def solve(**kw):
+        return Relaxation(SolverOptions(), string_model="exact", **kw).solve(m, params, state)
+
+    def chunked():
+        seen = []
+        r = solve(callback=lambda sweep, state, residual, tension:
+                  seen.append((sweep, residual.copy())), callback_every=7)
+        return r, seen
+
+    whole = solve()
+    assert whole.converged.all() and whole.iterations[0] > 20
+    bound, bound_seen = chunked()
+    monkeypatch.setattr(relaxation, "bind", launch.plain_launch)
+    plain, plain_seen = chunked()
+    for r in (plain, bound):
+        assert np.array_equal(r.iterations, whole.iterations)
+        assert np.array_equal(r.positions, whole.positions)
+        assert np.array_equal(r.tension, whole.tension)
+    # the residual at each chunk's end is the kernel's (its sweep, `it`, bound)
+    assert [sweep for sweep, _ in bound_seen] == [sweep for sweep, _ in plain_seen]
+    assert bound_seen[0][0] == 7 and bound_seen[-1][0] == whole.iterations[0]
+    for (_, a), (_, b) in zip(bound_seen, plain_seen):
+        assert np.array_equal(a, b) and a[0] > 0.0
+
+
 def test_relaxation_stays_in_bounds_under_taichi_debug():
     """Every array access of the relaxation kernel in bounds (Taichi's debug mode
     checks each one, ``TI_DEBUG=1`` in a child process): a model without bones

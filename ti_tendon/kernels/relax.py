@@ -36,10 +36,15 @@ evaluated state: tension per element, gathered force per node (elements +
 load + contact shares on bone ends) and the contact force per node.
 
 The sweep in stages (issue 19), each a ``ti.func`` named for what it computes
-and composed in `relax` like MuJoCo's engine stages: `extrapolate`,
-`string_paths`, `element_forces`, `gather`, `bone_pressure`, `contact`,
-`step`, `path_residual` and `stop` (the exact strings' three in
-`ti_tendon.kernels.strings`, the bone geometry in `kernels/placement.py`).
+and composed like MuJoCo's engine stages: `open_sweep` (`extrapolate`, the
+bones' axes, `slide_onto_bones`), the exact strings' `string_path`
+(`ti_tendon.kernels.strings`), `close_sweep` (`element_forces`, `gather`,
+`bone_pressure`, `contact`, `step`, `path_residual`) and `stop` (the stop
+rule, written once); the bone geometry is `kernels/placement.py`.  The chain
+string model runs them all in one kernel, `relax`, the sweep loop on the
+device; exact strings run them as three kernels a sweep (`sweep_open`,
+`sweep_paths`, `sweep_close`), launched by the solver, because the fused
+kernel took 4× as long to compile (the note above `sweep_open`).
 The arrays travel in four argument packs, declared once here: `ModelArrays`
 (the `Model`'s fixed arrays), `ParamArrays` (per-network parameters),
 `StateArrays` (what a warm start keeps) and `Scratch` (the sweep's working
@@ -60,7 +65,7 @@ from .physics import (STRING, XX, YY, ZZ,
                       element_tension_and_stiffness, law_params_at, lever_weights,
                       solve_sym3, unpack_sym3, vec3)
 from .placement import bone_axes, place
-from .strings import bone_pressure, path_residual, string_paths
+from .strings import bone_pressure, path_residual, string_path
 
 mat3 = ti.math.mat3
 
@@ -332,13 +337,85 @@ def stop_at_y(m: ti.template(), s: ti.template(), w: ti.template(), b, res, tol_
             set3(s.x, b, i, q)
 
 
+@ti.func
+def stop(m: ti.template(), s: ti.template(), w: ti.template(), b, it, max_iter, final, res,
+         power, k_count, n_iter, tol_b, drift, has_bones: ti.template()):
+    """The stop rule after sweep ``it`` of a launch of ``max_iter`` + 1 sweeps:
+    returns (stopped, the momentum counter, the sweep count) and keeps them,
+    with the bones' drift, in the arrays (a later launch goes on from them)."""
+    stopped = 0
+    if it == max_iter and final == 0 and not converged(res, tol_b):
+        # the end of a chunk (a callback follows): keep the step and the
+        # momentum, so the next launch continues the same trajectory
+        s.residual[b] = res
+        k_count = momentum_count(k_count, power)
+        n_iter += 1
+        stopped = 1
+    elif converged(res, tol_b) or it == max_iter:
+        s.residual[b] = res
+        if converged(res, tol_b):
+            s.done[b] = 1
+            k_count = 0
+        stop_at_y(m, s, w, b, res, tol_b)
+        stopped = 1
+    else:
+        k_count = momentum_count(k_count, power)
+        n_iter += 1
+    s.kcount[b] = k_count
+    s.iters[b] = n_iter
+    if ti.static(has_bones):
+        w.axis[b, m.bones.shape[0], 0] = drift
+    return stopped, k_count, n_iter
+
+
+@ti.func
+def open_sweep(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+               k_count, drift, init_contacts, beta_max, momentum, contact_eps,
+               has_bones: ti.template()):
+    """A sweep's evaluation point y (Nesterov's extrapolation, nodes on bones
+    slid along them) and the bones' axes there; on a launch's first sweep with
+    ``init_contacts`` the warm start's contact set first.  Returns the drift."""
+    if ti.static(has_bones):
+        if init_contacts != 0:
+            drift += bone_axes(m, s.x, w, b)
+            start_contacts(m, p, s, w, b, contact_eps, drift)
+    beta = 0.0
+    if momentum != 0:
+        beta = nesterov_beta(k_count, beta_max)
+    extrapolate(m, p, s, w, b, beta)
+    if ti.static(has_bones):   # the bones' axes stay at y through the step
+        drift += bone_axes(m, w.y, w, b)
+        slide_onto_bones(m, p, s, w, b, contact_eps, drift)
+    return drift
+
+
+@ti.func
+def close_sweep(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
+                alpha, contact_eps, drift, exact_strings: ti.template(),
+                has_bones: ti.template(), has_planes: ti.template(),
+                nonlinear_law: ti.template()):
+    """A sweep's forces at y (the exact strings' already there), contact and
+    step; returns (the residual, its power on the step)."""
+    element_forces(m, p, w, b, exact_strings, nonlinear_law)
+    gather(m, p, w, b, exact_strings)
+    if ti.static(has_bones and exact_strings):
+        bone_pressure(m, w, b)
+    if ti.static(has_bones):
+        contact(m, s, w, b, has_planes)
+    res, power = step(m, p, s, w, b, alpha, contact_eps, drift, has_bones, has_planes)
+    if ti.static(exact_strings):
+        res = path_residual(m, w, b, res)
+    return res, power
+
+
 @ti.kernel
 def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: ti.i32,
           final: ti.i32, alpha: float, beta_max: float, momentum: ti.i32, init_contacts: ti.i32,
-          contact_eps: float, straight_floor: float, path_iter: ti.i32,
-          exact_strings: ti.template(), has_bones: ti.template(), has_planes: ti.template(),
+          contact_eps: float, has_bones: ti.template(), has_planes: ti.template(),
           nonlinear_law: ti.template(), grain: ti.template()):
-    """Relax networks ``b`` with ``s.done[b] == 0`` for up to ``max_iter`` sweeps.
+    """Relax networks ``b`` with ``s.done[b] == 0`` for up to ``max_iter`` sweeps
+    (the chain string model: every string element straight; exact strings are
+    the staged kernels below).
 
     ``final`` = 0 marks a chunk that a callback interrupts: its last sweep (index
     ``max_iter``) is applied like the others, so chunked and unchunked runs take
@@ -351,11 +428,9 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
     core; with ``grain = CPU_GRAIN`` every network is its own block (the idle
     iterations cost a compare).  On GPUs ``grain = 1``.
 
-    ``exact_strings`` / ``has_bones`` / ``has_planes`` / ``nonlinear_law``
-    (compile-time) pick the string model and drop the contact, plane and toe-law
-    code for networks without them (e.g. GA lattices).  ``path_iter``: inner
-    iterations of each exact string's path per sweep; ``straight_floor``: the
-    floor of a wrapped string's straight end in its stiffness (× the radius).
+    ``has_bones`` / ``has_planes`` / ``nonlinear_law`` (compile-time) drop the
+    contact, plane and toe-law code for networks without them (e.g. GA
+    lattices).
     """
     for slot in range(s.x.shape[0] * grain):
         b = slot // grain
@@ -365,55 +440,75 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
             drift = 0.0
             if ti.static(has_bones):
                 drift = w.axis[b, m.bones.shape[0], 0]
-            if ti.static(has_bones):
-                if init_contacts != 0:
-                    drift += bone_axes(m, s.x, w, b)
-                    start_contacts(m, p, s, w, b, contact_eps, drift)
             # per-network counters live in registers until the network stops:
             # neighbouring networks share cache lines, and run on other threads
             k_count = s.kcount[b]
             n_iter = s.iters[b]
             tol_b = p.tol[b]
             for it in range(max_iter + 1):
-                beta = 0.0
-                if momentum != 0:
-                    beta = nesterov_beta(k_count, beta_max)
-                extrapolate(m, p, s, w, b, beta)
-                if ti.static(has_bones):   # the bones' axes stay at y through the step
-                    drift += bone_axes(m, w.y, w, b)
-                    slide_onto_bones(m, p, s, w, b, contact_eps, drift)
-                if ti.static(exact_strings):
-                    string_paths(m, p, s, w, b, straight_floor, path_iter, nonlinear_law)
-                element_forces(m, p, w, b, exact_strings, nonlinear_law)
-                gather(m, p, w, b, exact_strings)
-                if ti.static(has_bones and exact_strings):
-                    bone_pressure(m, w, b)
-                if ti.static(has_bones):
-                    contact(m, s, w, b, has_planes)
-                res, power = step(m, p, s, w, b, alpha, contact_eps, drift, has_bones, has_planes)
-                if ti.static(exact_strings):
-                    res = path_residual(m, w, b, res)
-                # ---- stop rule ---------------------------------------------
-                if it == max_iter and final == 0 and not converged(res, tol_b):
-                    # the end of a chunk (a callback follows): keep the step and the
-                    # momentum, so the next launch continues the same trajectory
-                    s.residual[b] = res
-                    k_count = momentum_count(k_count, power)
-                    s.kcount[b] = k_count
-                    s.iters[b] = n_iter + 1
-                    if ti.static(has_bones):
-                        w.axis[b, m.bones.shape[0], 0] = drift
+                drift = open_sweep(m, p, s, w, b, k_count, drift,
+                                   ti.select(it == 0, init_contacts, 0), beta_max, momentum,
+                                   contact_eps, has_bones)
+                res, power = close_sweep(m, p, s, w, b, alpha, contact_eps, drift, False,
+                                         has_bones, has_planes, nonlinear_law)
+                stopped, k_count, n_iter = stop(m, s, w, b, it, max_iter, final, res, power,
+                                                k_count, n_iter, tol_b, drift, has_bones)
+                if stopped != 0:
                     break
-                if converged(res, tol_b) or it == max_iter:
-                    s.residual[b] = res
-                    if converged(res, tol_b):
-                        s.done[b] = 1
-                        k_count = 0
-                    s.kcount[b] = k_count
-                    s.iters[b] = n_iter
-                    stop_at_y(m, s, w, b, res, tol_b)
-                    if ti.static(has_bones):
-                        w.axis[b, m.bones.shape[0], 0] = drift
-                    break
-                k_count = momentum_count(k_count, power)
-                n_iter += 1
+
+
+# Exact strings (issue 19): the same sweep in three kernels, launched per sweep
+# by the solver.  A string's path is the costliest stage to compile, and
+# Taichi's whole-kernel CSE grows faster than the code: on this 2-core machine
+# the fused kernel (every stage in `relax`'s loop) took 57–96 s to compile cold,
+# its stages apart 15 s (paths) + 9 s (the rest).  The price is a launch per
+# stage (~70–200 µs each, bound once: `ti_tendon.solvers.launch`) and the
+# threads meeting between stages: 12 draped fingers solved in 1.74 s against
+# the fused kernel's 1.20 s, the sensitivity study's 276 networks in 22.2 against
+# 19.5 s of solving.  Without fast math the two give the same bits (same sweeps,
+# same positions); with it, rounding differs across the kernels' boundaries.
+
+@ti.kernel
+def sweep_open(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch,
+               init_contacts: ti.i32, beta_max: float, momentum: ti.i32, contact_eps: float,
+               grain: ti.template()):
+    """Exact strings' sweep, stage 1: the evaluation point y of every running
+    network (`open_sweep`)."""
+    for slot in range(s.x.shape[0] * grain):
+        b = slot // grain
+        if slot % grain == 0 and s.done[b] == 0:
+            w.axis[b, m.bones.shape[0], 0] = open_sweep(
+                m, p, s, w, b, s.kcount[b], w.axis[b, m.bones.shape[0], 0], init_contacts,
+                beta_max, momentum, contact_eps, True)
+
+
+@ti.kernel
+def sweep_paths(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch,
+                straight_floor: float, path_iter: ti.i32, nonlinear_law: ti.template(),
+                grain: ti.template()):
+    """Exact strings' sweep, stage 2: every string's shortest path at y, its
+    tension and end forces (`string_path`).  One thread per network, like the
+    other stages: one thread per string was slower on this 2-core machine
+    (12 flexed fingers, mid-solve: 4.0 against 2.6 ms a launch; strings of one
+    network write neighbouring tensions and forces from different threads)."""
+    for slot in range(s.x.shape[0] * grain):
+        b = slot // grain
+        if slot % grain == 0 and s.done[b] == 0:
+            for k in range(m.strs.shape[0]):
+                string_path(m, p, s, w, b, k, straight_floor, path_iter, nonlinear_law)
+
+
+@ti.kernel
+def sweep_close(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, it: ti.i32,
+                max_iter: ti.i32, final: ti.i32, alpha: float, contact_eps: float,
+                has_planes: ti.template(), nonlinear_law: ti.template(), grain: ti.template()):
+    """Exact strings' sweep, stage 3: forces, contact, step and the stop rule
+    (`close_sweep`, `stop`) of sweep ``it`` of a launch of ``max_iter`` + 1."""
+    for slot in range(s.x.shape[0] * grain):
+        b = slot // grain
+        if slot % grain == 0 and s.done[b] == 0:
+            drift = w.axis[b, m.bones.shape[0], 0]
+            res, power = close_sweep(m, p, s, w, b, alpha, contact_eps, drift, True, True,
+                                     has_planes, nonlinear_law)
+            stop(m, s, w, b, it, max_iter, final, res, power, s.kcount[b], s.iters[b],
+                 p.tol[b], drift, True)

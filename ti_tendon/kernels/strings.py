@@ -2,7 +2,7 @@
 `ti_tendon.kernels.relax` composes them): every string one element, its path
 the locally shortest curve over the bones (`ti_tendon.kernels.paths`), one
 tension from its length, pulling its two end nodes along the path's tangents
-(`string_paths`); the wrapped pieces' pressure on their bones
+(`string_path`); the wrapped pieces' pressure on their bones
 (`bone_pressure`); and the residual of the paths' bridge points
 (`path_residual`).  Units: mm, N."""
 import taichi as ti
@@ -107,19 +107,18 @@ def _normal_stiffness(y: ti.template(), b, node, d, straight, ell, t, bones: ti.
 
 
 @ti.func
-def string_paths(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b,
-                 straight_floor, path_iter, nonlinear_law: ti.template()):
-    """Every string one element: its shortest path (kernels/paths.py), one tension
-    from its length, pulling its two end nodes along the path's tangents there
-    (the length's gradient)."""
-    for k in range(m.strs.shape[0]):
-        e0 = m.strs[k, 0]
-        if m.kind[e0] == STRING:
-            _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.law,
-                           m.law_params, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
-                           w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
-                           w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
-                           nonlinear_law)
+def string_path(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b, k,
+                straight_floor, path_iter, nonlinear_law: ti.template()):
+    """String k of network b one element (if it is a string): its shortest path
+    (kernels/paths.py), one tension from its length, pulling its two end nodes
+    along the path's tangents there (the length's gradient)."""
+    e0 = m.strs[k, 0]
+    if m.kind[e0] == STRING:
+        _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.law,
+                       m.law_params, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
+                       w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
+                       w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
+                       nonlinear_law)
 
 
 @ti.func

@@ -23,8 +23,11 @@ from ..results import Result
 from ..kernels.paths import MAX_BRIDGES, PIECE_SLOTS
 from ..state import Params, State
 from .common import ALPHA, BETA_MAX, SolverOptions, contiguous, precision, stiffness_floor
+from .launch import DeviceArrays, bind
 
 STRING_MODELS = ("exact", "chain")
+# On a GPU, exact strings' sweeps read back whether every network is done this often
+DONE_EVERY = 16
 # Inner iterations of each string's path per sweep (kernels/paths.py): a warm
 # path needs one (an evaluation); a cold one converges over the first sweeps.
 PATH_ITER = 8
@@ -173,14 +176,13 @@ class Relaxation:
     its particles are samples of the path, not unknowns, so ``segments`` does
     not change the answer.  A model without bones has straight strings and is
     solved by the chain kernel either way (the same equilibrium; it compiles
-    faster and keeps the GA lattices' speed).  Known limit (why 'exact' is not
-    yet the default): over the finger's 144 networks (6 variants × 24) 126
-    converge within 30,000 sweeps (520 s; the chain: every one, in ~16 s for
-    the whole study), and a sweep costs ~3.5 ms per finger against ~27 µs
-    with the chain (96 fingers × 150 sweeps from the chain's equilibria); which
-    ones converge changes with rounding (a symmetric finger's exact
-    equilibrium can break its radial/ulnar symmetry either way).  The exact
-    kernel compiles in ~22 s (`ti_tendon.runtime`).
+    faster and keeps the GA lattices' speed).  Exact strings run the sweep as
+    three kernels (`ti_tendon.kernels.relax`: ~24 s to compile cold on a
+    2-core machine, the fused kernel 57–96 s).  Known limit (why 'exact' is
+    not yet the default; docs/engine.md): the sensitivity study's networks
+    all converge, but of sampled fingers (`study robustness --samples 16`)
+    81–94 % per variant have every case converge (the chain: 99–100 %); a
+    sweep costs ~0.4 ms per draped finger against ~25 µs with the chain.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
@@ -219,8 +221,7 @@ class Relaxation:
         return self._solve_general(model, params, state)
 
     def _solve_general(self, model: Model, params: Params, state: State) -> Result:
-        from ..kernels.relax import (CPU_GRAIN, ModelArrays, ParamArrays, Scratch,
-                                     StateArrays, relax)
+        from ..kernels.relax import CPU_GRAIN
 
         opts = self.options
         prec = precision()
@@ -235,7 +236,6 @@ class Relaxation:
         p = param_arrays(model, params, tol_b, radii, exact)
         s = state_arrays(model, state, exact)
         w = scratch_arrays(model, params, m["strs"][:, 0], s["x"].dtype, exact)
-        packs = (ModelArrays(**m), ParamArrays(**p), StateArrays(**s), Scratch(**w))
         callback = self.callback
         chunk = self.callback_every if callback and self.callback_every > 0 else opts.max_iter
         remaining = int(opts.max_iter)
@@ -243,13 +243,12 @@ class Relaxation:
         # padded CPU loop (see kernels/relax.py); huge batches fill the cores anyway
         grain = CPU_GRAIN if runtime.on_cpu() and params.batch * CPU_GRAIN < 2**31 else 1
         contact_eps = (CONTACT_EPS_EXACT if exact else CONTACT_EPS)[prec]
+        launch = (self._staged if exact else self._fused)(model, (m, p, s, w), contact_eps,
+                                                          grain)
         while True:
             this = min(chunk, remaining)
             final = this >= remaining
-            relax(*packs, this if final else this - 1, 1 if final else 0, ALPHA[self.momentum],
-                  BETA_MAX, 1 if self.momentum else 0, 1 if first else 0, contact_eps,
-                  STRAIGHT_FLOOR, PATH_ITER, exact, model.has_bones, model.has_planes,
-                  model.nonlinear_law, grain)
+            launch(this if final else this - 1, 1 if final else 0, 1 if first else 0)
             first = False
             remaining -= this
             if callback is not None:
@@ -260,6 +259,67 @@ class Relaxation:
             # A chunk that is not the last applies all its `this` sweeps and keeps
             # the momentum: the next launch continues the same trajectory.
         return self._result(model, params, m, s, w, tol_b, radii, exact, prec)
+
+    def _fused(self, model: Model, arrays: tuple, contact_eps: float, grain: int):
+        """The launcher of the chain string model's sweeps 0 … ``max_iter``: one
+        launch of `ti_tendon.kernels.relax.relax` (the loop runs on the device).
+        ``arrays``: the (model, param, state, scratch) dicts."""
+        from ..kernels.relax import ModelArrays, ParamArrays, Scratch, StateArrays, relax
+
+        packs = tuple(t(**d) for t, d in zip((ModelArrays, ParamArrays, StateArrays, Scratch),
+                                             arrays))
+
+        def launch(max_iter: int, final: int, init_contacts: int):
+            relax(*packs, max_iter, final, ALPHA[self.momentum], BETA_MAX,
+                  1 if self.momentum else 0, init_contacts, contact_eps, model.has_bones,
+                  model.has_planes, model.nonlinear_law, grain)
+        return launch
+
+    def _staged(self, model: Model, arrays: tuple, contact_eps: float, grain: int):
+        """The launcher of exact strings' sweeps 0 … ``max_iter``: three kernels a
+        sweep (`sweep_open`, `sweep_paths`, `sweep_close`: see kernels/relax.py),
+        until every network is done — the same sweeps as one fused launch (the
+        stop rule and the counters are the device's, kept between stages in the
+        state arrays).  ``arrays``: the (model, param, state, scratch) dicts.
+        On the CPU each kernel's arguments are bound at its first launch
+        (`ti_tendon.solvers.launch`); elsewhere the arrays are mirrored on the
+        device once, the launches are Taichi's own, whether all networks are
+        done is read every `DONE_EVERY` sweeps (later sweeps of a done network
+        do nothing), and the state and scratch come back after each launch."""
+        from ..kernels.relax import (ModelArrays, ParamArrays, Scratch, StateArrays,
+                                     sweep_close, sweep_open, sweep_paths)
+
+        momentum = 1 if self.momentum else 0
+        packed = (ModelArrays, ParamArrays, StateArrays, Scratch)
+        mirror = None if runtime.on_cpu() else DeviceArrays(*arrays)
+        packs = tuple(t(**d) for t, d in zip(packed, mirror.device if mirror else arrays))
+        done = arrays[2]["done"]
+        bound = []
+
+        def launch(max_iter: int, final: int, init_contacts: int):
+            for it in range(max_iter + 1):
+                init = init_contacts if it == 0 else 0
+                if bound:
+                    bound[0](init_contacts=init)
+                    bound[1]()
+                    bound[2](it=it, max_iter=max_iter, final=final)
+                else:
+                    bound.append(bind(sweep_open, (*packs, init, BETA_MAX, momentum,
+                                                   contact_eps, grain), ("init_contacts",)))
+                    bound.append(bind(sweep_paths, (*packs, STRAIGHT_FLOOR, PATH_ITER,
+                                                    model.nonlinear_law, grain), ()))
+                    bound.append(bind(sweep_close, (*packs, it, max_iter, final,
+                                                    ALPHA[self.momentum], contact_eps,
+                                                    model.has_planes, model.nonlinear_law,
+                                                    grain), ("it", "max_iter", "final")))
+                if mirror is None:
+                    if done.all():
+                        break
+                elif it % DONE_EVERY == DONE_EVERY - 1 and mirror.done(2, "done"):
+                    break
+            if mirror is not None:
+                mirror.pull(2, 3)
+        return launch
 
     def _result(self, model: Model, params: Params, m: dict, s: dict, w: dict, tol_b,
                 radii, exact: bool, prec: str) -> Result:

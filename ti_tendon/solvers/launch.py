@@ -1,0 +1,141 @@
+"""A kernel launched many times on the same arrays, its arguments bound once.
+
+Taichi 1.7's Python launch walks every argument on each call: on this 2-core
+machine ~19 µs per array, ~1 ms for the relaxation's four argument packs (51
+arrays).  Exact strings launch three kernels per sweep (kernels/relax.py), so
+for a few networks the launches cost several times the sweep itself.
+`BoundKernel` makes its first launch through Taichi's own path, keeps the
+launch context that call filled (the arrays' pointers, the argument packs),
+and later launches re-set only the scalar arguments named as changing, then
+hand the same context to the program again.
+
+Only on the CPU backend: there an array argument is the NumPy array's own
+memory, read and written in place; on a GPU Taichi copies a NumPy argument to
+the device and back within each launch and rewrites the context's pointers as
+it does, so a context cannot be launched twice (there `bind` returns the plain
+launch).  Written against ``taichi==1.7.4`` (pinned in pyproject.toml);
+`tests/test_engine.py` checks a bound run against plain launches bit for bit.
+"""
+from __future__ import annotations
+
+from .. import runtime
+
+
+class _Recorder:
+    """The Taichi program, passed through, keeping the last (kernel data, launch
+    context) it launched."""
+
+    def __init__(self, prog):
+        self.prog = prog
+        self.launched = None
+
+    def __getattr__(self, name):
+        return getattr(self.prog, name)
+
+    def launch_kernel(self, data, ctx):
+        self.launched = (data, ctx)
+        return self.prog.launch_kernel(data, ctx)
+
+
+class BoundKernel:
+    """``kernel(*args)`` launched once now; `__call__` launches it again with the
+    same arguments except the scalars in ``changing`` (their names), given by
+    keyword.  The arrays must stay alive and C-contiguous (they are held here)."""
+
+    def __init__(self, kernel, args: tuple, changing: tuple[str, ...]):
+        import numpy as np
+        from taichi.lang import impl
+        from taichi.types import primitive_types
+        from taichi.types.annotations import template
+
+        for a in args:
+            for v in getattr(a, "_ArgPack__entries", {}).values():
+                if isinstance(v, np.ndarray) and not v.flags.c_contiguous:
+                    raise ValueError("bound kernels need C-contiguous arrays")
+        primal = kernel._primal
+        slot = 0
+        self._slots = {}
+        for arg in primal.arguments:
+            if isinstance(arg.annotation, template):
+                continue
+            if arg.name in changing:
+                self._slots[arg.name] = (slot,
+                                         id(arg.annotation) in primitive_types.integer_type_ids)
+            slot += 1
+        missing = set(changing) - set(self._slots)
+        if missing:
+            raise ValueError(f"no scalar argument {sorted(missing)} in {primal.func.__name__}")
+        rt = impl.get_runtime()
+        recorder = _Recorder(rt.prog)
+        rt.prog = recorder
+        try:
+            kernel(*args)
+        finally:
+            rt.prog = recorder.prog
+        self._data, self._ctx = recorder.launched
+        self._prog = rt.prog
+        self._args = args   # keeps the packs and their arrays alive
+
+    def __call__(self, **values):
+        for name, v in values.items():
+            slot, is_int = self._slots[name]
+            if is_int:
+                self._ctx.set_arg_int((slot,), int(v))
+            else:
+                self._ctx.set_arg_float((slot,), float(v))
+        self._prog.launch_kernel(self._data, self._ctx)
+
+
+def plain_launch(kernel, args: tuple, changing: tuple[str, ...]):
+    """`bind`'s call signature over Taichi's own launch (every argument set at
+    every call); launches once now."""
+    names = [a.name for a in kernel._primal.arguments]
+
+    def launch(**values):
+        full = list(args)
+        for name, v in values.items():
+            full[names.index(name)] = v
+        kernel(*full)
+
+    launch()
+    return launch
+
+
+def bind(kernel, args: tuple, changing: tuple[str, ...]):
+    """A launcher of ``kernel`` on ``args`` whose scalars ``changing`` are given by
+    keyword at each call; launches once now.  On the CPU a `BoundKernel`;
+    elsewhere `plain_launch`."""
+    if runtime.on_cpu():
+        return BoundKernel(kernel, args, changing)
+    return plain_launch(kernel, args, changing)
+
+
+class DeviceArrays:
+    """Dicts of NumPy arrays mirrored in Taichi ndarrays, for launching kernels
+    many times on a GPU without Taichi copying every NumPy argument to the
+    device and back within each launch.  ``device[i]`` mirrors ``host[i]``;
+    `pull` copies the named dicts back."""
+
+    def __init__(self, *host: dict):
+        import taichi as ti
+        from taichi.lang.util import to_taichi_type
+
+        self.host = host
+        self.device = []
+        for d in host:
+            mirrored = {}
+            for name, a in d.items():
+                nd = ti.ndarray(to_taichi_type(a.dtype), a.shape)
+                nd.from_numpy(a)
+                mirrored[name] = nd
+            self.device.append(mirrored)
+
+    def pull(self, *which: int):
+        """Copy the device's arrays of dicts ``which`` into the host's, in place."""
+        for i in which:
+            for name, nd in self.device[i].items():
+                self.host[i][name][...] = nd.to_numpy()
+
+    def done(self, i: int, name: str) -> bool:
+        """Whether every entry of the device's array ``name`` of dict i is nonzero."""
+        return bool(self.device[i][name].to_numpy().all())
