@@ -339,10 +339,12 @@ def stop_at_y(m: ti.template(), s: ti.template(), w: ti.template(), b, res, tol_
 
 @ti.func
 def stop(m: ti.template(), s: ti.template(), w: ti.template(), b, it, max_iter, final, res,
-         power, k_count, n_iter, tol_b, drift, has_bones: ti.template()):
+         power, k_count, n_iter, tol_b, drift, has_bones: ti.template(),
+         staged: ti.template()):
     """The stop rule after sweep ``it`` of a launch of ``max_iter`` + 1 sweeps:
     returns (stopped, the momentum counter, the sweep count) and keeps them,
-    with the bones' drift, in the arrays (a later launch goes on from them)."""
+    with the bones' drift, in the arrays where the network stops — and after
+    every sweep if ``staged`` (the next stage's kernel goes on from them)."""
     stopped = 0
     if it == max_iter and final == 0 and not converged(res, tol_b):
         # the end of a chunk (a callback follows): keep the step and the
@@ -361,10 +363,11 @@ def stop(m: ti.template(), s: ti.template(), w: ti.template(), b, it, max_iter, 
     else:
         k_count = momentum_count(k_count, power)
         n_iter += 1
-    s.kcount[b] = k_count
-    s.iters[b] = n_iter
-    if ti.static(has_bones):
-        w.axis[b, m.bones.shape[0], 0] = drift
+    if ti.static(staged) or stopped != 0:
+        s.kcount[b] = k_count
+        s.iters[b] = n_iter
+        if ti.static(has_bones):
+            w.axis[b, m.bones.shape[0], 0] = drift
     return stopped, k_count, n_iter
 
 
@@ -452,7 +455,8 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
                 res, power = close_sweep(m, p, s, w, b, alpha, contact_eps, drift, False,
                                          has_bones, has_planes, nonlinear_law)
                 stopped, k_count, n_iter = stop(m, s, w, b, it, max_iter, final, res, power,
-                                                k_count, n_iter, tol_b, drift, has_bones)
+                                                k_count, n_iter, tol_b, drift, has_bones,
+                                                False)
                 if stopped != 0:
                     break
 
@@ -511,4 +515,4 @@ def sweep_close(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, it: 
             res, power = close_sweep(m, p, s, w, b, alpha, contact_eps, drift, True, True,
                                      has_planes, nonlinear_law)
             stop(m, s, w, b, it, max_iter, final, res, power, s.kcount[b], s.iters[b],
-                 p.tol[b], drift, True)
+                 p.tol[b], drift, True, True)
