@@ -12,8 +12,10 @@ hand the same context to the program again.
 Only on the CPU backend: there an array argument is the NumPy array's own
 memory, read and written in place; on a GPU Taichi copies a NumPy argument to
 the device and back within each launch and rewrites the context's pointers as
-it does, so a context cannot be launched twice (there `bind` returns the plain
-launch).  Written against ``taichi==1.7.4`` (pinned in pyproject.toml);
+it does, so a context cannot be launched twice: there `bind` is Taichi's plain
+launch, and the solver mirrors its arrays on the device once per solve
+(`DeviceArrays`; tried on the CPU, it gives the same bits — no GPU here to
+time it on).  Written against ``taichi==1.7.4`` (pinned in pyproject.toml);
 `tests/test_engine.py` checks a bound run against plain launches bit for bit.
 """
 from __future__ import annotations
