@@ -134,8 +134,8 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
             # 4,984 vs 5,165 µs exact).  Results agree to rounding (the
             # sensitivity study's tensions within 3.5e-3 N, its tolerance).
             # (Measured when the kernel was younger: later the fused exact
-            # kernel took 57–96 s, most of it whole-kernel CSE, and was split
-            # into stages: see kernels/relax.py.)
+            # kernel took ~43 s cold on a small model, most of it whole-kernel
+            # CSE, and was split into stages: see kernels/relax.py.)
             extra["cfg_optimization"] = False
         ti.init(arch=want, default_fp=ti.f64 if precision == "f64" else ti.f32,
                 offline_cache=True, **extra)

@@ -44,7 +44,7 @@ rule, written once); the bone geometry is `kernels/placement.py`.  The chain
 string model runs them all in one kernel, `relax`, the sweep loop on the
 device; exact strings run them as three kernels a sweep (`sweep_open`,
 `sweep_paths`, `sweep_close`), launched by the solver, because the fused
-kernel took 4× as long to compile (the note above `sweep_open`).
+kernel took ~2× as long to compile (the note above `sweep_open`).
 The arrays travel in four argument packs, declared once here: `ModelArrays`
 (the `Model`'s fixed arrays), `ParamArrays` (per-network parameters),
 `StateArrays` (what a warm start keeps) and `Scratch` (the sweep's working
@@ -464,13 +464,13 @@ def relax(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch, max_iter: 
 # Exact strings (issue 19): the same sweep in three kernels, launched per sweep
 # by the solver.  A string's path is the costliest stage to compile, and
 # Taichi's whole-kernel CSE grows faster than the code: on this 2-core machine
-# the fused kernel (every stage in `relax`'s loop) took 57–96 s to compile cold,
-# its stages apart 15 s (paths) + 9 s (the rest).  The price is a launch per
-# stage (~70–200 µs each, bound once: `ti_tendon.solvers.launch`) and the
-# threads meeting between stages: 12 draped fingers solved in 1.74 s against
-# the fused kernel's 1.20 s, the sensitivity study's 276 networks in 22.2 against
-# 19.5 s of solving.  Without fast math the two give the same bits (same sweeps,
-# same positions); with it, rounding differs across the kernels' boundaries.
+# a small exact model compiled and solved cold in 42.6 s fused, 23.1 s staged
+# (the stages' parts apart: paths 15 s, the rest 9 s; the three stages as
+# three loops of one kernel: 104 s).  The price is a launch per stage (≥ 60 µs
+# each, bound once: `ti_tendon.solvers.launch`) and the networks meeting at
+# each stage's end: 12 draped fingers 1.69 s against 1.09 s fused.  Without
+# fast math the two give the same bits (same sweeps, same positions); with it,
+# rounding differs across the kernels' boundaries (docs/engine.md).
 
 @ti.kernel
 def sweep_open(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch,

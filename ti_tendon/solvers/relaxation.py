@@ -177,12 +177,13 @@ class Relaxation:
     not change the answer.  A model without bones has straight strings and is
     solved by the chain kernel either way (the same equilibrium; it compiles
     faster and keeps the GA lattices' speed).  Exact strings run the sweep as
-    three kernels (`ti_tendon.kernels.relax`: ~24 s to compile cold on a
-    2-core machine, the fused kernel 57–96 s).  Known limit (why 'exact' is
-    not yet the default; docs/engine.md): the sensitivity study's networks
-    all converge, but of sampled fingers (`study robustness --samples 16`)
-    81–94 % per variant have every case converge (the chain: 99–100 %); a
-    sweep costs ~0.4 ms per draped finger against ~25 µs with the chain.
+    three kernels (`ti_tendon.kernels.relax`: a small model compiles and
+    solves cold in 23 s on a 2-core machine, with the fused kernel 43 s).
+    Known limit (why 'exact' is not yet the default; docs/engine.md): the
+    sensitivity study's networks all converge, but of sampled fingers
+    (`study robustness --samples 16`) 69–94 % per variant have every case
+    converge (the chain: 99–100 %); a sweep costs ~0.5 ms per draped finger
+    against ~25 µs with the chain.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
