@@ -493,8 +493,7 @@ def sweep_paths(m: ModelArrays, p: ParamArrays, s: StateArrays, w: Scratch,
     """Exact strings' sweep, stage 2: every string's shortest path at y, its
     tension and end forces (`string_path`).  One thread per network, like the
     other stages: one thread per string was slower on this 2-core machine
-    (12 flexed fingers, mid-solve: 4.0 against 2.6 ms a launch; strings of one
-    network write neighbouring tensions and forces from different threads)."""
+    (12 draped fingers: 1.77–2.20 s against 1.60 s)."""
     for slot in range(s.x.shape[0] * grain):
         b = slot // grain
         if slot % grain == 0 and s.done[b] == 0:
