@@ -346,14 +346,7 @@ def stop(m: ti.template(), s: ti.template(), w: ti.template(), b, it, max_iter, 
     with the bones' drift, in the arrays where the network stops — and after
     every sweep if ``staged`` (the next stage's kernel goes on from them)."""
     stopped = 0
-    if it == max_iter and final == 0 and not converged(res, tol_b):
-        # the end of a chunk (a callback follows): keep the step and the
-        # momentum, so the next launch continues the same trajectory
-        s.residual[b] = res
-        k_count = momentum_count(k_count, power)
-        n_iter += 1
-        stopped = 1
-    elif converged(res, tol_b) or it == max_iter:
+    if converged(res, tol_b) or (it == max_iter and final != 0):
         s.residual[b] = res
         if converged(res, tol_b):
             s.done[b] = 1
@@ -363,6 +356,11 @@ def stop(m: ti.template(), s: ti.template(), w: ti.template(), b, it, max_iter, 
     else:
         k_count = momentum_count(k_count, power)
         n_iter += 1
+        if it == max_iter:
+            # the end of a chunk (a callback follows): the step and the momentum
+            # kept, so the next launch continues the same trajectory
+            s.residual[b] = res
+            stopped = 1
     if ti.static(staged) or stopped != 0:
         s.kcount[b] = k_count
         s.iters[b] = n_iter

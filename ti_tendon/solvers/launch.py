@@ -39,14 +39,23 @@ class _Recorder:
         return self.prog.launch_kernel(data, ctx)
 
 
+def _arguments(kernel, args: tuple, values: dict) -> list:
+    """``args`` with the arguments named in ``values`` replaced."""
+    full = list(args)
+    names = [a.name for a in kernel._primal.arguments]
+    for name, v in values.items():
+        full[names.index(name)] = v
+    return full
+
+
 class BoundKernel:
-    """``kernel(*args)`` launched once now; `__call__` launches it again with the
-    same arguments except the scalars in ``changing`` (their names), given by
-    keyword.  The arrays must stay alive and C-contiguous (they are held here)."""
+    """Launches of ``kernel`` on ``args``, the scalars in ``changing`` (their names)
+    given by keyword at each call: the first through Taichi, the later ones
+    re-launching its launch context with only those re-set.  The arrays must
+    stay alive and C-contiguous (they are held here)."""
 
     def __init__(self, kernel, args: tuple, changing: tuple[str, ...]):
         import numpy as np
-        from taichi.lang import impl
         from taichi.types import primitive_types
         from taichi.types.annotations import template
 
@@ -67,18 +76,24 @@ class BoundKernel:
         missing = set(changing) - set(self._slots)
         if missing:
             raise ValueError(f"no scalar argument {sorted(missing)} in {primal.func.__name__}")
-        rt = impl.get_runtime()
-        recorder = _Recorder(rt.prog)
-        rt.prog = recorder
-        try:
-            kernel(*args)
-        finally:
-            rt.prog = recorder.prog
-        self._data, self._ctx = recorder.launched
-        self._prog = rt.prog
+        self._kernel = kernel
         self._args = args   # keeps the packs and their arrays alive
+        self._ctx = None
 
     def __call__(self, **values):
+        if self._ctx is None:   # the first launch: Taichi's, recorded
+            from taichi.lang import impl
+
+            rt = impl.get_runtime()
+            recorder = _Recorder(rt.prog)
+            rt.prog = recorder
+            try:
+                self._kernel(*_arguments(self._kernel, self._args, values))
+            finally:
+                rt.prog = recorder.prog
+            self._data, self._ctx = recorder.launched
+            self._prog = rt.prog
+            return
         for name, v in values.items():
             slot, is_int = self._slots[name]
             if is_int:
@@ -90,23 +105,16 @@ class BoundKernel:
 
 def plain_launch(kernel, args: tuple, changing: tuple[str, ...]):
     """`bind`'s call signature over Taichi's own launch (every argument set at
-    every call); launches once now."""
-    names = [a.name for a in kernel._primal.arguments]
-
+    every call)."""
     def launch(**values):
-        full = list(args)
-        for name, v in values.items():
-            full[names.index(name)] = v
-        kernel(*full)
+        kernel(*_arguments(kernel, args, values))
 
-    launch()
     return launch
 
 
 def bind(kernel, args: tuple, changing: tuple[str, ...]):
     """A launcher of ``kernel`` on ``args`` whose scalars ``changing`` are given by
-    keyword at each call; launches once now.  On the CPU a `BoundKernel`;
-    elsewhere `plain_launch`."""
+    keyword at each call.  On the CPU a `BoundKernel`; elsewhere `plain_launch`."""
     if runtime.on_cpu():
         return BoundKernel(kernel, args, changing)
     return plain_launch(kernel, args, changing)

@@ -265,10 +265,9 @@ class Relaxation:
         """The launcher of the chain string model's sweeps 0 … ``max_iter``: one
         launch of `ti_tendon.kernels.relax.relax` (the loop runs on the device).
         ``arrays``: the (model, param, state, scratch) dicts."""
-        from ..kernels.relax import ModelArrays, ParamArrays, Scratch, StateArrays, relax
+        from ..kernels.relax import relax
 
-        packs = tuple(t(**d) for t, d in zip((ModelArrays, ParamArrays, StateArrays, Scratch),
-                                             arrays))
+        packs = _packs(arrays)
 
         def launch(max_iter: int, final: int, init_contacts: int):
             relax(*packs, max_iter, final, ALPHA[self.momentum], BETA_MAX,
@@ -287,32 +286,24 @@ class Relaxation:
         device once, the launches are Taichi's own, whether all networks are
         done is read every `DONE_EVERY` sweeps (later sweeps of a done network
         do nothing), and the state and scratch come back after each launch."""
-        from ..kernels.relax import (ModelArrays, ParamArrays, Scratch, StateArrays,
-                                     sweep_close, sweep_open, sweep_paths)
+        from ..kernels.relax import sweep_close, sweep_open, sweep_paths
 
-        momentum = 1 if self.momentum else 0
-        packed = (ModelArrays, ParamArrays, StateArrays, Scratch)
         mirror = None if runtime.on_cpu() else DeviceArrays(*arrays)
-        packs = tuple(t(**d) for t, d in zip(packed, mirror.device if mirror else arrays))
+        packs = _packs(mirror.device if mirror else arrays)
         done = arrays[2]["done"]
-        bound = []
+        stage_open = bind(sweep_open, (*packs, 0, BETA_MAX, 1 if self.momentum else 0,
+                                       contact_eps, grain), ("init_contacts",))
+        stage_paths = bind(sweep_paths, (*packs, STRAIGHT_FLOOR, PATH_ITER, model.nonlinear_law,
+                                         grain), ())
+        stage_close = bind(sweep_close, (*packs, 0, 0, 0, ALPHA[self.momentum], contact_eps,
+                                         model.has_planes, model.nonlinear_law, grain),
+                           ("it", "max_iter", "final"))
 
         def launch(max_iter: int, final: int, init_contacts: int):
             for it in range(max_iter + 1):
-                init = init_contacts if it == 0 else 0
-                if bound:
-                    bound[0](init_contacts=init)
-                    bound[1]()
-                    bound[2](it=it, max_iter=max_iter, final=final)
-                else:
-                    bound.append(bind(sweep_open, (*packs, init, BETA_MAX, momentum,
-                                                   contact_eps, grain), ("init_contacts",)))
-                    bound.append(bind(sweep_paths, (*packs, STRAIGHT_FLOOR, PATH_ITER,
-                                                    model.nonlinear_law, grain), ()))
-                    bound.append(bind(sweep_close, (*packs, it, max_iter, final,
-                                                    ALPHA[self.momentum], contact_eps,
-                                                    model.has_planes, model.nonlinear_law,
-                                                    grain), ("it", "max_iter", "final")))
+                stage_open(init_contacts=init_contacts if it == 0 else 0)
+                stage_paths()
+                stage_close(it=it, max_iter=max_iter, final=final)
                 if mirror is None:
                     if done.all():
                         break
@@ -347,6 +338,15 @@ class Relaxation:
                       bone_press=press, bone_radius=params.bone_radius,
                       residual=s["residual"].astype(float), tolerance=tol_b,
                       converged=s["done"].astype(bool), method=self.name, precision=prec)
+
+
+def _packs(arrays: tuple) -> tuple:
+    """The kernels' four argument packs (`ti_tendon.kernels.relax`) of the
+    (model, param, state, scratch) array dicts."""
+    from ..kernels.relax import ModelArrays, ParamArrays, Scratch, StateArrays
+
+    return tuple(pack(**d) for pack, d in zip((ModelArrays, ParamArrays, StateArrays, Scratch),
+                                              arrays))
 
 
 def _state_of(s: dict, exact: bool) -> State:
