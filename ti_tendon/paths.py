@@ -20,6 +20,7 @@ PATH_TOL = 1e-9         # |∇L| below which a path is shortest (dimensionless)
 CUT_EPS = 1e-9          # a straight piece deeper than CUT_EPS · r in a bone cuts it
 FD_STEP = 1e-5          # mm, central differences of the length's gradient
 TOUCH_MARGIN = 0.05     # a bridge point inserted at a cut starts this × r off the bone
+LEAVE_STEPS = 40        # bisection steps of where a straight part leaves a bone (`_leave`)
 
 
 def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
@@ -89,6 +90,36 @@ def _piece_cut(pc, p, q, capsules, skip_p, skip_q):
     return -1, p, q, 0.0
 
 
+def _reseat_end(j, n, pcs, cut, u, v, nodes) -> int:
+    """The chain index of the bridge point that a straight part u → v of piece
+    j, cutting capsule ``cut``, starts or ends at, where its other piece wraps
+    that same capsule: the point sits on that capsule and its straight part
+    leaves it inwards (-1: none — a new obstacle, a touch-down).  (The line
+    search pushes trials onto the surface; a lateral band's bridge point by a
+    flexed PIP, pushed onto the proximal phalanx that its first piece wraps,
+    sent its second piece's straight part 0.37 mm into that bone: every
+    shorter trial cut it, and inserted points were lifted off again.)"""
+    if j >= 1 and u is nodes[j] and pcs[j - 1][3] == cut:
+        return j
+    if j + 1 <= n and v is nodes[j + 1] and pcs[j + 1][3] == cut:
+        return j + 1
+    return -1
+
+
+def _leave(u, v, s, capsule, backwards):
+    """The point where the straight part u → v, inside ``capsule`` at
+    parameter s, leaves it towards v (towards u if ``backwards``): bisection."""
+    a, b, r = (np.asarray(capsule[0], float), np.asarray(capsule[1], float), capsule[2])
+    inside, outside = s, (0.0 if backwards else 1.0)
+    for _ in range(LEAVE_STEPS):
+        mid = 0.5 * (inside + outside)
+        if capsule_surface_point(u + mid * (v - u), a, b, r)[2] < r:
+            inside = mid
+        else:
+            outside = mid
+    return u + outside * (v - u)
+
+
 def _positive_definite(h) -> bool:
     """Sylvester's criterion for a symmetric 3×3."""
     return bool(h[0, 0] > 0 and h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0] > 0
@@ -139,14 +170,22 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 del pts[j - 1]
                 changed = True
                 break
-        if not changed and len(pts) < MAX_BRIDGES:   # touch-down
+        if not changed:   # touch-down (or a bridge point re-seated)
             for j, pc in enumerate(pcs):
                 cut, u, v, s = _piece_cut(pc, nodes[j], nodes[j + 1], capsules, skips[j],
                                           skips[j + 1])
-                if cut >= 0:
+                if cut < 0:
+                    continue
+                seat = _reseat_end(j, len(pts), pcs, cut, u, v, nodes)
+                if seat >= 0:
+                    pts[seat - 1] = _push_out(_leave(u, v, s, capsules[cut], seat == j + 1),
+                                              capsules, TOUCH_MARGIN)
+                elif len(pts) < MAX_BRIDGES:
                     pts.insert(j, _push_out(u + s * (v - u), capsules, TOUCH_MARGIN))
-                    changed = True
-                    break
+                else:
+                    continue
+                changed = True
+                break
         if changed:
             gmax = 1.0
             continue

@@ -43,14 +43,16 @@ those fixed the draped finger's 24 cases converge in 168–2,155 sweeps.
 import taichi as ti
 
 from .access import get3
-from .physics import RIM_NONE, segment_axis_parameters, solve_sym3, vec3, wrapped_segment_side
+from .physics import (RIM_NONE, capsule_parameter, segment_axis_parameters, solve_sym3, vec3,
+                      wrapped_segment_side)
 
 # the path's constants are the NumPy twin's (ti_tendon.physics): bridge points per
 # string (the finger needs at most 1), |∇L| below which a path is shortest, the
 # depth (× r) that cuts a bone, the central-difference step (mm), and where a new
 # bridge point starts (× r off the bone: in free space, where the length is
 # smooth; on the surface the two-bone test case gathered points that never moved)
-from ..paths import CUT_EPS, FD_STEP, MAX_BRIDGES, PATH_TOL, TOUCH_MARGIN  # noqa: E402
+from ..paths import (CUT_EPS, FD_STEP, LEAVE_STEPS, MAX_BRIDGES, PATH_TOL,  # noqa: E402
+                     TOUCH_MARGIN)
 
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
@@ -322,8 +324,9 @@ def _piece_cut(x: ti.template(), b, k, r, p, q, node_p, node_q, bones: ti.templa
 def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti.template(),
                  stick: ti.template(), bones: ti.template(), bone_r: ti.template(),
                  pc_num: ti.template(), pc_int: ti.template(), pc_dir: ti.template()):
-    """Remove one redundant bridge point or insert one where a piece cuts a
-    bone (requests 0 … 2n evaluated); returns the new count (n: no change).
+    """Remove one redundant bridge point, or insert one where a piece cuts a
+    bone, or re-seat one (requests 0 … 2n evaluated); returns the new count
+    and whether the chain changed.
     The chain's held bones and sides move with its pieces."""
     new_n = n
     # lift-off: P_j whose neighbours' merged piece is valid and no longer
@@ -349,16 +352,30 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
                     stick[b, k, i, 0] = stick[b, k, i + 1, 0]
                     stick[b, k, i, 1] = stick[b, k, i + 1, 1]
                 new_n = n - 1
-    # touch-down: a straight part of a piece cuts another bone
-    if new_n == n and n < MAX_BRIDGES:
+    # touch-down: a straight part of a piece cuts another bone (or, where it
+    # leaves a bridge point on the bone its other piece wraps, that point
+    # re-seated where the part leaves the bone: `ti_tendon.paths._reseat_end`)
+    changed = 0
+    if new_n == n:
         for j in range(n + 1):
-            if new_n == n:
+            if new_n == n and changed == 0:
                 p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, j, n, na, nb, bx,
                                                                   trial, stick, pc_num,
                                                                   bones, bone_r)
                 cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
                                           pc_int, pc_dir, pc_num)
+                seat = -1
                 if cut >= 0:
+                    if j >= 1 and (u - p).norm() == 0.0 and pc_int[b, k, j - 1, 0] == cut:
+                        seat = j
+                    elif j + 1 <= n and (v - q).norm() == 0.0 and pc_int[b, k, j + 1, 0] == cut:
+                        seat = j + 1
+                if seat >= 0:
+                    point = _leave(x, b, u, v, s, cut, seat == j + 1, bones, bone_r)
+                    _set_bridge(bx, b, k, seat - 1,
+                                push_out(x, b, point, bones, bone_r, TOUCH_MARGIN))
+                    changed = 1
+                elif cut >= 0 and n < MAX_BRIDGES:
                     point = push_out(x, b, u + s * (v - u), bones, bone_r, TOUCH_MARGIN)
                     i = n
                     while i > j:    # P_{j+1} … P_n and their pieces move up one slot
@@ -377,7 +394,28 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
                         stick[b, k, j + 1, 0] = -1
                         stick[b, k, j + 1, 1] = 0
                     new_n = n + 1
-    return new_n
+    return new_n, changed | ti.select(new_n != n, 1, 0)
+
+
+@ti.func
+def _leave(x: ti.template(), b, u, v, s, c, backwards, bones: ti.template(),
+           bone_r: ti.template()):
+    """The point where the straight part u → v, inside bone c at parameter s,
+    leaves it towards v (towards u if ``backwards``): bisection
+    (`ti_tendon.paths._leave`)."""
+    a = get3(x, b, bones[c, 0])
+    e = get3(x, b, bones[c, 1])
+    r = bone_r[b, c]
+    inside = s
+    outside = ti.select(backwards, 0.0, 1.0)
+    for _ in range(LEAVE_STEPS):
+        mid = 0.5 * (inside + outside)
+        point = u + mid * (v - u)
+        if (point - (a + capsule_parameter(point, a, e) * (e - a))).norm() < r:
+            inside = mid
+        else:
+            outside = mid
+    return u + outside * (v - u)
 
 
 @ti.func
@@ -520,9 +558,9 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                 for j in range(1, n + 1):
                     gmax = ti.max(gmax, (_dir(pc_dir, b, k, j - 1, 1)
                                          + _dir(pc_dir, b, k, j, 0)).norm())
-                new_n = _restructure(x, b, k, n, na, nb, bx, trial, stick, bones, bone_r,
-                                     pc_num, pc_int, pc_dir)
-                if new_n != n:
+                new_n, changed = _restructure(x, b, k, n, na, nb, bx, trial, stick, bones,
+                                              bone_r, pc_num, pc_int, pc_dir)
+                if changed != 0:
                     bn[b, k] = new_n
                     for j in range(MAX_BRIDGES + 1):   # the pieces moved: search afresh
                         pc_num[b, k, j, 5] = ti.cast(RIM_NONE, float)
