@@ -20,6 +20,12 @@ PATH_TOL = 1e-9         # |∇L| below which a path is shortest (dimensionless)
 CUT_EPS = 1e-9          # a straight piece deeper than CUT_EPS · r in a bone cuts it
 FD_STEP = 1e-5          # mm, central differences of the length's gradient
 TOUCH_MARGIN = 0.05     # a bridge point inserted at a cut starts this × r off the bone
+# A wrap whose arc is under LIFT_ARC × its radius (an angle of 0.01 rad) has
+# shrunk to nothing: its bridge point may lift off even where the next piece
+# wraps another bone.  (A diagonal band in an extended sampled finger kept a
+# 0.006 mm wrap on the metacarpal, r = 10 mm, before its wrap on the proximal
+# phalanx: the merged piece was 0.034 mm shorter and valid, |∇L| stayed 0.13.)
+LIFT_ARC = 1e-2
 LEAVE_STEPS = 40        # bisection steps of where a straight part leaves a bone (`_leave`)
 
 
@@ -120,6 +126,12 @@ def _leave(u, v, s, capsule, backwards):
     return u + outside * (v - u)
 
 
+def _arc(pc, p, q) -> float:
+    """The length (mm) of piece ``pc``'s arc on its capsule: all but its
+    straight ends (0 for a chord)."""
+    return pc[0] - float(np.linalg.norm(pc[5] - p)) - float(np.linalg.norm(pc[6] - q))
+
+
 def _positive_definite(h) -> bool:
     """Sylvester's criterion for a symmetric 3×3."""
     return bool(h[0, 0] > 0 and h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0] > 0
@@ -165,7 +177,9 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
             cut = _piece_cut(m, nodes[j - 1], nodes[j + 1], capsules, skips[j - 1],
                              skips[j + 1])[0]
             c0, c1 = pcs[j - 1][3], pcs[j][3]   # lift-off: a wrap shrunk to nothing
-            lifts = c0 < 0 or c1 < 0 or c0 == c1
+            lifts = (c0 < 0 or c1 < 0 or c0 == c1
+                     or _arc(pcs[j - 1], nodes[j - 1], nodes[j]) <= LIFT_ARC * capsules[c0][2]
+                     or _arc(pcs[j], nodes[j], nodes[j + 1]) <= LIFT_ARC * capsules[c1][2])
             if lifts and cut < 0 and m[0] <= (pcs[j - 1][0] + pcs[j][0]) * (1.0 + 1e-12):
                 del pts[j - 1]
                 changed = True

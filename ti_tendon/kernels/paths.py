@@ -51,8 +51,8 @@ from .physics import (RIM_NONE, capsule_parameter, segment_axis_parameters, solv
 # depth (× r) that cuts a bone, the central-difference step (mm), and where a new
 # bridge point starts (× r off the bone: in free space, where the length is
 # smooth; on the surface the two-bone test case gathered points that never moved)
-from ..paths import (CUT_EPS, FD_STEP, LEAVE_STEPS, MAX_BRIDGES, PATH_TOL,  # noqa: E402
-                     TOUCH_MARGIN)
+from ..paths import (CUT_EPS, FD_STEP, LEAVE_STEPS, LIFT_ARC, MAX_BRIDGES,  # noqa: E402
+                     PATH_TOL, TOUCH_MARGIN)
 
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
@@ -339,9 +339,14 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
             # lift-off is a wrap shrinking to nothing: one of the two pieces
             # straight (or both round one bone); a merge of two wraps round two
             # bones could carry the path across to the other side of one
+            # (or one of them a wrap shrunk to nothing: `ti_tendon.paths.LIFT_ARC`)
             c0 = pc_int[b, k, j - 1, 0]
             c1 = pc_int[b, k, j, 0]
             lifts = c0 < 0 or c1 < 0 or c0 == c1
+            if not lifts:
+                arc0 = pc_num[b, k, j - 1, 0] - pc_num[b, k, j - 1, 2] - pc_num[b, k, j - 1, 3]
+                arc1 = pc_num[b, k, j, 0] - pc_num[b, k, j, 2] - pc_num[b, k, j, 3]
+                lifts = arc0 <= LIFT_ARC * bone_r[b, c0] or arc1 <= LIFT_ARC * bone_r[b, c1]
             if lifts and cut < 0 and (pc_num[b, k, n + j, 0]
                                       <= (pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0])
                                       * (1.0 + 1e-12)):
