@@ -566,3 +566,30 @@ def test_a_flexed_fingers_extensor_path_converges_quadratically():
     # the length of the converged path against a fine polyline it bounds from below
     # (every chord of a convex wrap is inside it: the exact path is no longer)
     assert length < sum(p[0] for p in pieces) + 1e-12
+
+
+def test_a_bridge_point_on_the_bone_its_piece_wraps_is_reseated():
+    """The NumPy twin on a sampled finger's stalled lateral band
+    (tests/data/sampled_lateral_band_stall.json): its bridge point lies on the
+    proximal phalanx, which its first piece wraps, and its second piece's
+    straight part leaves it into that bone.  Re-seated where that part leaves
+    the bone, the path converges from the stalled point and from its chord to
+    the independent polyline oracle's length (before: 38.291 mm from the
+    stall, every iteration restructured; 38.166 mm, |∇L| = 0.32 and a cut
+    bone from the chord)."""
+    import json
+    from pathlib import Path
+    from ti_tendon import oracle
+    fix = json.loads((Path(__file__).parent / "data" / "sampled_lateral_band_stall.json").read_text())
+    nodes = {k: np.array(v) for k, v in fix["nodes"].items()}
+    caps = [(nodes[a], nodes[z], r) for a, z, r in fix["bones"]]
+    _, start, end = fix["string"]
+    ref = oracle.shortest_path(nodes[start], nodes[end], caps, n_points=31, max_levels=4)
+    for bridges in (fix["bridges"], ()):
+        length, pieces, points, g = paths.string_path(nodes[start], nodes[end], caps, bridges)
+        assert g < 1e-8
+        assert [p[3] for p in pieces] == [1, 2]   # the proximal phalanx, then the middle one
+        assert abs(length - ref["length"]) <= 3 * ref["error"] + 1e-6
+        for j, pc in enumerate(pieces):   # no straight part through a bone
+            chain = [nodes[start]] + list(points) + [nodes[end]]
+            assert paths._piece_cut(pc, chain[j], chain[j + 1], caps, set(), set())[0] < 0

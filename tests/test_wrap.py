@@ -469,19 +469,24 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
     assert np.all(res.contact_force[0, model.node_index("J")] == 0.0)
 
 
-@pytest.mark.parametrize("fixture", ["sampled_extensor_cycle", "sampled_lateral_band_cycle"])
+@pytest.mark.parametrize("fixture", ["sampled_extensor_cycle", "sampled_lateral_band_cycle",
+                                     "sampled_lateral_band_stall", "sampled_diagonal_stall"])
 def test_a_sampled_fingers_string_finds_its_path(fixture):
-    """States in which a sampled finger's string cycled for ever (tests/data/,
+    """States in which a sampled finger's string cycled or stalled for ever (tests/data/,
     every node held, so the path is the only unknown; see each file's
     "about"): from its cold start and from the cycling bridge points the
     kernel's path is shortest — the residual T |∇L| within 1e-6 of the
     tension — and as long as the independent polyline oracle's (to its own
     error estimate), where before the fixes each ended every sweep
-    restructured (residual = T: 99.4 and 23.9 N).  The extensor: a bridge
-    point re-centred between a chord's far end and the next tangent point
-    (mid-bone); the lateral band: a line-search trial taken though its piece
-    cut a bone (with valid trials only, its cold start stalled at
-    |∇L| ≈ 0.3)."""
+    restructured (residual = T: 99.4 and 23.9 N) or stalled.  The extensor:
+    a bridge point re-centred between a chord's far end and the next tangent
+    point (mid-bone); the lateral band's cycle: a line-search trial taken
+    though its piece cut a bone (with valid trials only, its cold start
+    stalled at |∇L| ≈ 0.3); its stall: a bridge point on the bone its first
+    piece wraps, its second piece's straight part leaving it into that bone
+    (now re-seated where the part leaves it); the diagonal: a bridge point
+    between a wrap shrunk to 0.006 mm and a wrap round another bone (now it
+    lifts off)."""
     import dataclasses
     import json
     from pathlib import Path
