@@ -51,11 +51,22 @@ def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
 
 def piece_side(p, pc, capsules) -> int:
     """The sense of rotation (±1) of piece ``pc`` from p about its capsule's axis
-    (0 for the chord): what a warm-started path holds it to."""
+    (0 for the chord, and for a wrap on one end sphere alone): what a
+    warm-started path holds it to.  (Only a wrap on the cylinder has a sense
+    to hold: a sphere wrap's held sense sent a piece whose chord had just left
+    the bone round the cylinder and across the rim instead — the finger's
+    central band from C1 on the metacarpal's head, 39.1 mm for a 25.4 mm
+    chord, once in every ~150 sweeps: a limit cycle of a flexed sampled
+    finger at 0.5–16 N.)"""
     if pc[3] < 0:
         return 0
     a, b, r = capsules[pc[3]]
-    axis = (np.asarray(b) - np.asarray(a)) / np.linalg.norm(np.asarray(b) - np.asarray(a))
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    axis = (b - a) / np.linalg.norm(b - a)
+    axl = float(np.linalg.norm(b - a))
+    zp, zq = (pc[5] - a) @ axis, (pc[6] - a) @ axis
+    if (zp <= 0.0 and zq <= 0.0) or (zp >= axl and zq >= axl):
+        return 0
     return 1 if np.cross(np.asarray(p) - a, pc[1]) @ axis > 0 else -1
 
 

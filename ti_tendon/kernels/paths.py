@@ -123,8 +123,15 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side, gue
                 sq = s_b
                 phi = f
                 rim = at
-                turn = (p - a).cross(da).dot((e - a).normalized())
+                u = (e - a).normalized()
+                turn = (p - a).cross(da).dot(u)
                 side = ti.select(turn > 0.0, 1, -1)
+                # (a wrap on one end sphere alone holds no sense: `paths.piece_side`)
+                zp = (p + s_a * da - a).dot(u)
+                zq = (q + s_b * db - a).dot(u)
+                axl = (e - a).norm()
+                if (zp <= 0.0 and zq <= 0.0) or (zp >= axl and zq >= axl):
+                    side = 0
     return length, dir_p, dir_q, bone, lever, sp, sq, side, phi, rim
 
 

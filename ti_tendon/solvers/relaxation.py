@@ -181,9 +181,10 @@ class Relaxation:
     solves cold in 23 s on a 2-core machine, with the fused kernel 43 s).
     Known limit (why 'exact' is not yet the default; docs/engine.md): the
     sensitivity study's networks all converge, but of sampled fingers
-    (`study robustness --samples 16`) 69–94 % per variant have every case
-    converge (the chain: 99–100 %); a sweep costs ~0.5 ms per draped finger
-    against ~25 µs with the chain.
+    (`study robustness --samples 16`) 88–100 % per variant have every case
+    converge (the chain: 99–100 %; left: a transverse band in the concave
+    crease of the MCP, and limit cycles in flexed fingers); a sweep costs
+    ~0.5 ms per draped finger against ~25 µs with the chain.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,
