@@ -593,3 +593,31 @@ def test_a_bridge_point_on_the_bone_its_piece_wraps_is_reseated():
         for j, pc in enumerate(pieces):   # no straight part through a bone
             chain = [nodes[start]] + list(points) + [nodes[end]]
             assert paths._piece_cut(pc, chain[j], chain[j + 1], caps, set(), set())[0] < 0
+
+
+def test_a_wrap_on_an_end_sphere_alone_holds_no_sense():
+    """A sampled finger's central band from C1 on the metacarpal's head
+    (tests/data/sampled_central_band_sphere_side.json): at one sweep its chord
+    dips into the head's sphere (a sphere wrap, as long as the chord to 1e-9
+    mm), at the next it misses.  A sphere wrap has no sense of rotation to
+    hold; held to the one its cross product gave, the next sweep's piece went
+    round the cylinder and across the rim (39.11 mm for a 25.36 mm chord) —
+    once every ~150 sweeps, a limit cycle of 0.5–16 N.  With no sense held the
+    next piece is the chord."""
+    import json
+    from pathlib import Path
+    fix = json.loads((Path(__file__).parent / "data"
+                      / "sampled_central_band_sphere_side.json").read_text())
+    first, second = fix["sweeps"]
+    caps = [(np.array(a), np.array(b), r) for a, b, r in first["capsules"]]
+    p, q = np.array(first["start"]), np.array(first["end"])
+    pc = paths.string_piece(p, q, caps)
+    assert pc[3] == 0 and pc[0] == pytest.approx(np.linalg.norm(q - p), abs=1e-9)
+    side = paths.piece_side(p, pc, caps)
+    assert side == 0
+    caps = [(np.array(a), np.array(b), r) for a, b, r in second["capsules"]]
+    p, q = np.array(second["start"]), np.array(second["end"])
+    held = paths.string_piece(p, q, caps, stick=(0, side))
+    assert held[0] == pytest.approx(np.linalg.norm(q - p), abs=1e-9)
+    # (held to either sense the same piece goes round the cylinder: what the cycle did)
+    assert paths.string_piece(p, q, caps, stick=(0, -1))[0] > np.linalg.norm(q - p) + 10.0
