@@ -183,7 +183,7 @@ class Relaxation:
     sensitivity study's networks all converge, but of sampled fingers
     (`study robustness --samples 16`) 88–100 % per variant have every case
     converge (the chain: 99–100 %; left: a transverse band in the concave
-    crease of the MCP, and limit cycles in flexed fingers); a sweep costs
+    crease of the MCP, two samples); a sweep costs
     ~0.5 ms per draped finger against ~25 µs with the chain.
     """
 
