@@ -382,13 +382,17 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
                         seat = j
                     elif j + 1 <= n and (v - q).norm() == 0.0 and pc_int[b, k, j + 1, 0] == cut:
                         seat = j + 1
+                point = vec3(0.0)
+                if cut >= 0 and (seat >= 0 or n < MAX_BRIDGES):
+                    # (one `push_out` call site for both: each is inlined)
+                    at = u + s * (v - u)
+                    if seat >= 0:
+                        at = _leave(x, b, u, v, s, cut, seat == j + 1, bones, bone_r)
+                    point = push_out(x, b, at, bones, bone_r, TOUCH_MARGIN)
                 if seat >= 0:
-                    point = _leave(x, b, u, v, s, cut, seat == j + 1, bones, bone_r)
-                    _set_bridge(bx, b, k, seat - 1,
-                                push_out(x, b, point, bones, bone_r, TOUCH_MARGIN))
+                    _set_bridge(bx, b, k, seat - 1, point)
                     changed = 1
                 elif cut >= 0 and n < MAX_BRIDGES:
-                    point = push_out(x, b, u + s * (v - u), bones, bone_r, TOUCH_MARGIN)
                     i = n
                     while i > j:    # P_{j+1} … P_n and their pieces move up one slot
                         _set_bridge(bx, b, k, i, _get_bridge(bx, b, k, i - 1))
