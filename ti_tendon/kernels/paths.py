@@ -13,8 +13,11 @@ path (the bridge points live in the solver's state):
 1. pieces — every piece of the chain evaluated once (`_evaluate`);
 2. structure — a bridge point whose two pieces merge into one valid piece
    (cutting no other bone) is removed (lift-off: the merged path is never
-   longer); a piece whose straight part cuts another bone gets a new bridge
-   point there, pushed out of that bone (touch-down);
+   longer; also where one of its wraps has shrunk under `LIFT_ARC`); a
+   piece whose straight part cuts another bone gets a new bridge point there,
+   pushed out of that bone (touch-down) — or, where that part leaves a bridge
+   point into the bone the point's other piece wraps, the point is re-seated
+   where the part leaves the bone;
 3. bridge points — a Newton step of each point across its bridge (the
    Hessian of the path length by central differences of its exact gradient,
    the bridge's own direction — where the length does not change — stiffened
