@@ -116,9 +116,9 @@ def _reseat_end(j, n, pcs, cut, u, v, nodes) -> int:
     flexed PIP, pushed onto the proximal phalanx that its first piece wraps,
     sent its second piece's straight part 0.37 mm into that bone: every
     shorter trial cut it, and inserted points were lifted off again.)"""
-    if j >= 1 and u is nodes[j] and pcs[j - 1][3] == cut:
+    if j >= 1 and np.array_equal(u, nodes[j]) and pcs[j - 1][3] == cut:
         return j
-    if j + 1 <= n and v is nodes[j + 1] and pcs[j + 1][3] == cut:
+    if j + 1 <= n and np.array_equal(v, nodes[j + 1]) and pcs[j + 1][3] == cut:
         return j + 1
     return -1
 
