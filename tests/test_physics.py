@@ -554,7 +554,7 @@ def test_a_flexed_fingers_extensor_path_converges_quadratically():
     bridges = [np.array(fix["bridge"])]
     gradients = []
     for _ in range(6):
-        length, pieces, bridges, g = paths.string_path(fix["start"], fix["end"], caps, bridges,
+        length, pieces, bridges, g, _ = paths.string_path(fix["start"], fix["end"], caps, bridges,
                                                          skip_b=fix["skip_end"], max_iter=1)
         gradients.append(g)
     assert [p[3] for p in pieces] == [0, 1]   # round the metacarpal, then the proximal phalanx
@@ -586,13 +586,65 @@ def test_a_bridge_point_on_the_bone_its_piece_wraps_is_reseated():
     _, start, end = fix["string"]
     ref = oracle.shortest_path(nodes[start], nodes[end], caps, n_points=31, max_levels=4)
     for bridges in (fix["bridges"], ()):
-        length, pieces, points, g = paths.string_path(nodes[start], nodes[end], caps, bridges)
+        length, pieces, points, g, _ = paths.string_path(nodes[start], nodes[end], caps, bridges)
         assert g < 1e-8
         assert [p[3] for p in pieces] == [1, 2]   # the proximal phalanx, then the middle one
         assert abs(length - ref["length"]) <= 3 * ref["error"] + 1e-6
         for j, pc in enumerate(pieces):   # no straight part through a bone
             chain = [nodes[start]] + list(points) + [nodes[end]]
             assert paths._piece_cut(pc, chain[j], chain[j + 1], caps, set(), set())[0] < 0
+
+
+def test_a_crease_circle_lies_on_both_bones():
+    """`paths.crease_circles`: for two capsules sharing an end node (radii R > r),
+    every point of the crease circle is on both surfaces — r from the smaller
+    one's axis and R from the shared node — by `physics.capsule_surface_point`
+    (which knows nothing of creases); a point turned along it stays on both,
+    and equal radii give no crease."""
+    J = np.array([0.0, 0.0, 0.0])
+    big = (np.array([-60.0, 0.0, 0.0]), J, 10.0)
+    small = (J, np.array([35.0, 0.0, -6.0]), 8.0)
+    (row,) = paths.crease_circles([big, small])
+    assert row[:2] == (0, 1)
+    rng = np.random.default_rng(3)
+    for p in rng.normal(size=(20, 3)) * 10.0:
+        X = paths.crease_project(p, row)
+        for Y in (X, paths.crease_turn(X, row, 2.7)):
+            assert physics.capsule_surface_point(Y, *big[:2], 10.0)[2] == pytest.approx(10.0, abs=1e-12)
+            assert physics.capsule_surface_point(Y, *small[:2], 8.0)[2] == pytest.approx(8.0, abs=1e-12)
+        # the turn is ds along the circle: chord 2 r sin(ds / 2r)
+        Y = paths.crease_turn(X, row, 2.7)
+        assert np.linalg.norm(Y - X) == pytest.approx(2 * 8.0 * np.sin(2.7 / 16.0), rel=1e-12)
+    assert paths.crease_circles([big, (J, small[1], 10.0)]) == []
+
+
+@pytest.mark.parametrize("fixture", ["sampled_transverse_crease_1", "sampled_transverse_crease_2"])
+def test_a_transverse_band_crosses_the_mcp_crease(fixture):
+    """The NumPy twin on a sampled finger's transverse band from C1 over an
+    extended MCP (tests/data/): stalled with one bridge point on the proximal
+    phalanx, blocked by the metacarpal's head (|∇L| 0.08 and 0.10, each
+    iteration gaining ~4e-9 mm).  With crease points it reaches the
+    independent polyline oracle's length from the stall (tried afresh from the
+    chord) and from the chord, no straight part through a bone; the second
+    band runs along the groove — two points on the crease."""
+    import json
+    from pathlib import Path
+    from ti_tendon import oracle
+    fix = json.loads((Path(__file__).parent / "data" / f"{fixture}.json").read_text())
+    nodes = {k: np.array(v) for k, v in fix["nodes"].items()}
+    caps = [(nodes[a], nodes[z], r) for a, z, r in fix["bones"]]
+    _, start, end = fix["string"]
+    ref = oracle.shortest_path(nodes[start], nodes[end], caps, n_points=31, max_levels=4)
+    for bridges in (fix["bridges"], ()):
+        length, pieces, points, g, creases = paths.string_path(nodes[start], nodes[end], caps,
+                                                              bridges)
+        assert g < 1e-6
+        assert abs(length - ref["length"]) <= 3 * ref["error"] + 1e-6
+        chain = [nodes[start]] + list(points) + [nodes[end]]
+        for j, pc in enumerate(pieces):
+            assert paths._piece_cut(pc, chain[j], chain[j + 1], caps, set(), set())[0] < 0
+        if fixture.endswith("2"):
+            assert creases == [0, 0]
 
 
 def test_a_wrap_on_an_end_sphere_alone_holds_no_sense():

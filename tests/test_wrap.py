@@ -470,7 +470,8 @@ def test_a_junction_pulled_off_a_bone_hovers_at_the_closed_form(pull):
 
 
 @pytest.mark.parametrize("fixture", ["sampled_extensor_cycle", "sampled_lateral_band_cycle",
-                                     "sampled_lateral_band_stall", "sampled_diagonal_stall"])
+                                     "sampled_lateral_band_stall", "sampled_diagonal_stall",
+                                     "sampled_transverse_crease_1", "sampled_transverse_crease_2"])
 def test_a_sampled_fingers_string_finds_its_path(fixture):
     """States in which a sampled finger's string cycled or stalled for ever (tests/data/,
     every node held, so the path is the only unknown; see each file's
@@ -513,9 +514,10 @@ def test_a_sampled_fingers_string_finds_its_path(fixture):
     bridge_points[0, k, :n] = fix["bridges"]
     bridge_count = np.zeros((1, model.n_elements), np.int32)
     bridge_count[0, k] = n
-    sticks = np.zeros((1, model.n_elements, paths.MAX_BRIDGES + 1, 2), np.int32)
-    sticks[..., 0] = -1
-    sticks[0, k, :n + 1] = fix["sticks"]
+    sticks = np.full((1, model.n_elements, paths.MAX_BRIDGES + 1, 3), -1, np.int32)
+    sticks[..., 1] = 0
+    held = np.asarray(fix["sticks"], np.int32).reshape(n + 1, -1)   # (bone, side[, crease])
+    sticks[0, k, :n + 1, :held.shape[1]] = held
     warm = dataclasses.replace(cold, bridge_count=bridge_count, bridge_points=bridge_points,
                                path_stick=sticks)
     nodes = {node: np.array(x) for node, x in fix["nodes"].items()}
@@ -526,3 +528,10 @@ def test_a_sampled_fingers_string_finds_its_path(fixture):
                        string_model="exact").solve(model, params, state)
         assert bool(r.converged[0])
         assert abs(r.length[0, k] - ref["length"]) <= 3 * ref["error"] + 1e-6
+        # the string's pull on its ends and its pressure on the bones balance (at
+        # a point held on a crease too: without its pressure there, 0.017 N of
+        # the 7.9 N band's on the second crease fixture)
+        t = r.tension[0, k]
+        assert np.abs(r.node_force[0].sum(axis=0)).max() <= 1e-6 * t
+        ends = r.node_force[0][[model.node_index(start), model.node_index(end)]].sum(axis=0)
+        assert np.abs(ends + r.bone_press[0].sum(axis=0)).max() <= 1e-6 * t

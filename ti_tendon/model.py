@@ -231,6 +231,15 @@ def law_arrays(elements, owner) -> tuple[np.ndarray, np.ndarray]:
     return _readonly(kinds), _readonly(values)
 
 
+def bone_joints(bone_nodes: np.ndarray) -> np.ndarray:
+    """(P, 3) int32 rows (bone, bone, node): every pair of bones that share an end
+    node — where a concave crease can hold a string (`ti_tendon.paths.crease_circle`);
+    one row of -1 where there is none (Taichi needs non-empty arrays)."""
+    rows = [(i, j, int(n)) for i in range(len(bone_nodes)) for j in range(i + 1, len(bone_nodes))
+            for n in set(bone_nodes[i].tolist()) & set(bone_nodes[j].tolist())]
+    return np.array(rows or [(-1, -1, -1)], np.int32).reshape(-1, 3)
+
+
 def internal_rest(named, segments, owner) -> np.ndarray:
     """Internal rest lengths (..., n_internal), mm: each named element's rest length
     (..., n_elements) split evenly over its ``segments``, for the internal

@@ -27,6 +27,22 @@ TOUCH_MARGIN = 0.05     # a bridge point inserted at a cut starts this × r off 
 # phalanx: the merged piece was 0.034 mm shorter and valid, |∇L| stayed 0.13.)
 LIFT_ARC = 1e-2
 LEAVE_STEPS = 40        # bisection steps of where a straight part leaves a bone (`_leave`)
+# Crease points: a bridge point held on the concave crease of two bones that
+# share a node (`crease_circle`), where a free point cannot rest (a transverse
+# band over an extended MCP stalled at |∇L| = 0.08, blocked by the other bone
+# 0.1 mm away).  A touch-down within CREASE_ENTER × r of a crease enters it; a
+# crease point is stepped along its circle (1-D Newton; where the curvature is
+# not positive, CREASE_STEP × r downhill; at most CREASE_CAP × r a step), and
+# released as a free point where, settled along its circle (|dL/ds| under
+# CREASE_SETTLED), the string pulls it off either bone by more than CREASE_EXIT
+# (of the two normals' multipliers, × T) and that is shorter.
+CREASE_ENTER = 0.25
+CREASE_EXIT = 1e-7
+CREASE_SETTLED = 1e-6
+RESTART_GRAD = 1e-3     # |∇L| a path may stall at before it is tried afresh from its chord
+CRAWL = 1e-6            # … or crawl at: iterations gaining under CRAWL × |∇L| × its length
+CREASE_STEP = 0.05
+CREASE_CAP = 0.5
 
 
 def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
@@ -143,44 +159,171 @@ def _arc(pc, p, q) -> float:
     return pc[0] - float(np.linalg.norm(pc[5] - p)) - float(np.linalg.norm(pc[6] - q))
 
 
+def crease_circles(capsules) -> list:
+    """The concave creases of ``capsules`` ((a, b, radius) each): for two that
+    share an end point J with radii R > r, where the smaller one's cylinder
+    meets the larger one's end sphere — the circle of radius r about
+    O = J + h u, h = sqrt(R² − r²), in the plane normal to u (the smaller
+    capsule's axis away from J).  Rows (big, small, J, O, u, r, R); none for equal
+    radii or a capsule shorter than h (kernel: `crease_circle`)."""
+    out = []
+    for i in range(len(capsules)):
+        for j in range(i + 1, len(capsules)):
+            for J in (capsules[i][0], capsules[i][1]):
+                if not any(np.array_equal(J, e) for e in capsules[j][:2]):
+                    continue
+                big, small = (i, j) if capsules[i][2] > capsules[j][2] else (j, i)
+                R, r = capsules[big][2], capsules[small][2]
+                ends = capsules[small]
+                far = np.asarray(ends[1] if np.array_equal(ends[0], J) else ends[0], float)
+                J = np.asarray(J, float)
+                length = float(np.linalg.norm(far - J))
+                if r <= 0 or R - r <= 1e-9 * R or length <= 0:
+                    continue
+                u = (far - J) / length
+                h = float(np.sqrt(R * R - r * r))
+                if h < length:
+                    out.append((big, small, J, J + h * u, u, r, R))
+    return out
+
+
+def joint_crease(positions, bone_nodes, radii, joint):
+    """The `crease_circles` row of a model's bone pair ``joint`` (bone, bone,
+    node: `ti_tendon.model.bone_joints`) with big and small as bone indices,
+    None where it has none (the kernel's `crease_circle`)."""
+    i, j = int(joint[0]), int(joint[1])
+    if i < 0:
+        return None
+    caps = [(positions[bone_nodes[c][0]], positions[bone_nodes[c][1]], radii[c]) for c in (i, j)]
+    rows = crease_circles(caps)
+    return ((i, j)[rows[0][0]], (i, j)[rows[0][1]]) + tuple(rows[0][2:]) if rows else None
+
+
+def crease_project(p, crease):
+    """The point of a crease circle (`crease_circles` row) nearest p."""
+    O, u, r = crease[3], crease[4], crease[5]
+    d = np.asarray(p, float) - O
+    d = d - (d @ u) * u
+    if np.linalg.norm(d) <= 1e-12 * r:
+        d = np.cross(u, [1.0, 0.0, 0.0])
+        if np.linalg.norm(d) < 0.5:
+            d = np.cross(u, [0.0, 1.0, 0.0])
+    return O + r * d / np.linalg.norm(d)
+
+
+def crease_turn(X, crease, ds):
+    """The point of the crease circle ``ds`` mm along it from its point X, positive
+    in the sense of u × (X − O)."""
+    O, u, r = crease[3], crease[4], crease[5]
+    e1 = (np.asarray(X, float) - O) / r
+    return O + r * (np.cos(ds / r) * e1 + np.sin(ds / r) * np.cross(u, e1))
+
+
+def crease_balance(X, crease, d1, d2):
+    """(dL/ds, c_big, c_small) of a point X on a crease whose two pieces leave it
+    in directions d1, d2: the slope along the circle (`crease_turn`'s sense),
+    and the normal part of the pull d₁ + d₂ as c_big n_big + c_small n_small on
+    the two capsules' outward normals (positive: pulled off that capsule)."""
+    J, O, u, r, R = crease[2], crease[3], crease[4], crease[5], crease[6]
+    tangent = np.cross(u, X - O) / r
+    pull = np.asarray(d1) + np.asarray(d2)
+    slope = -float(pull @ tangent)
+    pull = pull - (pull @ tangent) * tangent
+    n_big, n_small = (X - J) / R, (X - O) / r
+    a12 = float(n_big @ n_small)
+    det = max(1.0 - a12 * a12, 1e-300)
+    return (slope, float(pull @ n_big - a12 * (pull @ n_small)) / det,
+            float(pull @ n_small - a12 * (pull @ n_big)) / det)
+
+
 def _positive_definite(h) -> bool:
     """Sylvester's criterion for a symmetric 3×3."""
     return bool(h[0, 0] > 0 and h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0] > 0
                 and np.linalg.det(h) > 0)
 
 
-def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100):
+def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100,
+                creases=None):
     """The locally shortest path of a string from a to b outside ``capsules``
     ((a, b, radius) each), the NumPy twin of `ti_tendon.kernels.paths`: a chain
     a → P_1 → … → P_n → b of bridge points, each piece round at most one
     capsule (`string_piece`); bridge points removed where two pieces merge into
     one valid piece (lift-off), inserted where a piece's straight part cuts a
-    capsule (touch-down), moved by Newton across their bridge and re-centred on
-    it.  ``bridges``: a warm start; ``skip_a``/``skip_b``: capsules that are no
-    obstacle to the pieces at a / b (a string tied to a bone's node).
+    capsule (touch-down; on a crease, `crease_circles`, where the cut is within
+    `CREASE_ENTER` × r of one), moved by Newton across their bridge and
+    re-centred on it, or along their crease (and released from it where the
+    string pulls them off and that is shorter and valid).  A path that ends
+    stalled (|∇L| > `RESTART_GRAD`, see `_iterate`) is tried afresh from its chord and the fresh
+    one kept where it is valid and shorter.  ``bridges``: a warm start, with
+    ``creases`` the crease of each (-1: free); ``skip_a``/``skip_b``: capsules
+    that are no obstacle to the pieces at a / b (a string tied to a bone's node).
 
-    Returns ``(length, pieces, bridges, gradient)``: mm; the pieces
+    Returns ``(length, pieces, bridges, gradient, creases)``: mm; the pieces
     (`string_piece` tuples, in order); the bridge points (n, 3); the largest
     |∂L/∂P| over them (dimensionless; ~1e-8 at best where a piece crosses a
-    capsule's rim, see `wrapped_segment`)."""
+    capsule's rim, see `wrapped_segment`; along the circle for a point on a
+    crease); each point's crease."""
     a, b = np.asarray(a, float), np.asarray(b, float)
+    crs = crease_circles(capsules)
     pts = [np.asarray(p, float) for p in bridges]
-    skip_a, skip_b = set(skip_a), set(skip_b)
+    ids = list(creases) if creases is not None else [-1] * len(pts)
+    pts = [crease_project(p, crs[c]) if c >= 0 else p for p, c in zip(pts, ids)]
+    gmax, changed, total, stalled = _iterate(a, b, capsules, crs, pts, ids, set(skip_a),
+                                             set(skip_b), max_iter)
+    if stalled and gmax > RESTART_GRAD and pts:
+        fresh, fresh_ids = [], []
+        g2, changed2, total2, _ = _iterate(a, b, capsules, crs, fresh, fresh_ids, set(skip_a),
+                                           set(skip_b), max_iter)
+        if not changed2 and total2 < total * (1.0 - 1e-12):
+            pts, ids, gmax = fresh, fresh_ids, g2
+        else:
+            gmax = _iterate(a, b, capsules, crs, pts, ids, set(skip_a), set(skip_b), 1)[0]
+    skips = [set(skip_a)] + [set()] * len(pts) + [set(skip_b)]
+    nodes = [a] + pts + [b]
+    pcs = [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
+           for j in range(len(nodes) - 1)]
+    return sum(pc[0] for pc in pcs), pcs, np.array(pts).reshape(-1, 3), gmax, list(ids)
 
+
+def _near_crease(p, c, crs):
+    """(crease, X): the crease of capsule c nearest p within `CREASE_ENTER` × its
+    radius (-1: none) and its point X nearest p."""
+    best, nearest, X = -1, CREASE_ENTER, p
+    for k, cr in enumerate(crs):
+        if c in (cr[0], cr[1]):
+            on = crease_project(p, cr)
+            if np.linalg.norm(p - on) < nearest * cr[5]:
+                best, nearest, X = k, float(np.linalg.norm(p - on)) / cr[5], on
+    return best, X
+
+
+def _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b, max_iter):
+    """`string_path`'s iterations on the bridge points ``pts`` and their creases
+    ``ids`` (both changed in place); returns (|∇L|, whether the last iteration
+    restructured, the length then, whether it stalled: no restructure, and no
+    trial shortening it or the iterations gaining under `CRAWL` × |∇L| × L)."""
     def chain():
-        nodes = [a] + pts + [b]
-        skips = [skip_a] + [set()] * len(pts) + [skip_b]
-        return nodes, skips
+        return [a] + pts + [b], [skip_a] + [set()] * len(pts) + [skip_b]
 
     def evaluate():
         nodes, skips = chain()
         return [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
                 for j in range(len(nodes) - 1)]
 
-    gmax = 0.0
-    for _ in range(max_iter):
+    def valid(trial, j, nodes, skips):
+        """(length, valid) of bridge point j's two pieces from ``trial``."""
+        back = string_piece(trial, nodes[j - 1], capsules)
+        ahead = string_piece(trial, nodes[j + 1], capsules)
+        return back[0] + ahead[0], (
+            _piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
+            and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(), skips[j + 1])[0] < 0)
+
+    gmax, changed, total, first, restructured = 0.0, False, 0.0, 0.0, False
+    for it in range(max_iter):
         nodes, skips = chain()
         pcs = evaluate()
+        total = sum(pc[0] for pc in pcs)
+        first = total if it == 0 else first
         changed = False
         for j in range(1, len(pts) + 1):      # lift-off
             skip = skips[j - 1] | skips[j + 1]
@@ -193,6 +336,7 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                      or _arc(pcs[j], nodes[j], nodes[j + 1]) <= LIFT_ARC * capsules[c1][2])
             if lifts and cut < 0 and m[0] <= (pcs[j - 1][0] + pcs[j][0]) * (1.0 + 1e-12):
                 del pts[j - 1]
+                del ids[j - 1]
                 changed = True
                 break
         if not changed:   # touch-down (or a bridge point re-seated)
@@ -201,24 +345,76 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                                           skips[j + 1])
                 if cut < 0:
                     continue
+                # (re-seated or new, a point near a crease goes on it: a point
+                # released from the sampled transverse band's crease, re-seated
+                # 0.05 r off the metacarpal, let the other lift off, and the
+                # path stalled 0.015 mm longer)
                 seat = _reseat_end(j, len(pts), pcs, cut, u, v, nodes)
-                if seat >= 0:
-                    pts[seat - 1] = _push_out(_leave(u, v, s, capsules[cut], seat == j + 1),
-                                              capsules, TOUCH_MARGIN)
+                if seat >= 0 and ids[seat - 1] < 0:   # (a point held on a crease stays)
+                    at = _leave(u, v, s, capsules[cut], seat == j + 1)
+                    crease, on = _near_crease(at, cut, crs)
+                    pts[seat - 1] = on if crease >= 0 else _push_out(at, capsules, TOUCH_MARGIN)
+                    ids[seat - 1] = crease
                 elif len(pts) < MAX_BRIDGES:
-                    pts.insert(j, _push_out(u + s * (v - u), capsules, TOUCH_MARGIN))
+                    crease, on = _near_crease(u + s * (v - u), cut, crs)
+                    pts.insert(j, on if crease >= 0
+                               else _push_out(u + s * (v - u), capsules, TOUCH_MARGIN))
+                    ids.insert(j, crease)
                 else:
                     continue
                 changed = True
                 break
         if changed:
             gmax = 1.0
+            restructured = True
             continue
         gmax = 0.0
-        moved = False
+        moved = release = False
         for j in range(1, len(pts) + 1):
             P = pts[j - 1]
             d1, d2 = pcs[j - 1][2], pcs[j][1]
+            now = pcs[j - 1][0] + pcs[j][0]
+            if ids[j - 1] >= 0:                 # on a crease: along it, or released
+                cr = crs[ids[j - 1]]
+                slope, c_big, c_small = crease_balance(P, cr, d1, d2)
+                gmax = max(gmax, abs(slope))
+
+                def slope_at(Q):
+                    return crease_balance(Q, cr, string_piece(Q, nodes[j - 1], capsules)[1],
+                                          string_piece(Q, nodes[j + 1], capsules)[1])[0]
+                r = cr[5]
+                if abs(slope) <= CREASE_SETTLED and max(c_big, c_small) > CREASE_EXIT:
+                    release = True
+                    pull = d1 + d2
+                    tangent = np.cross(cr[4], P - cr[3]) / r
+                    pull = pull - (pull @ tangent) * tangent
+                    n_big, n_small = (P - cr[2]) / cr[6], (P - cr[3]) / r
+                    if c_big <= 0:
+                        pull = pull - (pull @ n_big) * n_big
+                    elif c_small <= 0:
+                        pull = pull - (pull @ n_small) * n_small
+                    if np.linalg.norm(pull) == 0:
+                        continue
+                    trials = [_push_out(P + alpha * 0.01 * r * pull / np.linalg.norm(pull),
+                                        capsules) for alpha in (1.0, 0.1, 0.01, 0.001)]
+                else:
+                    if abs(slope) <= PATH_TOL:
+                        continue
+                    curv = (slope_at(crease_turn(P, cr, FD_STEP))
+                            - slope_at(crease_turn(P, cr, -FD_STEP))) / (2 * FD_STEP)
+                    ds = -slope / curv if curv > 1e-12 / r else -CREASE_STEP * r * np.sign(slope)
+                    cap = min(CREASE_CAP * r, 0.5 * min(pcs[j - 1][0], pcs[j][0]))
+                    ds = float(np.clip(ds, -cap, cap))
+                    trials = [crease_turn(P, cr, alpha * ds) for alpha in (1.0, 0.5, 0.25, 0.125)]
+                for trial in trials:    # valid trials only
+                    length, ok = valid(trial, j, nodes, skips)
+                    if length < now * (1 - 1e-15) and ok:
+                        pts[j - 1] = trial
+                        if release:
+                            ids[j - 1] = -1
+                        moved = True
+                        break
+                continue
             g = -(d1 + d2)
             gmax = max(gmax, float(np.linalg.norm(g)))
             t1, t2 = pcs[j - 1][6], pcs[j][5]
@@ -245,32 +441,30 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
                 if np.linalg.norm(step) > cap:
                     step *= cap / np.linalg.norm(step)
             # a line search: steps 1, 1/2, 1/4, 1/8, then the bridge's middle alone
-            now = pcs[j - 1][0] + pcs[j][0]
             along = d2 if np.linalg.norm(t2 - t1) <= 1e-9 else (t2 - t1) / np.linalg.norm(t2 - t1)
             base = P + ((0.5 * (t1 + t2) - P) @ along) * along   # to the bridge's middle, along it
             # (shorter, and neither piece cutting another capsule; failing
             # that, shorter: kernel)
             shorter = None
+            this_moved = False
             for alpha in (1.0, 0.5, 0.25, 0.125, 0.0):
                 trial = _push_out(base + alpha * step, capsules)
-                back = string_piece(trial, nodes[j - 1], capsules)
-                ahead = string_piece(trial, nodes[j + 1], capsules)
-                if back[0] + ahead[0] < now * (1 - 1e-15):
+                length, ok = valid(trial, j, nodes, skips)
+                if length < now * (1 - 1e-15):
                     if shorter is None:
                         shorter = trial
-                    if (_piece_cut(back, trial, nodes[j - 1], capsules, set(), skips[j - 1])[0] < 0
-                            and _piece_cut(ahead, trial, nodes[j + 1], capsules, set(),
-                                           skips[j + 1])[0] < 0):
+                    if ok:
                         pts[j - 1] = trial
-                        moved = True
+                        this_moved = True
                         break
-            if not moved and shorter is not None:
+            if not this_moved and shorter is not None:
                 pts[j - 1] = shorter
-                moved = True
-        if gmax <= PATH_TOL or not moved:   # (as short as the length can tell)
-            break
-    pcs = evaluate()
-    return sum(pc[0] for pc in pcs), pcs, np.array(pts).reshape(-1, 3), gmax
+                this_moved = True
+            moved = moved or this_moved
+        if (gmax <= PATH_TOL and not release) or not moved:   # (as short as the length can tell)
+            return gmax, changed, total, not moved and not restructured
+    crawls = max_iter > 1 and first - total < CRAWL * gmax * total
+    return gmax, changed, total, crawls and not restructured
 
 
 def path_points(a, b, capsules, bridges=(), skip_a=(), skip_b=(),

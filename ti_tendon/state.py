@@ -84,16 +84,19 @@ class State:
     bridge_count: np.ndarray | None = None
     bridge_points: np.ndarray | None = None
     # and the bone each piece of its path wraps with the sense of rotation it
-    # is held to, (B, n_elements, M + 1, 2) int: (bone, ±1), (-1, 0) for straight
+    # is held to, and the crease the point it starts at is held on,
+    # (B, n_elements, M + 1, 3) int: (bone, ±1, crease), (-1, 0, -1) for straight
+    # from a free point (`ti_tendon.kernels.paths`)
     path_stick: np.ndarray | None = None
 
     def path_sticks(self, batch: int, n_elements: int, slots: int) -> np.ndarray:
         """The held bone and side of every piece of every string's path: the
         state's own (a warm start) or none."""
-        shape = (n_elements, slots + 1, 2)
+        shape = (n_elements, slots + 1, 3)
         if self.path_stick is None or self.path_stick.shape[1:] != shape:
             out = np.zeros((batch,) + shape, np.int32)
             out[..., 0] = -1
+            out[..., 2] = -1
             return out
         return np.ascontiguousarray(np.broadcast_to(self.path_stick, (batch,) + shape),
                                     np.int32).copy()

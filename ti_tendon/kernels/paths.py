@@ -54,11 +54,17 @@ from .physics import (RIM_NONE, capsule_parameter, segment_axis_parameters, solv
 # depth (× r) that cuts a bone, the central-difference step (mm), and where a new
 # bridge point starts (× r off the bone: in free space, where the length is
 # smooth; on the surface the two-bone test case gathered points that never moved)
-from ..paths import (CUT_EPS, FD_STEP, LEAVE_STEPS, LIFT_ARC, MAX_BRIDGES,  # noqa: E402
-                     PATH_TOL, TOUCH_MARGIN)
+from ..paths import (CREASE_CAP, CREASE_ENTER, CREASE_EXIT, CREASE_SETTLED,  # noqa: E402
+                     CREASE_STEP, CUT_EPS, FD_STEP, LEAVE_STEPS, LIFT_ARC, MAX_BRIDGES,
+                     PATH_TOL, CRAWL, RESTART_GRAD, TOUCH_MARGIN)
 
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
+# what a bridge point's line search tries (`trial[..., 6]`): free steps, turns
+# along its crease, or its release from the crease as a free point
+TRY_FREE = 0
+TRY_TURN = 1
+TRY_RELEASE = 2
 
 
 @ti.func
@@ -70,6 +76,85 @@ def _get_bridge(bx: ti.template(), b, k, j):
 def _set_bridge(bx: ti.template(), b, k, j, p):
     for c in ti.static(range(3)):
         bx[b, k, j, c] = p[c]
+
+
+@ti.func
+def crease_circle(x: ti.template(), b, cr, joints: ti.template(), bones: ti.template(),
+                  bone_r: ti.template()):
+    """(ok, J, O, u, r, R) of crease ``cr`` (a row of ``joints``: two bones and the
+    node J they share): for radii R > r, the circle of radius r about
+    O = J + h u, h = sqrt(R² − r²), in the plane normal to u (the smaller bone's
+    axis away from J), where that bone's cylinder meets the larger one's end
+    sphere.  ``ok`` is false for equal radii or a bone shorter than h
+    (`ti_tendon.paths.crease_circle`)."""
+    ok = False
+    J = vec3(0.0)
+    O = vec3(0.0)
+    u = vec3(0.0, 0.0, 1.0)
+    r = 0.0
+    R = 0.0
+    if cr >= 0:
+        c1 = joints[cr, 0]
+        c2 = joints[cr, 1]
+        jn = joints[cr, 2]
+        if c1 >= 0:
+            r1 = bone_r[b, c1]
+            r2 = bone_r[b, c2]
+            small = ti.select(r1 < r2, c1, c2)
+            R = ti.max(r1, r2)
+            r = ti.min(r1, r2)
+            far = ti.select(bones[small, 0] == jn, bones[small, 1], bones[small, 0])
+            J = get3(x, b, jn)
+            axis = get3(x, b, far) - J
+            length = axis.norm()
+            if r > 0.0 and R - r > 1e-9 * R and length > 0.0:
+                u = axis / length
+                h = ti.sqrt(R * R - r * r)
+                if h < length:
+                    ok = True
+                    O = J + h * u
+    return ok, J, O, u, r, R
+
+
+@ti.func
+def crease_project(p, O, u, r):
+    """The point of the crease circle (centre O, normal u, radius r) nearest p."""
+    d = p - O
+    d -= d.dot(u) * u
+    if d.norm() <= 1e-12 * r:
+        d = u.cross(vec3(1.0, 0.0, 0.0))
+        if d.norm() < 0.5:
+            d = u.cross(vec3(0.0, 1.0, 0.0))
+    return O + r * d.normalized()
+
+
+@ti.func
+def crease_turn(X, O, u, r, ds):
+    """The point of the crease circle ``ds`` (mm, along the circle) from its point X,
+    positive in the sense of u × (X − O)."""
+    e1 = (X - O) / r
+    e2 = u.cross(e1)
+    return O + r * (ti.cos(ds / r) * e1 + ti.sin(ds / r) * e2)
+
+
+@ti.func
+def near_crease(x: ti.template(), b, p, c, joints: ti.template(), bones: ti.template(),
+                bone_r: ti.template()):
+    """(crease, X): the crease of bone c nearest p within `CREASE_ENTER` × its
+    radius (-1: none) and its point X nearest p."""
+    best = -1
+    nearest = CREASE_ENTER
+    X = p
+    for cr in range(joints.shape[0]):
+        if joints[cr, 0] >= 0 and (joints[cr, 0] == c or joints[cr, 1] == c):
+            ok, J, O, u, r, R = crease_circle(x, b, cr, joints, bones, bone_r)
+            if ok:
+                on = crease_project(p, O, u, r)
+                if (p - on).norm() < nearest * r:
+                    best = cr
+                    nearest = (p - on).norm() / r
+                    X = on
+    return best, X
 
 
 @ti.func
@@ -201,28 +286,42 @@ def _dir(pc_dir: ti.template(), b, k, j, end):
 
 
 @ti.func
-def _trial_point(x: ti.template(), b, k, j, t, trial: ti.template(), bones: ti.template(),
-                 bone_r: ti.template()):
+def _trial_point(x: ti.template(), b, k, j, t, trial: ti.template(), stick: ti.template(),
+                 joints: ti.template(), bones: ti.template(), bone_r: ti.template()):
     """Line-search trial t of bridge point j: base + α step (α = 1, 1/2, 1/4,
-    1/8, then 0: the base alone), outside every bone."""
+    1/8, then 0: the base alone), outside every bone — for a point on a crease
+    (`TRY_TURN`) the base turned along the circle by α × the step's length, and
+    its release (`TRY_RELEASE`) with α = 1, 0.1, 0.01, 0.001, then 0 (the
+    transverse band's point left its crease 1e-5 r off: 0.01 r, 1e-3 r, 1e-4 r
+    made it longer)."""
     alpha = 0.0
     if t < LINE_STEPS - 1:
         alpha = 0.5 ** t
     base = vec3(trial[b, k, j - 1, 0], trial[b, k, j - 1, 1], trial[b, k, j - 1, 2])
     step = vec3(trial[b, k, j - 1, 3], trial[b, k, j - 1, 4], trial[b, k, j - 1, 5])
-    return push_out(x, b, base + alpha * step, bones, bone_r, 0.0)
+    kind = ti.cast(trial[b, k, j - 1, 6], ti.i32)
+    if kind == TRY_RELEASE and t < LINE_STEPS - 1:
+        alpha = 0.1 ** t
+    point = base + alpha * step
+    if kind == TRY_TURN:
+        ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones, bone_r)
+        point = crease_turn(base, O, u, r, alpha * step.dot(u.cross(base - O)) / r)
+    else:
+        point = push_out(x, b, point, bones, bone_r, 0.0)
+    return point
 
 
 @ti.func
 def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.template(),
-             stick: ti.template(), pc_num: ti.template(), bones: ti.template(),
-             bone_r: ti.template()):
+             stick: ti.template(), pc_num: ti.template(), joints: ti.template(),
+             bones: ti.template(), bone_r: ti.template()):
     """(p, q, node_p, node_q, stick bone, stick side, crossing guess, its rim) of
     piece request r of string
     k's chain with n bridge points.  Requests 0 … n: the chain's pieces j → j+1;
     n+1 … 2n: the merged pieces j−1 → j+1 of bridge point j (lift-off);
     2n+1 … 14n, twelve per bridge point j: its two pieces from P_j ± h e_m
-    towards P_{j−1} and P_{j+1} (central differences); 14n+1 … 24n, ten per
+    towards P_{j−1} and P_{j+1} (central differences; on a crease, P_j turned
+    ± h along it, for every m); 14n+1 … 24n, ten per
     bridge point: its two pieces from the line search's trial points (base +
     α step, ``trial``).  All pieces go through `piece` at this one place: Taichi
     inlines every call, and each `wrapped_segment` is ~40 s of compile."""
@@ -257,11 +356,15 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
             e = vec3(0.0)
             e[m] = sign * FD_STEP
             p = _get_bridge(bx, b, k, j - 1) + e
+            if stick[b, k, j, 2] >= 0:
+                ok, J, O, u, rr, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones,
+                                                   bone_r)
+                p = crease_turn(p - e, O, u, rr, sign * FD_STEP)
         else:
             f = r - 14 * n - 1         # 10 per bridge point: (trial, side)
             j = f // 10 + 1
             side = f % 2
-            p = _trial_point(x, b, k, j, (f % 10) // 2, trial, bones, bone_r)
+            p = _trial_point(x, b, k, j, (f % 10) // 2, trial, stick, joints, bones, bone_r)
         q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
         # towards P_{j−1}: piece j−1 run backwards (the other sense of rotation)
         sb = stick[b, k, j - 1 + side, 0]
@@ -277,7 +380,8 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
 
 @ti.func
 def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template(),
-              trial: ti.template(), stick: ti.template(), bones: ti.template(),
+              trial: ti.template(), stick: ti.template(), joints: ti.template(),
+              bones: ti.template(),
               bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
               pc_dir: ti.template()):
     """Piece requests first … first + count − 1 into the piece scratch: length,
@@ -287,7 +391,7 @@ def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template()
     for r in range(first, first + count):
         p, q, node_p, node_q, sb, ss, guess, guess_rim = _request(x, b, k, r, n, na, nb, bx,
                                                                   trial, stick, pc_num,
-                                                                  bones, bone_r)
+                                                                  joints, bones, bone_r)
         length, dp, dq, c, lev, sp, sq, side, phi, at = piece(x, b, p, q, node_p, node_q, sb,
                                                               ss, guess, guess_rim, bones,
                                                               bone_r)
@@ -332,18 +436,22 @@ def _piece_cut(x: ti.template(), b, k, r, p, q, node_p, node_q, bones: ti.templa
 
 @ti.func
 def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti.template(),
-                 stick: ti.template(), bones: ti.template(), bone_r: ti.template(),
-                 pc_num: ti.template(), pc_int: ti.template(), pc_dir: ti.template()):
+                 stick: ti.template(), joints: ti.template(), bones: ti.template(),
+                 bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
+                 pc_dir: ti.template()):
     """Remove one redundant bridge point, or insert one where a piece cuts a
-    bone, or re-seat one (requests 0 … 2n evaluated); returns the new count
-    and whether the chain changed.
-    The chain's held bones and sides move with its pieces."""
+    bone, or re-seat one (either on a crease where that is near one; requests
+    0 … 2n evaluated); returns the new count and whether the chain changed.
+    The chain's held bones and sides, and its points' creases, move with its
+    pieces (``stick[…, j, :]``: piece j's bone, side, and the crease of the
+    point it starts at)."""
     new_n = n
     # lift-off: P_j whose neighbours' merged piece is valid and no longer
     for j in range(1, n + 1):
         if new_n == n:
             p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, n + j, n, na, nb, bx,
-                                                              trial, stick, pc_num, bones, bone_r)
+                                                              trial, stick, pc_num, joints,
+                                                              bones, bone_r)
             cut, u, v, s = _piece_cut(x, b, k, n + j, p, q, node_p, node_q, bones, bone_r,
                                       pc_int, pc_dir, pc_num)
             # lift-off is a wrap shrinking to nothing: one of the two pieces
@@ -364,8 +472,8 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
                 stick[b, k, j - 1, 1] = pc_int[b, k, n + j, 1]
                 for i in range(j, n):
                     _set_bridge(bx, b, k, i - 1, _get_bridge(bx, b, k, i))
-                    stick[b, k, i, 0] = stick[b, k, i + 1, 0]
-                    stick[b, k, i, 1] = stick[b, k, i + 1, 1]
+                    for m in ti.static(range(3)):
+                        stick[b, k, i, m] = stick[b, k, i + 1, m]
                 new_n = n - 1
     # touch-down: a straight part of a piece cuts another bone (or, where it
     # leaves a bridge point on the bone its other piece wraps, that point
@@ -375,32 +483,41 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
         for j in range(n + 1):
             if new_n == n and changed == 0:
                 p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, j, n, na, nb, bx,
-                                                                  trial, stick, pc_num,
+                                                                  trial, stick, pc_num, joints,
                                                                   bones, bone_r)
                 cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
                                           pc_int, pc_dir, pc_num)
                 seat = -1
-                if cut >= 0:
-                    if j >= 1 and (u - p).norm() == 0.0 and pc_int[b, k, j - 1, 0] == cut:
+                if cut >= 0:   # (a point held on a crease is not re-seated)
+                    if (j >= 1 and (u - p).norm() == 0.0 and pc_int[b, k, j - 1, 0] == cut
+                            and stick[b, k, j, 2] < 0):
                         seat = j
-                    elif j + 1 <= n and (v - q).norm() == 0.0 and pc_int[b, k, j + 1, 0] == cut:
+                    elif (j + 1 <= n and (v - q).norm() == 0.0
+                          and pc_int[b, k, j + 1, 0] == cut and stick[b, k, j + 1, 2] < 0):
                         seat = j + 1
                 point = vec3(0.0)
+                crease = -1
                 if cut >= 0 and (seat >= 0 or n < MAX_BRIDGES):
                     # (one `push_out` call site for both: each is inlined)
                     at = u + s * (v - u)
                     if seat >= 0:
                         at = _leave(x, b, u, v, s, cut, seat == j + 1, bones, bone_r)
-                    point = push_out(x, b, at, bones, bone_r, TOUCH_MARGIN)
+                    crease, on = near_crease(x, b, at, cut, joints, bones, bone_r)
+                    if crease >= 0:
+                        at = on
+                    point = at   # (on a crease: on both bones' surfaces)
+                    if crease < 0:
+                        point = push_out(x, b, at, bones, bone_r, TOUCH_MARGIN)
                 if seat >= 0:
                     _set_bridge(bx, b, k, seat - 1, point)
+                    stick[b, k, seat, 2] = crease
                     changed = 1
                 elif cut >= 0 and n < MAX_BRIDGES:
                     i = n
                     while i > j:    # P_{j+1} … P_n and their pieces move up one slot
                         _set_bridge(bx, b, k, i, _get_bridge(bx, b, k, i - 1))
-                        stick[b, k, i + 1, 0] = stick[b, k, i, 0]
-                        stick[b, k, i + 1, 1] = stick[b, k, i, 1]
+                        for m in ti.static(range(3)):
+                            stick[b, k, i + 1, m] = stick[b, k, i, m]
                         i -= 1
                     _set_bridge(bx, b, k, j, point)
                     # the half towards the new bone starts free
@@ -412,6 +529,7 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
                     else:
                         stick[b, k, j + 1, 0] = -1
                         stick[b, k, j + 1, 1] = 0
+                    stick[b, k, j + 1, 2] = crease
                     new_n = n + 1
     return new_n, changed | ti.select(new_n != n, 1, 0)
 
@@ -494,15 +612,96 @@ def _newton_step(b, k, n, j, bx: ti.template(), trial: ti.template(), pc_num: ti
     # the midpoint itself, the step taken at P did not fit it: |∇L| fell by
     # ~0.6 a step on the flexed finger; along it only, quadratically)
     base = P + (0.5 * (t1 + t2) - P).dot(along) * along
+    _set_trial(trial, b, k, j, base, step, TRY_FREE)
+
+
+@ti.func
+def _set_trial(trial: ti.template(), b, k, j, base, step, kind):
     for c in ti.static(range(3)):
         trial[b, k, j - 1, c] = base[c]
         trial[b, k, j - 1, 3 + c] = step[c]
+    trial[b, k, j - 1, 6] = ti.cast(kind, float)
+
+
+@ti.func
+def crease_slope(X, O, u, r, d1, d2):
+    """dL/ds of a point X on a crease (s along the circle, `crease_turn`'s sense)
+    whose pieces leave it in directions d1, d2."""
+    return -(d1 + d2).dot(u.cross(X - O)) / r
+
+
+@ti.func
+def _crease_step(x: ti.template(), b, k, n, j, bx: ti.template(), trial: ti.template(),
+                 stick: ti.template(), joints: ti.template(), bones: ti.template(),
+                 bone_r: ti.template(), pc_num: ti.template(), pc_dir: ti.template()):
+    """Bridge point j on a crease: its Newton step along the circle into
+    ``trial`` (requests 0 … 14n evaluated; the curvature by central differences
+    of the slope), or — where the string pulls it off either bone (the normal
+    part of d₁ + d₂ on the two bones' normals, a multiplier above
+    `CREASE_EXIT`) — its release as a free point, along that pull."""
+    X = _get_bridge(bx, b, k, j - 1)
+    ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones, bone_r)
+    d1 = _dir(pc_dir, b, k, j - 1, 1)
+    d2 = _dir(pc_dir, b, k, j, 0)
+    slope, c_big, c_small = crease_balance(X, J, O, u, r, R, d1, d2)
+    first = 2 * n + 1 + 12 * (j - 1)    # m = 0: turned by +h (sides 0, 1), then by −h
+    plus = crease_turn(X, O, u, r, FD_STEP)
+    minus = crease_turn(X, O, u, r, -FD_STEP)
+    curv = (crease_slope(plus, O, u, r, _dir(pc_dir, b, k, first, 0),
+                         _dir(pc_dir, b, k, first + 1, 0))
+            - crease_slope(minus, O, u, r, _dir(pc_dir, b, k, first + 2, 0),
+                           _dir(pc_dir, b, k, first + 3, 0))) / (2.0 * FD_STEP)
+    ds = -CREASE_STEP * r * ti.math.sign(slope)
+    if curv > 1e-12 / r:
+        ds = -slope / curv
+    cap = ti.min(CREASE_CAP * r, 0.5 * ti.min(pc_num[b, k, j - 1, 0], pc_num[b, k, j, 0]))
+    ds = ti.math.clamp(ds, -cap, cap)
+    tangent = u.cross(X - O) / r
+    step = ds * tangent
+    kind = TRY_TURN
+    # (balanced along the circle first: at the stalled transverse band's first
+    # crease point the pull was 0.06, but every release 0.1–0.0125 r off was
+    # longer or cut the metacarpal until the point had turned 0.4 mm along)
+    if ti.abs(slope) <= CREASE_SETTLED and ti.max(c_big, c_small) > CREASE_EXIT:
+        # released along the pull, 0.01 r … 1e-5 r off (`_trial_point`)
+        pull = d1 + d2
+        pull -= pull.dot(tangent) * tangent
+        n_big = (X - J) / R
+        n_small = (X - O) / r
+        if c_big <= 0.0:     # pressed on the big bone: slide off along it
+            pull -= pull.dot(n_big) * n_big
+        elif c_small <= 0.0:
+            pull -= pull.dot(n_small) * n_small
+        if pull.norm() > 0.0:
+            step = 0.01 * r * pull.normalized()
+            kind = TRY_RELEASE
+    _set_trial(trial, b, k, j, X, step, kind)
+
+
+@ti.func
+def crease_balance(X, J, O, u, r, R, d1, d2):
+    """(dL/ds, c_big, c_small) of a point X on a crease whose pieces leave it in
+    d1, d2: the slope along the circle, and the normal part of the pull d₁ + d₂
+    as c_big n_big + c_small n_small on the two bones' outward normals (positive:
+    pulled off that bone)."""
+    slope = crease_slope(X, O, u, r, d1, d2)
+    tangent = u.cross(X - O) / r
+    pull = d1 + d2
+    pull -= pull.dot(tangent) * tangent
+    n_big = (X - J) / R
+    n_small = (X - O) / r
+    a12 = n_big.dot(n_small)
+    det = ti.max(1.0 - a12 * a12, 1e-300)
+    c_big = (pull.dot(n_big) - a12 * pull.dot(n_small)) / det
+    c_small = (pull.dot(n_small) - a12 * pull.dot(n_big)) / det
+    return slope, c_big, c_small
 
 
 @ti.func
 def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial: ti.template(),
-                 bones: ti.template(), bone_r: ti.template(), pc_num: ti.template(),
-                 pc_int: ti.template(), pc_dir: ti.template()):
+                 stick: ti.template(), joints: ti.template(), bones: ti.template(),
+                 bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
+                 pc_dir: ti.template()):
     """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
     bridge's middle alone) that shortens its two pieces and leaves neither
     cutting another bone — failing that, the first that shortens them (the
@@ -512,8 +711,10 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
     a touch-down, a lift-off and the same move again, every sweep.  With
     valid trials only, points whose every shorter trial cuts a bone stalled:
     `study robustness --samples 16` converged less often, 75–88 % of samples
-    per variant against 81–94 %.)"""
+    per variant against 81–94 %.)  A point on a crease takes valid trials only;
+    released, it is a free point."""
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
+    kind = ti.cast(trial[b, k, j - 1, 6], ti.i32)
     first = 14 * n + 1 + 10 * (j - 1)
     moved = 0
     shorter = 0
@@ -522,8 +723,8 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
         shortens = (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
                     < now * (1.0 - 1e-15))
         if shortens and moved == 0:
-            point = _trial_point(x, b, k, j, t, trial, bones, bone_r)
-            if shorter == 0:
+            point = _trial_point(x, b, k, j, t, trial, stick, joints, bones, bone_r)
+            if shorter == 0 and kind == TRY_FREE:
                 shorter = 1
                 fallback = point
             cuts = 0
@@ -536,6 +737,8 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
             if cuts == 0:
                 _set_bridge(bx, b, k, j - 1, point)
                 moved = 1
+                if kind == TRY_RELEASE:
+                    stick[b, k, j, 2] = -1
     if moved == 0 and shorter != 0:
         _set_bridge(bx, b, k, j - 1, fallback)
         moved = 1
@@ -543,59 +746,145 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
 
 
 @ti.func
+def _forget_crossings(pc_num: ti.template(), b, k):
+    """The chain's pieces search their rim crossings afresh (they moved)."""
+    for j in range(MAX_BRIDGES + 1):
+        pc_num[b, k, j, 5] = ti.cast(RIM_NONE, float)
+
+
+@ti.func
 def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn: ti.template(),
-                  trial: ti.template(), stick: ti.template(), bones: ti.template(),
-                  bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
-                  pc_dir: ti.template()):
+                  trial: ti.template(), stick: ti.template(), joints: ti.template(),
+                  bones: ti.template(), bone_r: ti.template(), pc_num: ti.template(),
+                  pc_int: ti.template(), pc_dir: ti.template()):
     """Up to ``n_iter`` iterations of string k's path (network b, ends na → nb),
     from its bridge points ``bx``/``bn``; leaves the chain's pieces in scratch
-    slots 0 … n and returns (length, |∇L| max over bridge points, n)."""
+    slots 0 … n and returns (length, |∇L| max over bridge points, n).  A point
+    on a crease counts its slope along the circle; one that the string pulls
+    off a bone is released where that is shorter and valid, else it stays (a
+    release may cut a bone: the sampled transverse band along the MCP's
+    groove, pulled off the proximal phalanx by 0.002 T at two crease points,
+    each release cutting the metacarpal)."""
     total = 0.0
     gmax = 0.0
     n_eval = bn[b, k]
-    for it in range(n_iter):
-        n = bn[b, k]
-        n_eval = n
-        moving = 0
-        moved = 0
-        for phase in range(3):   # (one `_evaluate` call site: see `_request`)
-            first = 0
-            count = 2 * n + 1
-            if phase == 1:
-                first = 2 * n + 1
-                count = 12 * n * moving
-            elif phase == 2:
-                first = 14 * n + 1
-                count = 10 * n * moving
-            _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, bones, bone_r, pc_num,
-                      pc_int, pc_dir)
-            if phase == 0:
-                total = 0.0
-                for j in range(n + 1):
-                    total += pc_num[b, k, j, 0]
-                gmax = 0.0
-                for j in range(1, n + 1):
-                    gmax = ti.max(gmax, (_dir(pc_dir, b, k, j - 1, 1)
-                                         + _dir(pc_dir, b, k, j, 0)).norm())
-                new_n, changed = _restructure(x, b, k, n, na, nb, bx, trial, stick, bones,
-                                              bone_r, pc_num, pc_int, pc_dir)
-                if changed != 0:
-                    bn[b, k] = new_n
-                    for j in range(MAX_BRIDGES + 1):   # the pieces moved: search afresh
-                        pc_num[b, k, j, 5] = ti.cast(RIM_NONE, float)
-                    gmax = 1.0
-                elif gmax > PATH_TOL:
-                    moving = 1
-            elif moving != 0:
-                for j in range(1, n + 1):
-                    if phase == 1:
-                        _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
-                    else:
-                        moved += _line_search(x, b, k, n, j, na, nb, bx, trial, bones, bone_r,
-                                              pc_num, pc_int, pc_dir)
-        # shortest, or as short as the length can tell: no trial shortened it
-        # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
-        # and another iteration would repeat this one
-        if gmax <= PATH_TOL or (moving != 0 and moved == 0):
-            break
+    for j in range(1, n_eval + 1):   # points on creases follow their bones
+        ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones, bone_r)
+        if ok:
+            _set_bridge(bx, b, k, j - 1, crease_project(_get_bridge(bx, b, k, j - 1), O, u, r))
+        else:
+            stick[b, k, j, 2] = -1
+    # a path stalled far from shortest (|∇L| above `RESTART_GRAD`, no
+    # restructure, and no trial shortening it or the iterations gaining under
+    # `CRAWL` × |∇L| × L: the transverse band's point by the MCP crease gained
+    # 3.5e-9 mm an iteration at |∇L| = 0.083) is tried afresh from its chord,
+    # the fresh one kept where
+    # it ends valid and shorter (attempt 1; else the stalled one is restored and
+    # evaluated again, attempt 2) — how a point stalled on one bone beside
+    # another's crease finds the crease
+    keep_x = ti.Matrix.zero(float, MAX_BRIDGES, 3)
+    keep_stick = ti.Matrix.zero(ti.i32, MAX_BRIDGES + 1, 3)
+    keep_n = 0
+    kept_total = 0.0
+    changed_last = 0
+    stalled = 0
+    for attempt in range(3):
+        first_total = 0.0
+        restructured = 0
+        limit = n_iter
+        if attempt == 1:
+            limit = 0
+            if stalled != 0 and gmax > RESTART_GRAD and bn[b, k] > 0:
+                limit = n_iter
+                keep_n = bn[b, k]
+                kept_total = total
+                for i in ti.static(range(MAX_BRIDGES)):
+                    for c in ti.static(range(3)):
+                        keep_x[i, c] = bx[b, k, i, c]
+                for i in ti.static(range(MAX_BRIDGES + 1)):
+                    for c in ti.static(range(3)):
+                        keep_stick[i, c] = stick[b, k, i, c]
+                bn[b, k] = 0
+                stick[b, k, 0, 0] = -1
+                stick[b, k, 0, 1] = 0
+                _forget_crossings(pc_num, b, k)
+        elif attempt == 2:
+            limit = 0
+            if keep_n > 0 and not (changed_last == 0 and total < kept_total * (1.0 - 1e-12)):
+                limit = 1
+                bn[b, k] = keep_n
+                for i in ti.static(range(MAX_BRIDGES)):
+                    for c in ti.static(range(3)):
+                        bx[b, k, i, c] = keep_x[i, c]
+                for i in ti.static(range(MAX_BRIDGES + 1)):
+                    for c in ti.static(range(3)):
+                        stick[b, k, i, c] = keep_stick[i, c]
+                _forget_crossings(pc_num, b, k)
+        for it in range(limit):
+            n = bn[b, k]
+            n_eval = n
+            moving = 0
+            moved = 0
+            for phase in range(3):   # (one `_evaluate` call site: see `_request`)
+                first = 0
+                count = 2 * n + 1
+                if phase == 1:
+                    first = 2 * n + 1
+                    count = 12 * n * moving
+                elif phase == 2:
+                    first = 14 * n + 1
+                    count = 10 * n * moving
+                _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, joints, bones, bone_r,
+                          pc_num, pc_int, pc_dir)
+                if phase == 0:
+                    total = 0.0
+                    for j in range(n + 1):
+                        total += pc_num[b, k, j, 0]
+                    if it == 0:
+                        first_total = total
+                    gmax = 0.0
+                    release = 0    # a point settled on its crease that the string pulls off
+                    for j in range(1, n + 1):
+                        d1 = _dir(pc_dir, b, k, j - 1, 1)
+                        d2 = _dir(pc_dir, b, k, j, 0)
+                        g = (d1 + d2).norm()
+                        ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones,
+                                                          bone_r)
+                        if ok:
+                            slope, c_big, c_small = crease_balance(_get_bridge(bx, b, k, j - 1), J,
+                                                                   O, u, r, R, d1, d2)
+                            g = ti.abs(slope)
+                            if g <= CREASE_SETTLED and ti.max(c_big, c_small) > CREASE_EXIT:
+                                release = 1
+                        gmax = ti.max(gmax, g)
+                    new_n, changed = _restructure(x, b, k, n, na, nb, bx, trial, stick, joints,
+                                                  bones, bone_r, pc_num, pc_int, pc_dir)
+                    changed_last = changed
+                    restructured |= changed
+                    if changed != 0:
+                        bn[b, k] = new_n
+                        _forget_crossings(pc_num, b, k)   # the pieces moved: search afresh
+                        gmax = 1.0
+                    elif gmax > PATH_TOL or release != 0:
+                        moving = 1
+                elif moving != 0:
+                    for j in range(1, n + 1):
+                        if phase == 1:
+                            if stick[b, k, j, 2] >= 0:
+                                _crease_step(x, b, k, n, j, bx, trial, stick, joints, bones, bone_r,
+                                             pc_num, pc_dir)
+                            else:
+                                _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
+                        else:
+                            moved += _line_search(x, b, k, n, j, na, nb, bx, trial, stick, joints,
+                                                  bones, bone_r, pc_num, pc_int, pc_dir)
+            # shortest, or as short as the length can tell: no trial shortened it
+            # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
+            # and another iteration would repeat this one
+            if gmax <= PATH_TOL or (moving != 0 and moved == 0):
+                stalled = moving
+                break
+            if it == limit - 1 and it > 0 and first_total - total < CRAWL * gmax * total:
+                stalled = 1
+        stalled &= ti.select(restructured == 0, 1, 0)
     return total, gmax, n_eval

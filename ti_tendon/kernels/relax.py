@@ -65,18 +65,19 @@ from .physics import (STRING, XX, YY, ZZ,
                       element_tension_and_stiffness, law_params_at, lever_weights,
                       solve_sym3, unpack_sym3, vec3)
 from .placement import bone_axes, place
-from .strings import bone_pressure, path_residual, string_path
+from .strings import bone_pressure, crease_pressure, path_residual, string_path
 
 mat3 = ti.math.mat3
 
 _array = ti.types.ndarray()
 # the Model's fixed arrays: element ends, kinds and laws (kind, parameters); the node-element
-# incidence (CSR); supports; bones (node pairs); each named string's first
-# internal element, its count and end nodes (`strs`)
+# incidence (CSR); supports; bones (node pairs) and the pairs that share a node
+# (`joints`: bone, bone, node); each named string's first internal element, its
+# count and end nodes (`strs`)
 ModelArrays = ti.types.argpack(
     ends=_array, kind=_array, law=_array, law_params=_array, inc_ptr=_array,
     inc_elem=_array, inc_sign=_array, fixed=_array, plane_n=_array, plane_p=_array,
-    can_contact=_array, bones=_array, strs=_array)
+    can_contact=_array, bones=_array, joints=_array, strs=_array)
 # per network: loads (N), rest lengths (mm), EA/L0 and the stiffness floor (N/mm),
 # bone radii and step caps (mm), tolerances (N)
 ParamArrays = ti.types.argpack(
@@ -401,6 +402,7 @@ def close_sweep(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.temp
     gather(m, p, w, b, exact_strings)
     if ti.static(has_bones and exact_strings):
         bone_pressure(m, w, b)
+        crease_pressure(m, p, s, w, b)
     if ti.static(has_bones):
         contact(m, s, w, b, has_planes)
     res, power = step(m, p, s, w, b, alpha, contact_eps, drift, has_bones, has_planes)

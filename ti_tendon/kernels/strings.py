@@ -8,7 +8,7 @@ tension from its length, pulling its two end nodes along the path's tangents
 import taichi as ti
 
 from .access import get3, set3
-from .paths import shortest_path
+from .paths import crease_balance, crease_circle, shortest_path
 from .physics import (STRING, capsule_parameter, element_stiffness, element_tension,
                       element_tension_and_stiffness, law_params_at, lever_weights, vec3)
 
@@ -34,8 +34,9 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
                    pc_int: ti.template(), pc_n: ti.template(), pc_num: ti.template(),
                    pc_dir: ti.template(), path_res: ti.template(), tension: ti.template(),
                    fe: ti.template(), fe_end: ti.template(), ke: ti.template(),
-                   ke_end: ti.template(), bones: ti.template(), bone_r: ti.template(),
-                   straight_floor, path_iter, nonlinear_law: ti.template()):
+                   ke_end: ti.template(), joints: ti.template(), bones: ti.template(),
+                   bone_r: ti.template(), straight_floor, path_iter,
+                   nonlinear_law: ti.template()):
     """String k (internal elements e0 … e0 + n_seg − 1) as one element: its path,
     length and tension T; T along the path's tangent on its first node (fe of
     e0) and on its last (fe_end of its last element), with the stiffness of
@@ -44,7 +45,7 @@ def _string_forces(y: ti.template(), b, k, e0, n_seg, strs: ti.template(), own: 
     na = strs[k, 2]
     nb = strs[k, 3]
     total, gmax, n = shortest_path(y, b, k, na, nb, path_iter, bridge_x, bridge_n, trial, stick,
-                                   bones, bone_r, pc_num, pc_int, pc_dir)
+                                   joints, bones, bone_r, pc_num, pc_int, pc_dir)
     pc_n[b, k] = n
     path_res[b, k] = gmax
     own[b, k, 2] = total
@@ -117,7 +118,7 @@ def string_path(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.temp
         _string_forces(w.y, b, k, e0, m.strs[k, 1], m.strs, w.own, m.law,
                        m.law_params, s.bridge_x, s.bridge_n, w.trial, s.stick, w.pc_int,
                        w.pc_n, w.pc_num, w.pc_dir, w.path_res, w.tension, w.fe, w.fe_end,
-                       w.ke, w.ke_end, m.bones, p.bone_r, straight_floor, path_iter,
+                       w.ke, w.ke_end, m.joints, m.bones, p.bone_r, straight_floor, path_iter,
                        nonlinear_law)
 
 
@@ -140,6 +141,39 @@ def bone_pressure(m: ti.template(), w: ti.template(), b):
                     ib = m.bones[c, 1]
                     set3(w.force, b, ia, get3(w.force, b, ia) - lw[0] * push)
                     set3(w.force, b, ib, get3(w.force, b, ib) - lw[1] * push)
+
+
+@ti.func
+def crease_pressure(m: ti.template(), p: ti.template(), s: ti.template(), w: ti.template(), b):
+    """Each exact string's bridge point held on a crease presses the two bones
+    there with T (d₁ + d₂) (d₁, d₂ the directions its pieces leave it in): on
+    each bone its part along that bone's normal (`crease_balance`), to the
+    bone's end nodes by the lever rule.  (The wrapped pieces' own pressure,
+    `bone_pressure`, ends at the point: a free point is balanced, d₁ + d₂ = 0.)"""
+    for k in range(m.strs.shape[0]):
+        e0 = m.strs[k, 0]
+        if m.kind[e0] == STRING:
+            for j in range(1, w.pc_n[b, k] + 1):
+                cr = s.stick[b, k, j, 2]
+                ok, J, O, u, r, R = crease_circle(w.y, b, cr, m.joints, m.bones, p.bone_r)
+                if ok:
+                    X = vec3(s.bridge_x[b, k, j - 1, 0], s.bridge_x[b, k, j - 1, 1],
+                             s.bridge_x[b, k, j - 1, 2])
+                    d1 = vec3(w.pc_dir[b, k, j - 1, 3], w.pc_dir[b, k, j - 1, 4],
+                              w.pc_dir[b, k, j - 1, 5])
+                    d2 = vec3(w.pc_dir[b, k, j, 0], w.pc_dir[b, k, j, 1], w.pc_dir[b, k, j, 2])
+                    slope, c_big, c_small = crease_balance(X, J, O, u, r, R, d1, d2)
+                    big = ti.select(p.bone_r[b, m.joints[cr, 0]] > p.bone_r[b, m.joints[cr, 1]],
+                                    m.joints[cr, 0], m.joints[cr, 1])
+                    for side in ti.static(range(2)):
+                        c = big if side == 0 else m.joints[cr, 0] + m.joints[cr, 1] - big
+                        push = w.tension[b, e0] * ((c_big / R) * (X - J) if side == 0
+                                                   else (c_small / r) * (X - O))
+                        ia = m.bones[c, 0]
+                        ib = m.bones[c, 1]
+                        lw = lever_weights(capsule_parameter(X, get3(w.y, b, ia), get3(w.y, b, ib)))
+                        set3(w.force, b, ia, get3(w.force, b, ia) + lw[0] * push)
+                        set3(w.force, b, ib, get3(w.force, b, ib) + lw[1] * push)
 
 
 @ti.func

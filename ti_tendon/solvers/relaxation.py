@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from .. import runtime
-from ..model import STRING, Model
+from ..model import STRING, Model, bone_joints
 from ..results import Result
 from ..kernels.paths import MAX_BRIDGES, PIECE_SLOTS
+from ..paths import crease_balance, joint_crease
 from ..state import Params, State
 from .common import ALPHA, BETA_MAX, SolverOptions, contiguous, precision, stiffness_floor
 from .launch import DeviceArrays, bind
@@ -137,12 +138,16 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                     x[b, nodes[on]] = p + frac[on, None] * (q - p)
 
 
-def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir) -> np.ndarray:
+def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir, x, radii, stick,
+               bridge_x) -> np.ndarray:
     """(B, n_bones, 3) N: the force the strings press onto each bone, summed over
     the wrapped pieces of every string, −T (dir_p + dir_q) per piece (exact: the
-    pressure of a frictionless wrap integrates to it)."""
+    pressure of a frictionless wrap integrates to it), and over the bridge
+    points held on a crease, T (d₁ + d₂) split on the two bones' normals
+    (`ti_tendon.kernels.strings.crease_pressure`)."""
     batch = tension.shape[0]
     out = np.zeros((batch, len(model.bone_names), 3))
+    joints = bone_joints(model.bone_nodes)
     for k, el in enumerate(model.elements):
         if el.kind != STRING:
             continue
@@ -152,6 +157,15 @@ def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir) -> np.nd
             hit = (bones >= 0) & (j <= pc_n[:, k])
             push = -(t[:, None] * (pc_dir[:, k, j, :3] + pc_dir[:, k, j, 3:]))
             np.add.at(out, (np.nonzero(hit)[0], bones[hit]), push[hit])
+        for b, j in zip(*np.nonzero((stick[:, k, 1:, 2] >= 0)
+                                    & (np.arange(1, MAX_BRIDGES + 1) <= pc_n[:, k, None]))):
+            cr = joint_crease(x[b], model.bone_nodes, radii[b], joints[stick[b, k, j + 1, 2]])
+            if cr is None:
+                continue
+            X = bridge_x[b, k, j]
+            _, c_big, c_small = crease_balance(X, cr, pc_dir[b, k, j, 3:], pc_dir[b, k, j + 1, :3])
+            out[b, cr[0]] += t[b] * c_big * (X - cr[2]) / cr[6]
+            out[b, cr[1]] += t[b] * c_small * (X - cr[3]) / cr[5]
     return out
 
 
@@ -325,7 +339,7 @@ class Relaxation:
                             w["pc_int"][..., 0], s["stick"], w["pc_num"][..., 4:6])
         if exact:
             press = bone_press(model, w["tension"], strs[:, 0], w["pc_n"], w["pc_int"][..., 0],
-                               w["pc_dir"])
+                               w["pc_dir"], s["x"], radii, s["stick"], s["bridge_x"])
         cbone, cn, clam = s["contact_bone"], s["contact_n"], s["contact_lam"]
         return Result(model=model, state=_state_of(s, exact),
                       rest_length=params.rest_length, stiffness=params.stiffness,
@@ -383,7 +397,7 @@ def model_arrays(model: Model, exact: bool) -> dict:
                 inc_ptr=model.incidence_ptr, inc_elem=model.incidence_element,
                 inc_sign=c(model.incidence_sign), fixed=fixed,
                 plane_n=c(model.plane_normal), plane_p=c(model.plane_point),
-                can_contact=can_contact, bones=bones,
+                can_contact=can_contact, bones=bones, joints=bone_joints(model.bone_nodes),
                 strs=np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]),
                                           np.int32))
 
@@ -445,7 +459,7 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 fe_end=zeros(bb, eb, 3), ke_end=zeros(bb, eb, 6), tension=zeros(batch, E),
                 force=zeros(batch, n, 3), knode=zeros(batch, n, 6),
                 contact_force=zeros(batch, n, 3), own=own,
-                trial=zeros(bb, sb, MAX_BRIDGES, 6),   # line search: base, step
+                trial=zeros(bb, sb, MAX_BRIDGES, 7),   # line search: base, step, kind
                 # the piece scratch (kernels/paths.py): length, lever, straight ends,
                 # rim crossing (angle, rim: 0 = `RIM_NONE`, so a solve's first
                 # crossing search is a full one); bone, side; the directions each
