@@ -10,7 +10,7 @@ import numpy as np
 
 from .errors import ModelError
 from .model import BONE_MODULUS, Element, Model, _readonly, _replace, internal_rest, law_arrays
-from .physics import BONE, KIND_NAMES, LAWS, ROD, STRING
+from .physics import BONE, KIND_NAMES, LAWS, ROD, SHAPES, SPHERE, STRING
 
 
 def _is_number(x) -> bool:
@@ -53,6 +53,17 @@ def _positive(value, what: str, source) -> float:
     return v
 
 
+def _shape(shape, where, nodes) -> None:
+    """Check a bone's shape name (`ti_tendon.physics.SHAPES`) for a bone of ``nodes`` nodes."""
+    if not isinstance(shape, str) or shape not in SHAPES:
+        raise ModelError(f"shape must be one of {', '.join(map(repr, SHAPES))}, got {shape!r}",
+                         where)
+    if SHAPES[shape].nodes != nodes:
+        raise ModelError(f"a {shape} bone names {SHAPES[shape].nodes} node(s), got {nodes}"
+                         + (" (a sphere: add_sphere, or nodes = [centre] in a file)"
+                            if shape == "sphere" else ""), where)
+
+
 class ModelBuilder:
     """Build a `Model` in code.
 
@@ -75,6 +86,7 @@ class ModelBuilder:
         self._node_index: dict[str, int] = {}
         self._elements: list[Element] = []
         self._loads: list[tuple[int, np.ndarray]] = []
+        self._spheres: list[tuple[str, int, float]] = []   # (name, centre node, radius)
         self.extras: dict = {}
 
     def _where(self, entry: str) -> str:
@@ -136,7 +148,8 @@ class ModelBuilder:
         if not isinstance(name, str) or not name:
             raise ModelError(f"{KIND_NAMES[kind]} name must be a non-empty string, got {name!r}",
                              self.source)
-        if any(e.name == name for e in self._elements):
+        if any(e.name == name for e in self._elements) or any(
+                sp[0] == name for sp in self._spheres):
             raise ModelError("duplicate element name", where)
         ia, ib = self._node(a, where), self._node(b, where)
         if ia == ib:
@@ -189,11 +202,32 @@ class ModelBuilder:
         """Two-sided elastic rod (tension and compression); fields as strings."""
         return self._add_element(ROD, name, a, b, modulus, radius, area, rest_length, 1)
 
-    def add_bone(self, name, a, b, radius, modulus: float = BONE_MODULUS) -> int:
-        """Bone: capsule of ``radius`` mm around segment a–b, and a stiff rod (area π r²)."""
+    def add_bone(self, name, a, b, radius, modulus: float = BONE_MODULUS,
+                 shape: str = "capsule") -> int:
+        """Bone: an obstacle of ``radius`` mm about segment a–b — ``shape``
+        'capsule' (the default) or 'cylinder' (infinite, about the line a–b;
+        `ti_tendon.physics.SHAPES`) — and a stiff rod (area π r²).  A sphere is
+        `add_sphere`."""
         where = self._where(f"bone {name!r}")
+        _shape(shape, where, nodes=2)
         r = _positive(radius, "radius", where)
-        return self._add_element(BONE, name, a, b, modulus, r, None, None, 1, capsule_radius=r)
+        k = self._add_element(BONE, name, a, b, modulus, r, None, None, 1, capsule_radius=r)
+        self._elements[k] = _replace(self._elements[k], shape=shape)
+        return k
+
+    def add_sphere(self, name, node, radius) -> int:
+        """Bone: a sphere of ``radius`` mm centred on ``node`` (no rod: hold the
+        node fixed or by rods/bones).  Returns its index among the spheres."""
+        where = self._where(f"bone {name!r}")
+        if not isinstance(name, str) or not name:
+            raise ModelError(f"bone name must be a non-empty string, got {name!r}", self.source)
+        if any(e.name == name for e in self._elements) or any(
+                sp[0] == name for sp in self._spheres):
+            raise ModelError("duplicate element name", where)
+        i = self._node(node, where)
+        r = _positive(radius, "radius", where)
+        self._spheres.append((name, i, r))
+        return len(self._spheres) - 1
 
     def add_load(self, node, force) -> None:
         """A force (2 or 3 numbers, N) on a node; loads on one node add up."""
@@ -270,6 +304,10 @@ class ModelBuilder:
         for i, f in self._loads:
             loads[i] += f
         bones = [e for e in order if e.kind == BONE]
+        spheres = self._spheres
+        for name, i, _ in spheres:
+            bone_end[i] = True
+        contact[:n_user] &= ~bone_end   # (a sphere's centre lies inside it)
         # A node with a load but no element at all can never be in equilibrium.
         touched = np.zeros(n, bool)
         touched[np.asarray(ends).reshape(-1)] = True
@@ -277,6 +315,11 @@ class ModelBuilder:
             if not touched[i]:
                 raise ModelError(f"load on {self._nodes[i]['name']!r}: the node has no element",
                                  self.source)
+        for name, i, _ in spheres:   # nothing else would hold it against the strings
+            if not fixed[i] and not touched[i]:
+                raise ModelError(f"bone {name!r}: its centre node "
+                                 f"{self._nodes[i]['name']!r} is free and has no element "
+                                 "(fix it, or hold it by rods or bones)", self.source)
         for p in paths:
             p.setflags(write=False)
         ro = _readonly
@@ -298,9 +341,13 @@ class ModelBuilder:
             law=law,
             law_params=law_params,
             paths=tuple(paths),
-            bone_nodes=ro(np.array([e.nodes for e in bones], np.int32).reshape(-1, 2)),
-            bone_radius=ro(np.array([e.radius for e in bones], float)),
-            bone_names=tuple(e.name for e in bones),
+            bone_nodes=ro(np.array([e.nodes for e in bones] + [(i, i) for _, i, _ in spheres],
+                                   np.int32).reshape(-1, 2)),
+            bone_radius=ro(np.array([e.radius for e in bones] + [r for _, _, r in spheres],
+                                    float)),
+            bone_names=tuple(e.name for e in bones) + tuple(nm for nm, _, _ in spheres),
+            bone_kind=ro(np.array([SHAPES[e.shape].kind for e in bones] + [SPHERE] * len(spheres),
+                                  np.int32)),
             source=self.source,
             extras=dict(self.extras),
         )

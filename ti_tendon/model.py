@@ -12,8 +12,12 @@ arrays that the kernels consume.  Finalizing is where modelling choices land:
   elements joined by ``n - 1`` *particles* (extra free nodes) placed evenly on
   the straight line between its end nodes; each segment gets ``1/n`` of the
   string's rest length.  Particles let a string drape and slide over bones.
-* A bone is a capsule (segment + radius) and also a stiff two-sided rod
-  between its nodes (default E = 8000 MPa, area π r²).
+* A bone is an obstacle of a kind (`ti_tendon.physics.SHAPES`, `bone_kind`):
+  a capsule (segment + radius; the default) or an infinite cylinder (axis
+  through its two nodes + radius), and then also a stiff two-sided rod between
+  its nodes (default E = 8000 MPa, area π r²); or a sphere centred on one node
+  (no rod, not an element: its row of `bone_nodes` names that node twice; the
+  spheres come after the other bones).
 * Every free node that belongs to a string (end node or particle) and is not an
   end of a bone is kept outside every bone capsule (frictionless, unilateral
   contact).  The capsule radius is the bone radius: a string's centreline stays
@@ -33,8 +37,8 @@ import numpy as np
 
 from .errors import ModelError
 
-from .physics import (BONE, KIND_NAMES, LAW_SLOTS, LAWS, ROD, STRING, TOE_SHAPE,  # noqa: F401
-                      TOE_STRAIN)
+from .physics import (BONE, CAPSULE, KIND_NAMES, LAW_SLOTS, LAWS, ROD, SHAPE_NAMES,  # noqa: F401
+                      SHAPES, SPHERE, STRING, TOE_SHAPE, TOE_STRAIN)
 
 BONE_MODULUS = 8000.0  # MPa, paper §II-C ("high stiffness of 8 GPa")
 
@@ -55,6 +59,7 @@ class Element:
     radius: float = 0.0       # bone capsule radius, mm (0 for strings/rods)
     law: str = "linear"       # strings: a name in ti_tendon.physics.LAWS ("linear", "toe")
     law_params: tuple = ()    # the law's parameters in the order LAWS[law] names them
+    shape: str = "capsule"    # bones: a name in ti_tendon.physics.SHAPES (not "sphere")
 
     @property
     def law_parameters(self) -> dict:
@@ -96,6 +101,8 @@ class Model:
     bone_names: tuple[str, ...]
     source: str | None = None
     extras: dict = field(default_factory=dict, compare=False)   # e.g. [inference] sections
+    bone_kind: np.ndarray | None = None  # (n_bones,) int32 physics.CAPSULE/SPHERE/CYLINDER
+    # (None: all capsules)
     # ---- derived in __post_init__ (never passed, never written later) -------
     incidence_ptr: np.ndarray = field(init=False, repr=False, compare=False)
     """(N + 1,) int32 CSR row pointers: node i's elements are incidence_element[ptr[i]:ptr[i+1]]."""
@@ -136,6 +143,9 @@ class Model:
         object.__setattr__(self, "has_planes", bool(np.any(self.plane_normal != 0)))
         object.__setattr__(self, "nonlinear_law", bool(np.any(self.law != LAWS["linear"].kind)))
         object.__setattr__(self, "has_bones", len(self.bone_names) > 0)
+        if self.bone_kind is None:
+            object.__setattr__(self, "bone_kind",
+                               _readonly(np.full(len(self.bone_names), CAPSULE, np.int32)))
         object.__setattr__(self, "has_segmented",
                            any(e.kind == STRING and e.segments > 1 for e in self.elements))
 
@@ -158,6 +168,11 @@ class Model:
     @property
     def n_elements(self) -> int:
         return len(self.elements)
+
+    @property
+    def bone_shapes(self) -> tuple[str, ...]:
+        """Each bone's shape name (`ti_tendon.physics.SHAPES`), `bone_names` order."""
+        return tuple(SHAPE_NAMES[int(k)] for k in self.bone_kind)
 
     def node_index(self, name: str) -> int:
         try:

@@ -17,13 +17,13 @@ import numpy as np
 
 from .builder import ModelBuilder
 from .model import BONE, ROD, STRING, Model, ModelError
-from .physics import LAWS
+from .physics import LAWS, SHAPES, SPHERE
 
 _NODE_KEYS = {"name", "position", "fixed", "plane"}
 _ELEM_KEYS = {"name", "nodes", "modulus", "radius", "area", "rest_length", "segments"}
 # strings only: the tendon law and every law's parameters (ti_tendon.physics.LAWS)
 _LAW_KEYS = ("law",) + tuple(dict.fromkeys(n for law in LAWS.values() for n in law.names))
-_BONE_KEYS = {"name", "nodes", "radius", "modulus"}
+_BONE_KEYS = {"name", "nodes", "radius", "modulus", "shape"}   # shape: physics.SHAPES
 _LOAD_KEYS = {"node", "force"}
 _TOP_KEYS = {"name", "nodes", "strings", "rods", "bones", "loads"}
 # Sections other modules read (kept unparsed in model.extras); anything else is a typo.
@@ -89,8 +89,21 @@ def model_from_dict(doc: dict, source: str | None = None) -> Model:
         for req in ("name", "nodes", "radius"):
             if req not in entry:
                 raise ModelError(f"{what}: missing '{req}'", source)
+        shape = entry.get("shape", "capsule")
+        if not isinstance(shape, str) or shape not in SHAPES:
+            raise ModelError(f"{what}: shape must be one of {', '.join(map(repr, SHAPES))}, "
+                             f"got {shape!r}", source)
+        if SHAPES[shape].nodes == 1:   # a sphere: nodes = [centre], no rod, no modulus
+            nodes = entry["nodes"]
+            if not (isinstance(nodes, list) and len(nodes) == 1 and isinstance(nodes[0], str)):
+                raise ModelError(f"{what}: a {shape} names one node, nodes = [\"centre\"]",
+                                 source)
+            if "modulus" in entry:
+                raise ModelError(f"{what}: a {shape} has no rod, so no modulus", source)
+            b.add_sphere(entry["name"], nodes[0], entry["radius"])
+            continue
         nodes = _two_names(entry["nodes"], what, source)
-        b.add_bone(entry["name"], nodes[0], nodes[1], entry["radius"],
+        b.add_bone(entry["name"], nodes[0], nodes[1], entry["radius"], shape=shape,
                    **({"modulus": entry["modulus"]} if "modulus" in entry else {}))
     for n, entry in enumerate(_table_list(doc, "loads", source)):
         what = f"load #{n + 1}"
@@ -177,6 +190,8 @@ def model_to_toml(model: Model, *, loads=None, positions=None, rest_length=None,
             lines += ["", "[[bones]]", f"name = {json.dumps(e.name)}",
                       f"nodes = [{json.dumps(a)}, {json.dumps(b)}]",
                       f"radius = {_fmt(e.radius)}", f"modulus = {_fmt(e.modulus)}"]
+            if e.shape != "capsule":
+                lines.append(f"shape = {json.dumps(e.shape)}")
             continue
         lines += ["", "[[strings]]" if e.kind == STRING else "[[rods]]",
                   f"name = {json.dumps(e.name)}", f"nodes = [{json.dumps(a)}, {json.dumps(b)}]",
@@ -187,6 +202,11 @@ def model_to_toml(model: Model, *, loads=None, positions=None, rest_length=None,
         if e.law != "linear":
             lines += [f"law = {_toml_value(e.law)}"] + [
                 f"{k} = {_fmt(v)}" for k, v in e.law_parameters.items()]
+    for c, kind in enumerate(model.bone_kind):
+        if kind == SPHERE:
+            lines += ["", "[[bones]]", f"name = {json.dumps(model.bone_names[c])}",
+                      f"nodes = [{json.dumps(names[model.bone_nodes[c, 0]])}]",
+                      f"radius = {_fmt(model.bone_radius[c])}", 'shape = "sphere"']
     load = model.loads if loads is None else np.asarray(loads, float)
     for i in range(model.n_user_nodes):
         if np.any(load[i] != 0):

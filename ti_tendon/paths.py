@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import capsule_surface_point
-from .wrapping import segment_axis_parameters, wrapped_segment, wrapped_segment_points
+from .physics import bone_surface_point
+from .wrapping import bone_axis, bone_cut, bone_wrap, bone_wrap_points
 
 # --- exact strings (issue 19): a string's shortest path over several bones -------------
 MAX_BRIDGES = 3         # bridge points per string (kernels/paths.py)
@@ -33,17 +33,18 @@ def string_piece(p, q, capsules, skip=(), stick=(-1, 0)):
     """The shortest path p → q round at most one capsule: the chord, or the
     `wrapped_segment` round the capsule its chord bends most around.  Returns
     ``(length, dir_p, dir_q, capsule, lever_t, tangent_p, tangent_q)``
-    (capsule -1: the chord).  ``capsules``: a list of (a, b, radius); capsules
+    (capsule -1: the chord).  ``capsules``: a list of (a, b, radius) or (a, b,
+    radius, kind) (`ti_tendon.physics.SHAPES`; capsule when left out); capsules
     whose index is in ``skip`` are no obstacle."""
     p, q = np.asarray(p, float), np.asarray(q, float)
     d = q - p
     length = float(np.linalg.norm(d))
     best = (length, d / max(length, 1e-300), -d / max(length, 1e-300), -1, 0.0, p, q)
-    for c, (a, b, r) in enumerate(capsules):
+    for c, (a, b, r, *shape) in enumerate(capsules):
         if c in skip or r <= 0 or length <= 1e-9:
             continue
-        lw, dp, dq, lev, tp, tq, wraps = wrapped_segment(p, q, a, b, r,
-                                                         stick[1] if c == stick[0] else 0)
+        lw, dp, dq, lev, tp, tq, wraps = bone_wrap(p, q, a, b, r,
+                                                   stick[1] if c == stick[0] else 0, *shape)
         if wraps and (lw > best[0] or best[3] < 0):   # (the first wrap even at a tie: kernel)
             best = (lw, dp, dq, c, lev, tp, tq)
     return best
@@ -60,10 +61,13 @@ def piece_side(p, pc, capsules) -> int:
     finger at 0.5–16 N.)"""
     if pc[3] < 0:
         return 0
-    a, b, r = capsules[pc[3]]
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    axis = (b - a) / np.linalg.norm(b - a)
+    a, b, r, *shape = capsules[pc[3]]
+    a, b = bone_axis(np.asarray(p, float), pc[6], np.asarray(a, float), np.asarray(b, float),
+                     r, *shape)[:2]   # (the capsule standing for its kind)
     axl = float(np.linalg.norm(b - a))
+    if axl <= 0.0:   # a sphere: nothing to hold
+        return 0
+    axis = (b - a) / np.linalg.norm(b - a)
     zp, zq = (pc[5] - a) @ axis, (pc[6] - a) @ axis
     if (zp <= 0.0 and zq <= 0.0) or (zp >= axl and zq >= axl):
         return 0
@@ -74,12 +78,10 @@ def deepest_cut(p, q, capsules, skip=()):
     """(capsule, s): the capsule (index not in ``skip``) that the straight segment
     p → q enters deepest, -1 for none, and the segment parameter s there."""
     worst, s_worst, gap_worst = -1, 0.0, 0.0
-    for c, (a, b, r) in enumerate(capsules):
+    for c, (a, b, r, *shape) in enumerate(capsules):
         if c in skip or r <= 0:
             continue
-        s, t = segment_axis_parameters(np.asarray(p, float), np.asarray(q, float),
-                                       np.asarray(a, float), np.asarray(b, float))
-        gap = float(np.linalg.norm(p + s * (q - p) - (a + t * (b - a)))) - r
+        s, t, gap = bone_cut(p, q, a, b, r, *shape)
         # (a cut at an end is the end lying on the bone: a node in contact)
         if gap < -CUT_EPS * r and gap < gap_worst and 1e-6 < s < 1.0 - 1e-6:
             worst, s_worst, gap_worst = c, s, gap
@@ -88,8 +90,8 @@ def deepest_cut(p, q, capsules, skip=()):
 
 def _push_out(p, capsules, margin=0.0):
     for _ in range(2):
-        for a, b, r in capsules:
-            s, n, dist = capsule_surface_point(p, a, b, r)
+        for a, b, r, *shape in capsules:
+            s, n, dist = bone_surface_point(p, a, b, r, *shape)
             if r > 0 and 1e-12 * r < dist < r:
                 p = p + (r * (1.0 + margin) - dist) * n
     return p
@@ -130,7 +132,7 @@ def _leave(u, v, s, capsule, backwards):
     inside, outside = s, (0.0 if backwards else 1.0)
     for _ in range(LEAVE_STEPS):
         mid = 0.5 * (inside + outside)
-        if capsule_surface_point(u + mid * (v - u), a, b, r)[2] < r:
+        if bone_surface_point(u + mid * (v - u), a, b, r, *capsule[3:])[2] < r:
             inside = mid
         else:
             outside = mid
@@ -288,9 +290,9 @@ def path_points(a, b, capsules, bridges=(), skip_a=(), skip_b=(),
         if pc[3] < 0:
             pts.append(p)
             continue
-        ca, cb, r = capsules[pc[3]]
+        ca, cb, r, *shape = capsules[pc[3]]
         side = stick[1] if pc[3] == stick[0] else 0
         n = max(2, int(np.ceil(pc[0] / spacing)))
-        pts += list(wrapped_segment_points(p, q, ca, cb, r, np.arange(n) / n, side))
+        pts += list(bone_wrap_points(p, q, ca, cb, r, np.arange(n) / n, side, *shape))
     pts.append(nodes[-1])
     return np.array(pts)

@@ -57,6 +57,26 @@ closest point of the axis to p is ``a + t (b − a)`` with
 axis at parameter ``t`` goes to the bone's end nodes by the lever rule:
 ``(1 − t) f`` to a and ``t f`` to b (same resultant and moment about the axis
 point).
+
+Obstacle kinds (issue 19).  Every obstacle ("bone") is the set of points
+within ``r`` of the axis points ``a + t (b − a)`` for t in its `Shape`'s
+``span``: a *capsule* t ∈ [0, 1]; a *sphere* t ∈ [0, 0], centred on one node
+(its two node indices are equal, b = a: no rod); a *cylinder* t ∈ (−∞, ∞),
+the infinite cylinder about the line through its two nodes, as MuJoCo's
+cylinder wrap treats it (the helix is the exact geodesic: no caps, no rims;
+drawn between its nodes).  `bone_parameter` is the one dispatch of the
+geometry: the closest axis parameter, clamped to the span (unclamped for a
+cylinder; 0 for a zero axis, no 0/0).  The wrap dispatch is
+`ti_tendon.wrapping.bone_axis`: each kind is wrapped by the one capsule wrap
+with a capsule standing for it (a sphere: a capsule of zero axis; a
+cylinder: a capsule whose axis reaches past the segment's ends, so its rims
+are never met).  A capsule's arithmetic is the original one, bit for bit.
+`SHAPES` is the registry (name → `Shape`) that the builder and the model
+file read; `Model.bone_kind` holds each bone's kind.  A new shape: its entry
+here and its branch in `bone_parameter` (physics.py), its branch in
+`bone_axis` (wrapping.py), their ``ti.func`` twins
+(kernels/physics.py: `bone_parameter`, `bone_axis`) and a closed-form test;
+the drawing (finger/draw.py, recording.py) falls back to its axis' capsule.
 """
 from __future__ import annotations
 
@@ -110,6 +130,26 @@ class Law:
 
 LAWS = {"linear": Law(LINEAR),
         "toe": Law(TOE, (("toe_strain", TOE_STRAIN), ("toe_shape", TOE_SHAPE)))}
+
+# obstacle kinds (Model.bone_kind): see the module docstring
+CAPSULE, SPHERE, CYLINDER = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Shape:
+    """An obstacle kind: its code (`Model.bone_kind`), how many nodes it names
+    (2: an axis a–b and a stiff rod between them; 1: centred on one node, no
+    rod) and its span of axis parameters (t_lo, t_hi)."""
+
+    kind: int
+    nodes: int
+    span: tuple
+
+
+SHAPES = {"capsule": Shape(CAPSULE, 2, (0.0, 1.0)),
+          "sphere": Shape(SPHERE, 1, (0.0, 0.0)),
+          "cylinder": Shape(CYLINDER, 2, (-np.inf, np.inf))}
+SHAPE_NAMES = {s.kind: name for name, s in SHAPES.items()}
 
 # packed symmetric 3×3 slots
 XX, YY, ZZ, XY, XZ, YZ = range(6)
@@ -230,6 +270,30 @@ def capsule_parameter(p, a, b) -> np.ndarray:
     return np.clip(np.sum((p - a) * ab, axis=-1) / np.sum(ab * ab, axis=-1), 0.0, 1.0)
 
 
+def bone_parameter(p, a, b, kind=CAPSULE) -> np.ndarray:
+    """Parameter t of the axis point a + t (b − a) of an obstacle of ``kind``
+    closest to p: clamped to [0, 1] (capsule, and a sphere, whose zero axis
+    gives t = 0 with no 0/0), unclamped for a cylinder (module docstring)."""
+    p, a, b = map(np.asarray, (p, a, b))
+    ab = b - a
+    t = np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    return np.where(np.asarray(kind) == CYLINDER, t, np.clip(t, 0.0, 1.0))
+
+
+def bone_closest_point(p, a, b, kind=CAPSULE):
+    """(q, t): the axis point q of an obstacle of ``kind`` closest to p, and its
+    parameter t (`bone_parameter`)."""
+    t = bone_parameter(p, a, b, kind)
+    a, b = np.asarray(a), np.asarray(b)
+    return a + t[..., None] * (b - a), t
+
+
+def bone_surface_point(p, a, b, radius, kind=CAPSULE):
+    """`capsule_surface_point` for an obstacle of ``kind`` (module docstring)."""
+    q, _ = bone_closest_point(p, a, b, kind)
+    return _surface_from_axis(p, q, radius)
+
+
 def capsule_closest_point(p, a, b):
     """(q, t): the point q of the axis a–b closest to p, and its parameter t."""
     t = capsule_parameter(p, a, b)
@@ -242,6 +306,11 @@ def capsule_surface_point(p, a, b, radius):
     unit normal n there, and p's distance from the axis (mm).  A point on the
     axis has no normal (n = 0, s = p)."""
     q, _ = capsule_closest_point(p, a, b)
+    return _surface_from_axis(p, q, radius)
+
+
+def _surface_from_axis(p, q, radius):
+    """(s, n, dist) of p about its closest axis point q (`capsule_surface_point`)."""
     d = np.asarray(p) - q
     dist = np.linalg.norm(d, axis=-1)
     safe = dist > 1e-12 * np.asarray(radius)

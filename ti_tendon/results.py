@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .model import BONE, ROD, STRING, Model
+from .model import BONE, ROD, SPHERE, STRING, Model
 from .state import State
 
 
@@ -94,7 +94,8 @@ class Result:
         if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
             # exact strings: straight pieces and arcs through the bridge points
             from .paths import path_points
-            caps = [(pos[i], pos[j], r) for (i, j), r in zip(m.bone_nodes, self.radii(b))]
+            caps = [(pos[i], pos[j], r, kind) for (i, j), r, kind
+                    in zip(m.bone_nodes, self.radii(b), m.bone_kind)]
             st = self.state
             n = int(st.bridge_count[b, k]) if st.bridge_count is not None else 0
             bridges = st.bridge_points[b, k, :n] if n else ()
@@ -253,6 +254,14 @@ class Result:
                 entry["tension_max"] = float(self.tension_max[b, k])
             entry["path"] = self.path(b, k).tolist()
             groups[e.kind][e.name] = entry
+        for c, kind in enumerate(m.bone_kind):   # spheres: bones that are no element
+            if kind == SPHERE:
+                groups[BONE][m.bone_names[c]] = {
+                    "contact_force": self.bone_contact_force[b, c].tolist(), "tension": 0.0,
+                    "shape": "sphere"}
+        for c, e in enumerate(m.elements):
+            if e.kind == BONE and e.shape != "capsule":
+                groups[BONE][e.name]["shape"] = e.shape
         out = {"name": m.name, "converged": bool(self.converged[b]),
                "method": self.method_of(b),
                "iterations": int(self.iterations[b]), "residual": float(self.residual[b]),

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .physics import CAPSULE, CYLINDER, SPHERE
+
 
 # --- a string segment wrapped around a capsule (issue 10) -----------------------------
 HOLD_ANGLE = 0.5 * np.pi   # rad: a wrap's held sense of rotation counts past this (`_wrap_around`)
@@ -28,6 +30,8 @@ def segment_axis_parameters(p, q, a, b):
     [0, 1]; parallel segments: s = 0).  One pair of segments (3-vectors)."""
     d1, d2, r = q - p, b - a, p - a
     aa, e, f = d1 @ d1, d2 @ d2, d2 @ r
+    if e <= 0.0:   # a point axis (a sphere): the segment's point nearest a
+        return (float(np.clip(-(d1 @ r) / aa, 0.0, 1.0)) if aa > 1e-30 else 0.0), 0.0
     if aa <= 1e-30:
         return 0.0, float(np.clip(f / e, 0.0, 1.0))
     c, bb = d1 @ r, d1 @ d2
@@ -185,12 +189,14 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     s, t = segment_axis_parameters(p, q, a, b)
     ax = b - a
     axl = float(np.linalg.norm(ax))
-    u = ax / axl
+    u = ax / axl if axl > 0.0 else np.zeros(3)   # (a zero axis: a sphere, `bone_axis`)
     none = (0.0, RIM_NONE)
     gap = float(np.linalg.norm(p + s * (q - p) - (a + t * ax)))
     if side == 0 and (gap >= r or (gap >= r * (1.0 - END_TOUCH) and (s <= 0.0 or s >= 1.0))):
         return [], t, none
     cyl = _wrap_around(p, q, a, u, r, True, side)
+    if axl <= 0.0:   # no cylinder: the sphere alone (its "end" at a, held by nothing)
+        cyl = cyl[:5] + (False,)
     z = [(cyl[3] - a) @ u, (cyl[4] - a) @ u] if cyl[5] else [(p - a) @ u, (q - a) @ u]
     if cyl[5] and 0.0 <= min(z) and max(z) <= axl:          # on the cylinder
         return [(p, q, a, u, True)], float(np.clip(0.5 * (z[0] + z[1]) / axl, 0.0, 1.0)), none
@@ -381,3 +387,57 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
         points[second] = _points_around(*pieces[1][:4], r, pieces[1][4],
                                         s[second] - lengths[0], side)
     return points
+
+
+# --- the obstacle kinds' one wrap dispatch (ti_tendon.physics: SHAPES) ---------------
+# A cylinder's stand-in capsule reaches CYLINDER_REACH axis lengths (plus the
+# radius and the segment's length) past the segment's projection on its axis:
+# the wrap's tangent points lie between the ends' projections (the helix rises
+# linearly), so its rims are never met — the margin only keeps rounding away.
+CYLINDER_REACH = 1.0
+
+
+def bone_axis(p, q, a, b, r, kind=CAPSULE):
+    """(a', b', t0, t1): the capsule a'–b' (radius r) whose wrap of segment
+    p → q is the wrap of the obstacle of ``kind`` about a–b, and the parameters
+    on a–b of a' and b' (a lever t' on a'–b' is t0 + t' (t1 − t0) on a–b): a
+    capsule itself (0, 1); a sphere a–a (b = a already: one node); a cylinder
+    the stretch of its infinite axis past the ends' projections
+    (`CYLINDER_REACH`)."""
+    if kind == CYLINDER:
+        ab = b - a
+        ll = float(ab @ ab)
+        tp, tq = float((p - a) @ ab) / ll, float((q - a) @ ab) / ll
+        m = CYLINDER_REACH + (r + float(np.linalg.norm(q - p))) / np.sqrt(ll)
+        t0, t1 = min(tp, tq) - m, max(tp, tq) + m
+        return a + t0 * ab, a + t1 * ab, t0, t1
+    if kind == SPHERE:
+        return a, a, 0.0, 1.0
+    return a, b, 0.0, 1.0
+
+
+def bone_wrap(p, q, a, b, radius, side=0, kind=CAPSULE):
+    """`wrapped_segment` round an obstacle of ``kind`` (`bone_axis`): the same
+    returns, the lever parameter on a–b."""
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    a2, b2, t0, t1 = bone_axis(p, q, a, b, float(radius), kind)
+    length, dp, dq, lev, tp, tq, wraps = wrapped_segment(p, q, a2, b2, radius, side)
+    return length, dp, dq, t0 + lev * (t1 - t0), tp, tq, wraps
+
+
+def bone_wrap_points(p, q, a, b, radius, fracs, side=0, kind=CAPSULE, guess=(0.0, RIM_NONE)):
+    """`wrapped_segment_points` round an obstacle of ``kind`` (`bone_axis`)."""
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    a2, b2, _, _ = bone_axis(p, q, a, b, float(radius), kind)
+    return wrapped_segment_points(p, q, a2, b2, radius, fracs, side, guess)
+
+
+def bone_cut(p, q, a, b, r, kind=CAPSULE):
+    """(s, t, gap): the closest points of segment p → q and the obstacle's axis
+    (s on the segment, t on a–b) and the distance there minus r (< 0: the
+    segment enters the obstacle)."""
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    a2, b2, t0, t1 = bone_axis(p, q, a, b, r, kind)
+    s, t = segment_axis_parameters(p, q, a2, b2)
+    gap = float(np.linalg.norm(p + s * (q - p) - (a2 + t * (b2 - a2)))) - r
+    return s, t0 + t * (t1 - t0), gap

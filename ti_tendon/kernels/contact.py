@@ -1,7 +1,8 @@
 """``ti.func`` building blocks of frictionless bone contact (one bone, or two at once
 in a crease), used by the general relaxation kernel.  Units: mm, N.
 
-A bone is a capsule: the points within ``radius`` of its axis segment a–b.  A
+A bone is an obstacle of a kind (`ti_tendon.physics` SHAPES: capsule, sphere,
+cylinder): the points within ``radius`` of its axis points (`bone_parameter`).  A
 node outside it is free; a node pressed onto it may slide on its surface
 (frictionless: the bone pushes only along the outward normal); a node pressed
 into the concave crease where two capsules meet is held by both, each pushing
@@ -10,7 +11,7 @@ squares (`contact_forces`).
 """
 import taichi as ti
 
-from .physics import capsule_parameter
+from .physics import CAPSULE, bone_parameter
 
 vec3 = ti.math.vec3
 
@@ -20,8 +21,15 @@ def capsule_gap(p, a, b, radius):
     """(t, n, dist): the axis parameter of the capsule point closest to p, the
     outward unit normal there, and p's distance from the axis (mm); a point on
     the axis leaves along a perpendicular."""
+    return bone_gap(p, a, b, radius, CAPSULE)
+
+
+@ti.func
+def bone_gap(p, a, b, radius, kind):
+    """`capsule_gap` for an obstacle of ``kind`` (`ti_tendon.physics` SHAPES: its
+    axis parameter from `bone_parameter`; a sphere's centre leaves along x)."""
     ab = b - a
-    t = capsule_parameter(p, a, b)
+    t = bone_parameter(p, a, b, kind)
     d = p - (a + t * ab)
     dist = d.norm()
     n = vec3(0.0)
@@ -31,6 +39,8 @@ def capsule_gap(p, a, b, radius):
         perp = ab.cross(vec3(1.0, 0.0, 0.0))
         if perp.norm() < 1e-6 * ab.norm():
             perp = ab.cross(vec3(0.0, 1.0, 0.0))
+        if perp.norm() <= 0.0:   # (a sphere's centre)
+            perp = vec3(1.0, 0.0, 0.0)
         n = perp.normalized()
     return t, n, dist
 
@@ -38,14 +48,21 @@ def capsule_gap(p, a, b, radius):
 @ti.func
 def onto_crease(p, a0, b0, r0, a1, b1, r1):
     """The point near p on both capsule surfaces (a0–b0, r0) and (a1–b1, r1), their
-    crease: Newton steps on the two distance constraints, each the least-norm
-    correction p -= Jᵀ(J Jᵀ)⁻¹ g with J the two normals (quadratic convergence;
-    4 steps reach rounding from a sweep's step away).  Parallel normals: onto
-    the first surface."""
+    crease (`onto_bone_crease` of two capsules)."""
+    return onto_bone_crease(p, a0, b0, r0, CAPSULE, a1, b1, r1, CAPSULE)
+
+
+@ti.func
+def onto_bone_crease(p, a0, b0, r0, k0, a1, b1, r1, k1):
+    """The point near p on both obstacle surfaces (a0–b0, r0, kind k0) and (a1–b1,
+    r1, kind k1), their crease: Newton steps on the two distance constraints, each
+    the least-norm correction p -= Jᵀ(J Jᵀ)⁻¹ g with J the two normals (quadratic
+    convergence; 4 steps reach rounding from a sweep's step away).  Parallel
+    normals: onto the first surface."""
     q = p
     for _step in range(4):   # (not `_`: the loop index would clash with unpacked names)
-        t0, n0, d0 = capsule_gap(q, a0, b0, r0)
-        t1, n1, d1 = capsule_gap(q, a1, b1, r1)
+        t0, n0, d0 = bone_gap(q, a0, b0, r0, k0)
+        t1, n1, d1 = bone_gap(q, a1, b1, r1, k1)
         g0 = d0 - r0
         g1 = d1 - r1
         c = n0.dot(n1)

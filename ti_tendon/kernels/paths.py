@@ -46,8 +46,8 @@ those fixed the draped finger's 24 cases converge in 168–2,155 sweeps.
 import taichi as ti
 
 from .access import get3
-from .physics import (RIM_NONE, capsule_parameter, segment_axis_parameters, solve_sym3, vec3,
-                      wrapped_segment_side)
+from .physics import (RIM_NONE, axis_unit, bone_axis, bone_parameter, segment_axis_parameters,
+                      solve_sym3, vec3, wrapped_segment_side)
 
 # the path's constants are the NumPy twin's (ti_tendon.physics): bridge points per
 # string (the finger needs at most 1), |∇L| below which a path is shortest, the
@@ -103,8 +103,9 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side, gue
         ib = bones[c, 1]
         if (bone_r[b, c] > 0.0 and length > 1e-9 and node_p != ia and node_p != ib
                 and node_q != ia and node_q != ib):
-            a = get3(x, b, ia)
-            e = get3(x, b, ib)
+            # the capsule standing for bone c's kind (`bone_axis`), its lever mapped back
+            a, e, t0, t1 = bone_axis(bones[c, 2], p, q, get3(x, b, ia), get3(x, b, ib),
+                                     bone_r[b, c])
             held = 0.0
             g_rim = RIM_NONE
             if c == stick_bone:
@@ -121,12 +122,12 @@ def piece(x: ti.template(), b, p, q, node_p, node_q, stick_bone, stick_side, gue
                 dir_p = da
                 dir_q = db
                 bone = c
-                lever = lev
+                lever = t0 + lev * (t1 - t0)
                 sp = s_a
                 sq = s_b
                 phi = f
                 rim = at
-                u = (e - a).normalized()
+                u = axis_unit(e - a)
                 turn = (p - a).cross(da).dot(u)
                 side = ti.select(turn > 0.0, 1, -1)
                 # (a wrap on one end sphere alone holds no sense: `paths.piece_side`)
@@ -151,8 +152,8 @@ def deepest_cut(x: ti.template(), b, p, q, skip, node_p, node_q, bones: ti.templ
         ib = bones[c, 1]
         if (c != skip and bone_r[b, c] > 0.0 and node_p != ia and node_p != ib and node_q != ia
                 and node_q != ib):
-            a = get3(x, b, ia)
-            e = get3(x, b, ib)
+            a, e, t0, t1 = bone_axis(bones[c, 2], p, q, get3(x, b, ia), get3(x, b, ib),
+                                     bone_r[b, c])
             s, t = segment_axis_parameters(p, q, a, e)
             gap = (p + s * (q - p) - (a + t * (e - a))).norm() - bone_r[b, c]
             # (a cut at an end is the end lying on the bone: a node in contact)
@@ -172,7 +173,7 @@ def push_out(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template()
             a = get3(x, b, bones[c, 0])
             e = get3(x, b, bones[c, 1])
             ab = e - a
-            t = ti.math.clamp((p - a).dot(ab) / ab.dot(ab), 0.0, 1.0)
+            t = bone_parameter(p, a, e, bones[c, 2])
             d = p - (a + t * ab)
             dist = d.norm()
             if dist < bone_r[b, c] and dist > 1e-12 * bone_r[b, c]:   # (no bones: r = 0)
@@ -430,7 +431,7 @@ def _leave(x: ti.template(), b, u, v, s, c, backwards, bones: ti.template(),
     for _ in range(LEAVE_STEPS):
         mid = 0.5 * (inside + outside)
         point = u + mid * (v - u)
-        if (point - (a + capsule_parameter(point, a, e) * (e - a))).norm() < r:
+        if (point - (a + bone_parameter(point, a, e, bones[c, 2]) * (e - a))).norm() < r:
             inside = mid
         else:
             outside = mid

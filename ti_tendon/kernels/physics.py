@@ -6,9 +6,9 @@ mechanics and the conventions (packed symmetric slots, slack scale).
 """
 import taichi as ti
 
-from ..physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE,  # noqa: F401
-                       TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # named constants
-from ..wrapping import (CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
+from ..physics import (BONE, CAPSULE, CYLINDER, LAW_SLOTS, LINEAR, ROD, SPHERE,  # noqa: F401
+                       STRING, TOE, TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ)  # constants
+from ..wrapping import (CYLINDER_REACH, CROSSING_DONE, CROSSING_MARGIN, CROSSING_POLISH,  # noqa: F401
                         CROSSING_SCAN, CROSSING_SECANT, CROSSING_SECANT_BASE, CROSSING_STEPS,
                         CROSSING_WARM, END_TOUCH, HOLD_ANGLE, RIM_AT_A, RIM_AT_B, RIM_NONE)
 
@@ -148,6 +148,51 @@ def capsule_parameter(p, a, b):
 
 
 @ti.func
+def bone_parameter(p, a, b, kind):
+    """t of the axis point a + t (b − a) of an obstacle of ``kind`` closest to p
+    (`ti_tendon.physics.bone_parameter`: clamped to [0, 1], unclamped for a
+    cylinder; a zero axis, a sphere, gives 0)."""
+    ab = b - a
+    t = (p - a).dot(ab) / ti.max(ab.dot(ab), 1e-300)
+    if kind != CYLINDER:
+        t = ti.math.clamp(t, 0.0, 1.0)
+    return t
+
+
+@ti.func
+def axis_unit(v):
+    """v normalized; the zero vector for a zero axis (a sphere) instead of 0/0."""
+    u = vec3(0.0)
+    if v.norm() > 0.0:
+        u = v.normalized()
+    return u
+
+
+@ti.func
+def bone_axis(kind, p, q, a, b, r):
+    """(a', b', t0, t1): the capsule standing for the obstacle of ``kind`` about
+    a–b in the wrap of segment p → q, and the parameters on a–b of its ends
+    (`ti_tendon.wrapping.bone_axis`; the one dispatch of the wrap)."""
+    a2 = a
+    b2 = b
+    t0 = 0.0
+    t1 = 1.0
+    if kind == CYLINDER:
+        ab = b - a
+        ll = ab.dot(ab)
+        tp = (p - a).dot(ab) / ll
+        tq = (q - a).dot(ab) / ll
+        m = CYLINDER_REACH + (r + (q - p).norm()) / ti.sqrt(ll)
+        t0 = ti.min(tp, tq) - m
+        t1 = ti.max(tp, tq) + m
+        a2 = a + t0 * ab
+        b2 = a + t1 * ab
+    elif kind == SPHERE:
+        b2 = a
+    return a2, b2, t0, t1
+
+
+@ti.func
 def capsule_surface_point(p, a, b, radius):
     """Closest point of the capsule's surface to p (p itself when on the axis)."""
     q = a + capsule_parameter(p, a, b) * (b - a)
@@ -176,7 +221,10 @@ def segment_axis_parameters(p, q, a, b):
     f = d2.dot(r)
     s = 0.0
     t = 0.0
-    if aa <= 1e-30:
+    if e <= 0.0:   # a point axis (a sphere): the segment's point nearest a
+        if aa > 1e-30:
+            s = ti.math.clamp(-d1.dot(r) / aa, 0.0, 1.0)
+    elif aa <= 1e-30:
         t = ti.math.clamp(f / e, 0.0, 1.0)
     else:
         c = d1.dot(r)
@@ -405,7 +453,7 @@ def _capsule_wrap(p, q, a, b, r, side, guess, guess_rim):
     s, t = segment_axis_parameters(p, q, a, b)
     ax = b - a
     axl = ax.norm()
-    u = ax / axl
+    u = ax / ti.max(axl, 1e-300)   # (a zero axis: a sphere, `bone_axis`; u = 0)
     kind = 0
     end = a
     c = vec3(0.0)
@@ -415,6 +463,7 @@ def _capsule_wrap(p, q, a, b, r, side, guess, guess_rim):
     gap = (p + s * (q - p) - (a + t * ax)).norm()
     if side != 0.0 or (gap < r and not (gap >= r * (1.0 - END_TOUCH) and (s <= 0.0 or s >= 1.0))):
         lc, dpc, dqc, wc, spc, sqc = _wrap_around(p, q, a, u, r, True, side)
+        wc = wc and axl > 0.0   # (a sphere: no cylinder)
         z0 = (p - a).dot(u)
         z1 = (q - a).dot(u)
         if wc:
@@ -501,7 +550,7 @@ def wrapped_segment_side(p, q, a, b, radius, side, guess, guess_rim):
     Returns `wrapped_segment`'s values and the crossing's (φ, rim)."""
     kind, c, o1, cyl1, o2, cyl2, lever, phi, rim = _pieces(p, q, a, b, radius, side, guess,
                                                            guess_rim)
-    u = (b - a).normalized()
+    u = axis_unit(b - a)
     d = q - p
     length = d.norm()   # the chord (most calls: a chord that misses the capsule)
     dir_p = d / length
@@ -551,7 +600,7 @@ def wrapped_segment_point(p, q, a, b, radius, frac):
     from p to q (`ti_tendon.wrapping.wrapped_segment_point`)."""
     kind, c, o1, cyl1, o2, cyl2, lever, phi, rim = _pieces(p, q, a, b, radius, 0.0, 0.0,
                                                            RIM_NONE)
-    u = (b - a).normalized()
+    u = axis_unit(b - a)
     point = p + frac * (q - p)
     if kind > 0:
         l1, d1, d2, w1, s1, s2 = _wrap_around(p, c, o1, u, radius, cyl1, 0.0)

@@ -16,14 +16,15 @@ crease where two capsules meet was pushed back and forth and never converged.)
 import taichi as ti
 
 from .access import get3, set3
-from .contact import capsule_gap, onto_crease
-from .physics import vec3
+from .contact import bone_gap, onto_bone_crease
+from .physics import CYLINDER, vec3
 
 
 @ti.func
 def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c):
-    """`capsule_gap` of point p and capsule c of network b."""
-    t, n, dist = capsule_gap(p, get3(x, b, bones[c, 0]), get3(x, b, bones[c, 1]), bone_r[b, c])
+    """`bone_gap` of point p and bone c of network b (its kind: ``bones[c, 2]``)."""
+    t, n, dist = bone_gap(p, get3(x, b, bones[c, 0]), get3(x, b, bones[c, 1]), bone_r[b, c],
+                          bones[c, 2])
     return t, n, dist
 
 
@@ -31,7 +32,9 @@ def _gap(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c)
 def bone_axes(m: ti.template(), x: ti.template(), w: ti.template(), b):
     """Each bone's axis at x for `_axis_distance_sq`: its first end a, a→b and
     1/|a→b|²; returns how far any bone end moved since the axes were last
-    taken (mm; the bones' drift grows by it, for `place`'s skin)."""
+    taken (mm; the bones' drift grows by it, for `place`'s skin).  Slot 7: the
+    bone's kind (a cylinder's parameter is not clamped); a sphere's zero axis
+    stores 1/|a→b|² as 1e300 (its t is 0, no 0/0)."""
     move = 0.0
     for c in range(m.bones.shape[0]):
         a = get3(x, b, m.bones[c, 0])
@@ -42,7 +45,8 @@ def bone_axes(m: ti.template(), x: ti.template(), w: ti.template(), b):
         for k in ti.static(range(3)):
             w.axis[b, c, k] = a[k]
             w.axis[b, c, 3 + k] = ab[k]
-        w.axis[b, c, 6] = 1.0 / ab.dot(ab)
+        w.axis[b, c, 6] = 1.0 / ti.max(ab.dot(ab), 1e-300)
+        w.axis[b, c, 7] = m.bones[c, 2]
     return move + 1e-9   # (+: the rounding of a + ab)
 
 
@@ -56,16 +60,27 @@ def _axis_distance_sq(axis: ti.template(), b, p, c):
     though a node touches at most two.)"""
     a = vec3(axis[b, c, 0], axis[b, c, 1], axis[b, c, 2])
     ab = vec3(axis[b, c, 3], axis[b, c, 4], axis[b, c, 5])
-    t = ti.math.clamp((p - a).dot(ab) * axis[b, c, 6], 0.0, 1.0)
+    t = _axis_t(axis, b, p, a, ab, c)
     d = p - a - t * ab
     return d.dot(d)
 
 
 @ti.func
+def _axis_t(axis: ti.template(), b, p, a, ab, c):
+    """Bone c's axis parameter of p from its axis (`bone_axes`): clamped to
+    [0, 1] but for a cylinder (`ti_tendon.physics.bone_parameter`)."""
+    t = (p - a).dot(ab) * axis[b, c, 6]
+    if axis[b, c, 7] != CYLINDER:
+        t = ti.math.clamp(t, 0.0, 1.0)
+    return t
+
+
+@ti.func
 def _onto_crease(x: ti.template(), b, p, bones: ti.template(), bone_r: ti.template(), c0, c1):
-    """`onto_crease` of point p and capsules c0, c1 of network b."""
-    return onto_crease(p, get3(x, b, bones[c0, 0]), get3(x, b, bones[c0, 1]), bone_r[b, c0],
-                       get3(x, b, bones[c1, 0]), get3(x, b, bones[c1, 1]), bone_r[b, c1])
+    """`onto_bone_crease` of point p and bones c0, c1 of network b."""
+    return onto_bone_crease(p, get3(x, b, bones[c0, 0]), get3(x, b, bones[c0, 1]),
+                            bone_r[b, c0], bones[c0, 2], get3(x, b, bones[c1, 0]),
+                            get3(x, b, bones[c1, 1]), bone_r[b, c1], bones[c1, 2])
 
 
 @ti.func
@@ -123,7 +138,7 @@ def place(x: ti.template(), w: ti.template(), b, i, p, keep0, keep1, bones: ti.t
         # it back on that bone (from its axis, `bone_axes`) and record it alone
         a = vec3(w.axis[b, c, 0], w.axis[b, c, 1], w.axis[b, c, 2])
         ab = vec3(w.axis[b, c, 3], w.axis[b, c, 4], w.axis[b, c, 5])
-        t = ti.math.clamp((p - a).dot(ab) * w.axis[b, c, 6], 0.0, 1.0)
+        t = _axis_t(w.axis, b, p, a, ab, c)
         d = p - a - t * ab
         dist = d.norm()
         # within the skin even after the move onto the surface (|r − dist|)

@@ -9,7 +9,7 @@ import taichi as ti
 
 from .access import get3, set3
 from .paths import shortest_path
-from .physics import (STRING, capsule_parameter, element_stiffness, element_tension,
+from .physics import (STRING, bone_parameter, element_stiffness, element_tension,
                       element_tension_and_stiffness, law_params_at, lever_weights, vec3)
 
 # A wrapped string's straight end of length s, from its node to the tangent
@@ -96,7 +96,7 @@ def _normal_stiffness(y: ti.template(), b, node, d, straight, ell, t, bones: ti.
     a = get3(y, b, bones[c, 0])
     e = get3(y, b, bones[c, 1])
     touch = get3(y, b, node) + straight * d
-    nrm = touch - (a + capsule_parameter(touch, a, e) * (e - a))
+    nrm = touch - (a + bone_parameter(touch, a, e, bones[c, 2]) * (e - a))
     nrm -= nrm.dot(d) * d
     extra = 0.0
     if nrm.norm() > 0.0:

@@ -105,7 +105,7 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
     samples of the path (what a result reports and draws), not unknowns.
     ``radii``: (B, n_bones) mm; ``pc_rim``: each piece's rim crossing in the
     kernel's last evaluation (angle, rim), where the search for it starts."""
-    from ..wrapping import wrapped_segment_points
+    from ..wrapping import bone_wrap_points
     for k, el in enumerate(model.elements):
         if el.kind != STRING or seg_count[k] < 2:
             continue
@@ -130,8 +130,9 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                 p, q, c = chain[j], chain[j + 1], int(pc_bone[b, k, j])
                 if c >= 0 and n == int(pc_n[b, k]):
                     a, z = model.bone_nodes[c]
-                    x[b, nodes[on]] = wrapped_segment_points(
+                    x[b, nodes[on]] = bone_wrap_points(
                         p, q, x[b, a], x[b, z], radii[b, c], frac[on], int(stick[b, k, j, 1]),
+                        int(model.bone_kind[c]),
                         (float(pc_rim[b, k, j, 0]), int(pc_rim[b, k, j, 1])))
                 else:
                     x[b, nodes[on]] = p + frac[on, None] * (q - p)
@@ -364,9 +365,11 @@ def model_arrays(model: Model, exact: bool) -> dict:
     (`ti_tendon.kernels.relax.ModelArrays`).  ``strs`` per named string: its
     first internal element, its number of segments and its two end nodes."""
     c = contiguous
-    bones = np.ascontiguousarray(model.bone_nodes.reshape(-1, 2), np.int32)
+    # bones (n_bones, 3): the end nodes and the kind (`ti_tendon.physics.SHAPES`)
+    bones = np.ascontiguousarray(np.column_stack([model.bone_nodes.reshape(-1, 2),
+                                                  model.bone_kind]), np.int32)
     if not model.has_bones:   # Taichi needs non-empty arrays
-        bones = np.zeros((1, 2), np.int32)
+        bones = np.zeros((1, 3), np.int32)
     seg_count = [el.segments for el in model.elements]
     seg_first = np.searchsorted(model.owner, np.arange(model.n_elements))
     str_nodes = [[p[0], p[-1]] for p in model.paths]
