@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .model import BONE, Model
-from .physics import capsule_closest_point, element_law, element_stiffness, tension_only
+from .physics import bone_closest_point, element_law, element_stiffness, tension_only
 
 
 def energy_parts(model: Model, x: np.ndarray, rest, ea, loads):
@@ -174,7 +174,7 @@ class _ContactProblem:
     def gap(self, x, i, c):
         """(gap mm, outward unit normal, axis parameter t) of node i and bone c."""
         a, b = self.model.bone_nodes[c]
-        q, t = capsule_closest_point(x[i], x[a], x[b])
+        q, t = bone_closest_point(x[i], x[a], x[b], self.model.bone_kind[c])
         d = x[i] - q
         dist = float(np.linalg.norm(d))
         return dist - self.radius[c], d / max(dist, 1e-300), float(t)
