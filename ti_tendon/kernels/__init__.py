@@ -32,26 +32,33 @@ Bones (capsules) and supports:
   capsule_parameter(p, a, b) -> t ∈ [0, 1] of the closest point of segment a–b
   capsule_surface_point(p, a, b, radius) -> closest point on the capsule surface
   lever_weights(t) -> (1 − t, t): shares of a force on the axis for the bone's ends
+  bone_parameter(p, a, b, kind) -> t of the closest axis point of an obstacle of kind
+    (CAPSULE, SPHERE, CYLINDER: clamped to [0, 1], a sphere's zero axis 0, unclamped)
+  bone_axis(kind, p, q, a, b, r) -> (a', b', t0, t1): the capsule that stands for the
+    obstacle in the wrap of segment p → q, and its ends' parameters on a–b
   tangential(r, n), project_to_plane(p, point, n), restrict_to_plane(K, n, scale)
 Frictionless contact (`ti_tendon.kernels.contact`):
   capsule_gap(p, a, b, radius) -> (t, n, dist): axis parameter, outward normal, distance
   onto_crease(p, a0, b0, r0, a1, b1, r1) -> the point near p on both capsule surfaces
+  bone_gap(p, a, b, radius, kind), onto_bone_crease(p, a0, b0, r0, k0, a1, b1, r1, k1):
+    the same for obstacles of any kind
   contact_forces(f, n0, n1, two) -> (λ0, λ1) ≥ 0 leaving the least |f + λ0 n0 + λ1 n1|
 Node step and convergence (`ti_tendon.kernels.node`):
   capped_step(K, r, cap), capped_step2(kxx, kyy, kxy, r, cap): block-Jacobi step, capped
   capped(v, cap);  nesterov_beta(k, beta_max);  converged(residual, tol)
-Constants: STRING, ROD, BONE (element kinds), XX … YZ (packed slots), LINEAR, TOE
+Constants: STRING, ROD, BONE (element kinds), CAPSULE, SPHERE, CYLINDER (obstacle
+kinds, `Model.bone_kind`), XX … YZ (packed slots), LINEAR, TOE
 (law kinds), LAW_SLOTS (parameters per law), TOE_STRAIN, TOE_SHAPE (toe-law defaults).
 
 The package's own kernels (`relax`, `planar`, `newton`) are in the modules of the
 same names; examples/custom_kernel.py writes a relaxation of its own from these.
 """
 from ..errors import BackendError
-from .contact import capsule_gap, contact_forces, onto_crease
+from .contact import bone_gap, capsule_gap, contact_forces, onto_bone_crease, onto_crease
 from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,
                    project_to_plane, restrict_to_plane, tangential)
-from .physics import (BONE, LAW_SLOTS, LINEAR, ROD, STRING, TOE, TOE_SHAPE, TOE_STRAIN, XX,
-                      XY, XZ, YY, YZ, ZZ,
+from .physics import (BONE, CAPSULE, CYLINDER, LAW_SLOTS, LINEAR, ROD, SPHERE, STRING, TOE,
+                      TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ, bone_axis, bone_parameter,
                       capsule_parameter, capsule_surface_point, element_energy,
                       element_stiffness, element_tension, element_tension_and_stiffness,
                       lever_weights, solve_sym2, solve_sym3, unpack_sym3)
@@ -112,13 +119,14 @@ __all__ = [
     "element_tension", "element_tension_and_stiffness", "element_energy",
     "element_stiffness", "unpack_sym3", "solve_sym3", "solve_sym2",
     # bones and supports
-    "capsule_parameter", "capsule_surface_point", "lever_weights",
+    "capsule_parameter", "capsule_surface_point", "lever_weights", "bone_parameter",
+    "bone_axis",
     "tangential", "project_to_plane", "restrict_to_plane",
     # frictionless contact, one bone or two (a crease)
-    "capsule_gap", "onto_crease", "contact_forces",
+    "capsule_gap", "onto_crease", "contact_forces", "bone_gap", "onto_bone_crease",
     # node step and convergence
     "capped_step", "capped_step2", "capped", "nesterov_beta", "converged",
     # constants
     "STRING", "ROD", "BONE", "XX", "YY", "ZZ", "XY", "XZ", "YZ", "LINEAR", "TOE",
-    "LAW_SLOTS", "TOE_STRAIN", "TOE_SHAPE",
+    "LAW_SLOTS", "TOE_STRAIN", "TOE_SHAPE", "CAPSULE", "SPHERE", "CYLINDER",
 ]
