@@ -47,7 +47,10 @@ def run(*args, cwd):
                           cwd=cwd, env=env, timeout=600)
 
 
-def test_a_short_run_is_not_converged_not_a_mechanism(tmp_path):
+def test_a_short_run_is_not_converged_not_a_mechanism(tmp_path, monkeypatch):
+    # (the chain's string is still slack after 5 sweeps, which looks like a
+    # mechanism; an exact string is taut by then and is not diagnosed so)
+    monkeypatch.setenv("TI_TENDON_STRINGS", "chain")
     p = run("-m", "ti_tendon.cli", "solve", "wrap", "--max-iter", "5", "--json", "w.json",
             cwd=tmp_path)
     assert p.returncode == 3, p.stderr

@@ -109,12 +109,17 @@ def check_schema(d, model):
         if group == "strings":
             assert isinstance(entry["slack"], bool)
         path = np.array(entry["path"])
-        assert path.shape == (e.segments + 1, 3)
+        exact = group == "strings" and model.has_bones and d.get("string_model") == "exact"
+        assert path.shape == ((path.shape[0] if exact else e.segments + 1), 3)
         np.testing.assert_array_equal(path[0], d["nodes"][model.node_names[e.nodes[0]]]["position"])
         np.testing.assert_array_equal(path[-1], d["nodes"][model.node_names[e.nodes[1]]]["position"])
-        # the JSON carries 12 significant digits (f64), so the rebuilt length agrees to ~1e-11
-        assert entry["length"] == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum(),
-                                                rel=1e-10)
+        # the JSON carries 12 significant digits (f64), so the rebuilt length agrees to ~1e-11;
+        # an exact string's samples cut its arcs short (every 1 mm: < 1e-3)
+        polyline = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+        if exact:
+            assert polyline * (1 - 1e-10) <= entry["length"] <= polyline * (1 + 1e-3)
+        else:
+            assert entry["length"] == pytest.approx(polyline, rel=1e-10)
         if e.segments > 1:
             assert entry["tension_min"] <= entry["tension"] <= entry["tension_max"]
     if not d["converged"]:
@@ -151,7 +156,10 @@ def test_cli_json_schema_with_bones_and_segments(tmp_path, capsys, models_dir):
     assert code == 0
     d = finite_json(out)
     check_schema(d, load_model(models_dir / "wrap.toml"))
-    assert len(d["strings"]["tendon"]["path"]) == 81
+    # the default exact string: its path sampled over the bone, about every mm
+    assert d["string_model"] == "exact"
+    path = np.asarray(d["strings"]["tendon"]["path"])
+    assert np.linalg.norm(np.diff(path, axis=0), axis=1).max() <= 1.0 + 1e-9
     assert np.linalg.norm(d["bones"]["cylinder"]["contact_force"]) > 20.0
 
 

@@ -77,9 +77,12 @@ def test_one_entity_and_one_tension_series_per_element_across_cases(tmp_path):
         cases, values = series(chunks, f"/tension/{name}", "case")
         assert cases.tolist() == [0, 1, 2]
         np.testing.assert_allclose([v[0] for v in values], result.tension[:, k], rtol=1e-12)
-    # the strip of the segmented string follows its particles
+    # the strip of a string is its path (exact strings: the curve over the bones,
+    # as the JSON has it; the chain: through its particles)
     _, strips = series(chunks, "/network/strings/right", "case", "LineStrips3D:strips")
-    assert len(strips[0]) == 1 and len(strips[0][0]) == 4
+    assert len(strips[0]) == 1
+    np.testing.assert_allclose(strips[0][0], result.path(0, model.element_index("right")),
+                               atol=1e-4)
     # one colour legend (the scale is fixed over the cases), a PNG
     _, blobs = series(chunks, "/legend/network", "case", "EncodedImage:blob")
     assert len(blobs) == 1 and bytes(blobs[0][0][:4]) == b"\x89PNG"
@@ -109,7 +112,8 @@ def test_solve_rerun_on_the_v_records_every_sweep_from_sweep_0(tmp_path, capsys)
         assert series(chunks, entity, "sweep", component)[0].tolist() == sweeps.tolist()
 
 
-def test_a_long_relaxation_gets_a_bounded_number_of_frames(tmp_path):
+def test_a_long_relaxation_gets_a_bounded_number_of_frames(tmp_path, monkeypatch):
+    monkeypatch.setenv("TI_TENDON_STRINGS", "chain")   # (1,000+ sweeps; exact strings: 33)
     model = tt.load("wrap")
     result = record_solve(tmp_path / "w.rrd", model)
     sweeps, _ = series(read_rrd(tmp_path / "w.rrd"), "/tension/tendon", "sweep")

@@ -177,7 +177,7 @@ def test_batched_fingers_equal_per_finger_solves():
     assert worst <= 1e-9, worst
 
 
-def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
+def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path, monkeypatch):
     """Issue 21: a real SIGINT to ``ti-tendon study robustness`` between chunks
     leaves summary.json valid (complete: false, the finished samples) and a
     checkpoint; one plain progress line per finished chunk (stderr is a pipe);
@@ -192,6 +192,9 @@ def test_sigint_leaves_a_valid_summary_and_resume_finishes(tmp_path):
     from ti_tendon import cli
     from ti_tendon.checkpoint import load_checkpoint
 
+    # (the signal and the checkpoint are the subject, not the physics: with the
+    # chain's strings the four samples solve in seconds, with exact ones ~80 s)
+    monkeypatch.setenv("TI_TENDON_STRINGS", "chain")
     out = tmp_path / "rob"
     env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
     cmd = [sys.executable, "-m", "ti_tendon.cli", "study", "robustness", "--samples", "4",

@@ -267,10 +267,13 @@ def test_wrap_over_two_bones_in_series():
     assert np.linalg.norm(C[0]) > 10 and np.linalg.norm(C[1]) > 10
 
 
-def test_branching_junction_on_a_bone_matches_the_oracle():
+def test_branching_junction_on_a_bone_matches_the_oracle(monkeypatch):
     """A junction of three strings resting on a bone (free in 3-D, pressed onto it
     by a load): positions, reactions and the bone's contact force against the
-    oracle."""
+    oracle — with the chain's straight strings (``segments = 1``), which run
+    through the bone as the oracle's do; exact strings wrap it and the junction
+    settles on its side, 6 mm away (another problem)."""
+    monkeypatch.setenv("TI_TENDON_STRINGS", "chain")
     b = ModelBuilder("junction on a bone")
     b.add_node("a", [0.0, 0.0, -30.0], fixed=True)
     b.add_node("z", [0.0, 0.0, 30.0], fixed=True)

@@ -35,6 +35,7 @@ import functools
 import numpy as np
 
 from .model import BONE, ROD
+from .results import sampled_path
 
 SLACK_RGB = (150, 150, 150)
 # blue → teal → yellow → red at 0, ⅓, ⅔, 1 × the scale's maximum: every step between
@@ -155,13 +156,14 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
                 tension: np.ndarray | None = None, string_radius: float = 0.4,
                 arrow_scale: float = 2.0, tension_series: bool = True,
                 tension_path: str | None = None, contact_path: str | None = None,
-                legend: str | None = None) -> None:
+                legend: str | None = None, state=None) -> None:
     """Log network ``b`` of a `Result` at the recording's current time (see the
     module docstring for the entities).
 
     ``result`` needs ``.model`` and ``.loads`` (and ``.positions``/``.tension``
     unless given).  ``positions`` (N, 3) / ``tension`` (n_elements,) override
-    the result's (for snapshots during relaxation).  ``tension_max`` (N): the
+    the result's (for snapshots during relaxation; ``state``: the snapshot's
+    `State`, whose bridge points give exact strings' paths).  ``tension_max`` (N): the
     colour scale (default: this network's largest tension).  Strip radius grows
     with tension.  ``tension_series``: also log each element's tension as a
     scalar under ``tension_path`` (default `tension_root` (prefix)), each bone's
@@ -181,14 +183,19 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
     colors = tension_colors(ten, tmax)
     # each network's own bone radii (a batch may hold fingers of several sizes)
     radii = result.radii(b) if hasattr(result, "radii") else m.bone_radius
+    # (exact strings: the path over the bones, as a result's JSON has it)
+    own = getattr(result, "state", None) if positions is None else state
+    snap = 0 if positions is not None else b
     for k, e in enumerate(m.elements):
         name = esc(e.name)
         if e.kind == BONE:
             continue
         group = "rods" if e.kind == ROD else "strings"
         rad = string_radius * (0.4 + 1.6 * np.clip(ten[k] / scale, 0, 1))
+        exact = own is not None and getattr(result, "string_length", None) is not None
+        strip = sampled_path(m, pos, radii, own, snap, k) if exact else pos[m.paths[k]]
         rec.log(f"{prefix}/{group}/{name}", rr.LineStrips3D(
-            [pos[m.paths[k]]], colors=colors[k:k + 1], radii=[rad],
+            [strip], colors=colors[k:k + 1], radii=[rad],
             labels=[f"{e.name}: {ten[k]:.3g} N"], show_labels=False))
     for j, bname in enumerate(m.bone_names):
         a = pos[m.bone_nodes[j, 0]]
@@ -250,7 +257,8 @@ def record_solve(path, model, app_id: str = "ti-tendon", every: int = 0, **solve
             named = np.zeros(model.n_elements)
             np.add.at(named, model.owner, tension[0])
             named /= np.bincount(model.owner, minlength=model.n_elements)
-            frames.append((int(sweep), state.positions[0].copy(), float(residual[0]), named))
+            frames.append((int(sweep), state.positions[0].copy(), float(residual[0]), named,
+                           state.take([0])))
 
         return solve(model, callback=snapshot, callback_every=interval, **solve_kw), frames
 
@@ -271,10 +279,10 @@ def record_solve(path, model, app_id: str = "ti-tendon", every: int = 0, **solve
     rec = new_recording(app_id, path, residual=True)
     tmax = float(max(np.max(result.tension[0], initial=0.0),
                      np.max(start.tension[0], initial=0.0)))
-    for sweep, pos, res, ten in [(0, start.positions[0], float(start.residual[0]),
-                                  start.tension[0])] + frames:
+    for sweep, pos, res, ten, st in [(0, start.positions[0], float(start.residual[0]),
+                                      start.tension[0], start.state.take([0]))] + frames:
         rec.set_time("sweep", sequence=sweep)
-        log_network(rec, result, 0, positions=pos, tension=ten, tension_max=tmax)
+        log_network(rec, result, 0, positions=pos, tension=ten, tension_max=tmax, state=st)
         rec.log("residual", rr.Scalars(res))
     rec.set_time("sweep", sequence=end)
     log_network(rec, result, 0, tension_max=tmax)

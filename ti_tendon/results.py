@@ -17,6 +17,28 @@ from .model import BONE, ROD, SPHERE, STRING, Model
 from .state import State
 
 
+def sampled_path(model, positions, radii, state, b: int, k: int) -> np.ndarray:
+    """(P, 3) mm: named element k's path at ``positions`` (N, 3) of network b —
+    its nodes, or for an exact string over bones (``state``'s bridge points and
+    held sides, `ti_tendon.state.State`) its straight pieces and arcs sampled
+    about every millimetre (`ti_tendon.paths.path_points`)."""
+    pos, path, m = np.asarray(positions, float), model.paths[k], model
+    if (m.elements[k].kind != STRING or not m.has_bones or state is None
+            or state.bridge_count is None):
+        return pos[path]
+    from .paths import path_points
+    caps = [(pos[i], pos[j], r, kind) for (i, j), r, kind
+            in zip(m.bone_nodes, radii, m.bone_kind)]
+    n = int(state.bridge_count[b, k])
+    bridges = state.bridge_points[b, k, :n] if n else ()
+
+    def skip(node):
+        return {c for c, ends in enumerate(m.bone_nodes) if node in ends}
+    sticks = state.path_stick[b, k] if state.path_stick is not None else None
+    return path_points(pos[path[0]], pos[path[-1]], caps, bridges, skip(path[0]),
+                       skip(path[-1]), sticks=sticks)
+
+
 @dataclass
 class Result:
     model: Model
@@ -90,22 +112,9 @@ class Result:
         """(P, 3) the points of named element k's path in network b, mm: its nodes
         (chain strings, rods, bones), or for an exact string over bones its
         straight pieces and arcs sampled about every millimetre."""
-        pos, path, m = self.positions[b], self.model.paths[k], self.model
-        if self.string_length is not None and m.elements[k].kind == STRING and m.has_bones:
-            # exact strings: straight pieces and arcs through the bridge points
-            from .paths import path_points
-            caps = [(pos[i], pos[j], r, kind) for (i, j), r, kind
-                    in zip(m.bone_nodes, self.radii(b), m.bone_kind)]
-            st = self.state
-            n = int(st.bridge_count[b, k]) if st.bridge_count is not None else 0
-            bridges = st.bridge_points[b, k, :n] if n else ()
-
-            def skip(node):
-                return {c for c, ends in enumerate(m.bone_nodes) if node in ends}
-            sticks = st.path_stick[b, k] if st.path_stick is not None else None
-            return path_points(pos[path[0]], pos[path[-1]], caps, bridges,
-                               skip(path[0]), skip(path[-1]), sticks=sticks)
-        return pos[path]
+        if self.string_length is not None:
+            return sampled_path(self.model, self.positions[b], self.radii(b), self.state, b, k)
+        return self.positions[b][self.model.paths[k]]
 
     @cached_property
     def tension(self) -> np.ndarray:
@@ -264,6 +273,8 @@ class Result:
                 groups[BONE][e.name]["shape"] = e.shape
         out = {"name": m.name, "converged": bool(self.converged[b]),
                "method": self.method_of(b),
+               # (exact: every string one element over the bones; the chain otherwise)
+               "string_model": "exact" if self.string_length is not None else "chain",
                "iterations": int(self.iterations[b]), "residual": float(self.residual[b]),
                "tolerance": float(self.tolerance[b]),
                "nodes": nodes, "strings": groups[STRING], "rods": groups[ROD],

@@ -216,9 +216,22 @@ def finger_step_caps(models: list) -> np.ndarray:
     """(len(models), N) mm: the relaxation step caps of each network — those of
     the first network in ``models`` with the same bone radii (the same finger):
     what each network had when every finger was solved in a call of its own
-    (a call takes its step caps from its first model)."""
+    (a call takes its step caps from its first model: with exact strings
+    `solvers.relaxation.string_step_cap`, else the model's own)."""
+    from ..solvers.relaxation import default_string_model, string_step_cap
+
+    def caps(m):
+        if default_string_model() == "exact" and m.has_bones:
+            return string_step_cap(m, m.bone_radius[None])
+        return m.step_cap
     first: dict = {}
-    return np.stack([first.setdefault(tuple(m.bone_radius), m.step_cap) for m in models])
+    out = []
+    for m in models:
+        key = tuple(m.bone_radius)
+        if key not in first:
+            first[key] = caps(m)
+        out.append(first[key])
+    return np.stack(out)
 
 
 def network_key(model: Model, *arrays) -> bytes:

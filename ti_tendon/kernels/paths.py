@@ -22,7 +22,17 @@ path (the bridge points live in the solver's state):
    Hessian of the path length by central differences of its exact gradient,
    the bridge's own direction — where the length does not change — stiffened
    away), and the point re-centred halfway along its bridge, so it stays in
-   free space where the length is smooth.
+   free space where the length is smooth;
+4. crease points — where two capsules share a node, a bridge point can be
+   held on the concave crease between them (`crease_circle`: the smaller
+   one's cylinder meets the larger one's end sphere), where a free point
+   cannot rest: a touch-down or re-seat near a crease puts the point on it;
+   it is stepped along the circle (1-D Newton, `_crease_step`) and released
+   as a free point where the string pulls it off a bone and that is shorter.
+   Its index lives in ``stick[…, j, 2]`` (the crease of the point piece j
+   starts at); its pressure on both bones is `strings.crease_pressure`;
+5. a path that ends stalled far from shortest is tried afresh from its chord
+   (`shortest_path`), kept where the fresh one is valid and shorter.
 
 Prototype on the finger's 24 chain-model equilibria (NumPy, this module's
 twin `ti_tendon.paths.string_path`): every string needs at most one bridge
@@ -36,7 +46,13 @@ per step; now, from a flexed lateral band's kink of 0.41: 0.18, 0.04, 8.5e-3,
 1.7e-4, 6.5e-7, 5e-9), then a line search on the length.
 
 Known limits: a piece cutting a second bone when all `MAX_BRIDGES` points
-are in use stays as it is.  The path is exact only as far as its pieces are:
+are in use stays as it is.  Only a piece's straight parts are tested for
+cuts, not its arc (a prototype that chose the valid wrap first found a path
+round the metacarpal's head 0.06 mm shorter than the oracle's, its arc
+through the proximal phalanx; the crease points above reach the oracle's
+length without an arc test on the sampled fingers, and the arc test's
+closed form for a crease pair is in docs/engine.md).  Creases are only
+between capsules of different radii.  The path is exact only as far as its pieces are:
 the flexed finger's stall at 0.3–16 N (a bridge point that never moved, and
 the extensor's path stuck at |∇L| ~ 1e-3 over the MCP) came from the wrap, not
 from this module — a reversed piece held to the wrong sense across a rim, and

@@ -63,9 +63,9 @@ def planar_applies(model: Model, params: Params, state: State) -> bool:
 
 def default_string_model() -> str:
     """The string model a `Relaxation` uses unless told: ``TI_TENDON_STRINGS``
-    in the environment ('exact' or 'chain'), else 'chain'."""
+    in the environment ('exact' or 'chain'), else 'exact'."""
     import os
-    name = os.environ.get("TI_TENDON_STRINGS", "") or "chain"
+    name = os.environ.get("TI_TENDON_STRINGS", "") or "exact"
     if name not in STRING_MODELS:
         raise ValueError(f"TI_TENDON_STRINGS={name!r}: choose one of {', '.join(STRING_MODELS)}")
     return name
@@ -179,27 +179,27 @@ class Relaxation:
     ``callback(sweep, state, residual, internal_tension)`` is called every
     ``callback_every`` sweeps (the kernel is then launched in chunks).
 
-    ``string_model``: 'chain' (the default, `default_string_model`) — a
-    segmented string is a chain of springs, one per segment, its particles
-    held outside the bones: the tension changes along a wrap (2.4 % at 24
-    segments on the single wrap, 26 % at 8) and a particle can sit inside a
-    joint's sphere.  'exact' (issue 19) — every string is one element with one
+    ``string_model``: 'exact' (the default, `default_string_model`; issue 19)
+    — every string is one element with one
     tension T = law(L), L the length of its locally shortest path over the
     bones (`ti_tendon.kernels.paths`: straight pieces and exact wraps round
     single capsules joined by bridge points, solved per string, warm-started,
     each sweep), pulling its two end nodes along the path's tangents there;
     its particles are samples of the path, not unknowns, so ``segments`` does
-    not change the answer.  A model without bones has straight strings and is
+    not change the answer.  'chain' (the legacy model, ``TI_TENDON_STRINGS=chain``)
+    — a segmented string is a chain of springs, one per segment, its particles
+    held outside the bones: the tension changes along a wrap (2.4 % at 24
+    segments on the single wrap, 26 % at 8) and a particle can sit inside a
+    joint's sphere.  A model without bones has straight strings and is
     solved by the chain kernel either way (the same equilibrium; it compiles
     faster and keeps the GA lattices' speed).  Exact strings run the sweep as
     three kernels (`ti_tendon.kernels.relax`: a small model compiles and
     solves cold in 23 s on a 2-core machine, with the fused kernel 43 s).
-    Known limit (why 'exact' is not yet the default; docs/engine.md): the
-    sensitivity study's networks all converge, but of sampled fingers
-    (`study robustness --samples 16`) 88–100 % per variant have every case
-    converge (the chain: 99–100 %; left: a transverse band in the concave
-    crease of the MCP, two samples); a sweep costs
-    ~0.5 ms per draped finger against ~25 µs with the chain.
+    With exact strings the sensitivity study's 276 networks all converge, and
+    every case of `study robustness --samples 64` (docs/engine.md: bridge
+    points held on the concave crease between two bones).  Known limit: a
+    sweep costs ~0.5 ms per draped finger against ~25 µs with the chain, and
+    the exact kernels' first compile is ~2–3× the chain's.
     """
 
     def __init__(self, options: SolverOptions = SolverOptions(), *, momentum: bool = True,

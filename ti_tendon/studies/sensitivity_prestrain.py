@@ -55,7 +55,7 @@ def taut_lengths(models: list) -> np.ndarray:
     that path (in the settled extended network of transverse_c2_l the path
     through them is 0.5 mm longer), so its path length through its particles is
     no measure of the length at which it becomes taut.  One batched solve
-    (`finger.solve_networks`)."""
+    (`finger.solve_networks`); with exact strings the length is the path's."""
     held, rests = [], []
     for m in models:
         fixed = m.fixed.copy()
@@ -72,7 +72,11 @@ def taut_lengths(models: list) -> np.ndarray:
     r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=sweeps)
     out = np.zeros((len(models), len(BAND)))
     for b, h in enumerate(held):
-        lengths = finger.path_lengths(h, r.positions[b])
+        # (exact strings: the path's own length — the polyline through its
+        # samples is shorter over the arcs, ~0.1 %, which made a pre-strain of
+        # 0.002 carry 2.50 N for E·A·s = 1.57 N)
+        lengths = (r.length[b] if r.string_length is not None
+                   else finger.path_lengths(h, r.positions[b]))
         out[b] = [lengths[h.element_names.index(n)] for n in BAND]
     return out
 
