@@ -329,6 +329,25 @@ def _trial_point(x: ti.template(), b, k, j, t, trial: ti.template(), stick: ti.t
 
 
 @ti.func
+def _chain_ends(x: ti.template(), b, k, r, n, na, nb, bx: ti.template()):
+    """(p, q, node_p, node_q) of piece request r ≤ 2n (`_request`): the chain's
+    piece r, or bridge point r − n's merged piece.  (`_restructure` needs these
+    alone: its own `_request` calls inlined the trial points' code twice more,
+    crease and `push_out` included.)"""
+    p = vec3(0.0)
+    q = vec3(0.0)
+    node_p = -1
+    node_q = -1
+    if r <= n:
+        p, node_p = chain_point(x, b, k, r, n, na, nb, bx)
+        q, node_q = chain_point(x, b, k, r + 1, n, na, nb, bx)
+    elif r <= 2 * n:
+        p, node_p = chain_point(x, b, k, r - n - 1, n, na, nb, bx)
+        q, node_q = chain_point(x, b, k, r - n + 1, n, na, nb, bx)
+    return p, q, node_p, node_q
+
+
+@ti.func
 def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.template(),
              stick: ti.template(), pc_num: ti.template(), joints: ti.template(),
              bones: ti.template(), bone_r: ti.template()):
@@ -342,25 +361,17 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
     bridge point: its two pieces from the line search's trial points (base +
     α step, ``trial``).  All pieces go through `piece` at this one place: Taichi
     inlines every call, and each `wrapped_segment` is ~40 s of compile."""
-    p = vec3(0.0)
-    q = vec3(0.0)
-    node_p = -1
-    node_q = -1
+    p, q, node_p, node_q = _chain_ends(x, b, k, r, n, na, nb, bx)
     sb = -1
     ss = 0
     at = -1        # the piece whose last crossing is the guess (-1: none)
     if r <= n:
-        p, node_p = chain_point(x, b, k, r, n, na, nb, bx)
-        q, node_q = chain_point(x, b, k, r + 1, n, na, nb, bx)
         sb = stick[b, k, r, 0]
         ss = stick[b, k, r, 1]
         at = r
     elif r <= 2 * n:
-        j = r - n
-        p, node_p = chain_point(x, b, k, j - 1, n, na, nb, bx)
-        q, node_q = chain_point(x, b, k, j + 1, n, na, nb, bx)
-        sb = stick[b, k, j - 1, 0]
-        ss = stick[b, k, j - 1, 1]
+        sb = stick[b, k, r - n - 1, 0]
+        ss = stick[b, k, r - n - 1, 1]
     else:
         j = 0
         side = 0
@@ -466,9 +477,7 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
     # lift-off: P_j whose neighbours' merged piece is valid and no longer
     for j in range(1, n + 1):
         if new_n == n:
-            p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, n + j, n, na, nb, bx,
-                                                              trial, stick, pc_num, joints,
-                                                              bones, bone_r)
+            p, q, node_p, node_q = _chain_ends(x, b, k, n + j, n, na, nb, bx)
             cut, u, v, s = _piece_cut(x, b, k, n + j, p, q, node_p, node_q, bones, bone_r,
                                       pc_int, pc_dir, pc_num)
             # lift-off is a wrap shrinking to nothing: one of the two pieces
@@ -499,9 +508,7 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
     if new_n == n:
         for j in range(n + 1):
             if new_n == n and changed == 0:
-                p, q, node_p, node_q, sb, ss, g, g_rim = _request(x, b, k, j, n, na, nb, bx,
-                                                                  trial, stick, pc_num, joints,
-                                                                  bones, bone_r)
+                p, q, node_p, node_q = _chain_ends(x, b, k, j, n, na, nb, bx)
                 cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
                                           pc_int, pc_dir, pc_num)
                 seat = -1
@@ -804,15 +811,86 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
     keep_n = 0
     kept_total = 0.0
     changed_last = 0
-    stalled = 0
-    for attempt in range(3):
-        first_total = 0.0
-        restructured = 0
-        limit = n_iter
-        if attempt == 1:
-            limit = 0
-            if stalled != 0 and gmax > RESTART_GRAD and bn[b, k] > 0:
-                limit = n_iter
+    attempt = 0
+    start = 0
+    limit = n_iter
+    first_total = 0.0
+    restructured = 0
+    for it in range(2 * n_iter + 1):   # (one loop: attempts as a state, not nested)
+        if it - start >= limit:
+            break
+        n = bn[b, k]
+        n_eval = n
+        moving = 0
+        moved = 0
+        for phase in range(3):   # (one `_evaluate` call site: see `_request`)
+            first = 0
+            count = 2 * n + 1
+            if phase == 1:
+                first = 2 * n + 1
+                count = 12 * n * moving
+            elif phase == 2:
+                first = 14 * n + 1
+                count = 10 * n * moving
+            _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, joints, bones, bone_r,
+                      pc_num, pc_int, pc_dir)
+            if phase == 0:
+                total = 0.0
+                for j in range(n + 1):
+                    total += pc_num[b, k, j, 0]
+                if it == start:
+                    first_total = total
+                gmax = 0.0
+                release = 0    # a point settled on its crease that the string pulls off
+                for j in range(1, n + 1):
+                    d1 = _dir(pc_dir, b, k, j - 1, 1)
+                    d2 = _dir(pc_dir, b, k, j, 0)
+                    g = (d1 + d2).norm()
+                    ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones,
+                                                      bone_r)
+                    if ok:
+                        slope, c_big, c_small = crease_balance(_get_bridge(bx, b, k, j - 1), J,
+                                                               O, u, r, R, d1, d2)
+                        g = ti.abs(slope)
+                        if g <= CREASE_SETTLED and ti.max(c_big, c_small) > CREASE_EXIT:
+                            release = 1
+                    gmax = ti.max(gmax, g)
+                new_n, changed = _restructure(x, b, k, n, na, nb, bx, trial, stick, joints,
+                                              bones, bone_r, pc_num, pc_int, pc_dir)
+                changed_last = changed
+                restructured |= changed
+                if changed != 0:
+                    bn[b, k] = new_n
+                    _forget_crossings(pc_num, b, k)   # the pieces moved: search afresh
+                    gmax = 1.0
+                elif gmax > PATH_TOL or release != 0:
+                    moving = 1
+            elif moving != 0:
+                for j in range(1, n + 1):
+                    if phase == 1:
+                        if stick[b, k, j, 2] >= 0:
+                            _crease_step(x, b, k, n, j, bx, trial, stick, joints, bones, bone_r,
+                                         pc_num, pc_dir)
+                        else:
+                            _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
+                    else:
+                        moved += _line_search(x, b, k, n, j, na, nb, bx, trial, stick, joints,
+                                              bones, bone_r, pc_num, pc_int, pc_dir)
+        # shortest, or as short as the length can tell: no trial shortened it
+        # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
+        # and another iteration would repeat this one
+        stalled = 0
+        ends = 0
+        if gmax <= PATH_TOL or (moving != 0 and moved == 0):
+            stalled = moving
+            ends = 1
+        elif it - start == limit - 1:
+            ends = 1
+            if it > start and first_total - total < CRAWL * gmax * total:
+                stalled = 1
+        if ends != 0:
+            if attempt == 0 and stalled != 0 and restructured == 0 and gmax > RESTART_GRAD \
+                    and bn[b, k] > 0:
                 keep_n = bn[b, k]
                 kept_total = total
                 for i in ti.static(range(MAX_BRIDGES)):
@@ -825,10 +903,10 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                 stick[b, k, 0, 0] = -1
                 stick[b, k, 0, 1] = 0
                 _forget_crossings(pc_num, b, k)
-        elif attempt == 2:
-            limit = 0
-            if keep_n > 0 and not (changed_last == 0 and total < kept_total * (1.0 - 1e-12)):
-                limit = 1
+                attempt = 1
+                limit = n_iter
+            elif attempt == 1 and not (changed_last == 0
+                                       and total < kept_total * (1.0 - 1e-12)):
                 bn[b, k] = keep_n
                 for i in ti.static(range(MAX_BRIDGES)):
                     for c in ti.static(range(3)):
@@ -837,71 +915,11 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                     for c in ti.static(range(3)):
                         stick[b, k, i, c] = keep_stick[i, c]
                 _forget_crossings(pc_num, b, k)
-        for it in range(limit):
-            n = bn[b, k]
-            n_eval = n
-            moving = 0
-            moved = 0
-            for phase in range(3):   # (one `_evaluate` call site: see `_request`)
-                first = 0
-                count = 2 * n + 1
-                if phase == 1:
-                    first = 2 * n + 1
-                    count = 12 * n * moving
-                elif phase == 2:
-                    first = 14 * n + 1
-                    count = 10 * n * moving
-                _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, joints, bones, bone_r,
-                          pc_num, pc_int, pc_dir)
-                if phase == 0:
-                    total = 0.0
-                    for j in range(n + 1):
-                        total += pc_num[b, k, j, 0]
-                    if it == 0:
-                        first_total = total
-                    gmax = 0.0
-                    release = 0    # a point settled on its crease that the string pulls off
-                    for j in range(1, n + 1):
-                        d1 = _dir(pc_dir, b, k, j - 1, 1)
-                        d2 = _dir(pc_dir, b, k, j, 0)
-                        g = (d1 + d2).norm()
-                        ok, J, O, u, r, R = crease_circle(x, b, stick[b, k, j, 2], joints, bones,
-                                                          bone_r)
-                        if ok:
-                            slope, c_big, c_small = crease_balance(_get_bridge(bx, b, k, j - 1), J,
-                                                                   O, u, r, R, d1, d2)
-                            g = ti.abs(slope)
-                            if g <= CREASE_SETTLED and ti.max(c_big, c_small) > CREASE_EXIT:
-                                release = 1
-                        gmax = ti.max(gmax, g)
-                    new_n, changed = _restructure(x, b, k, n, na, nb, bx, trial, stick, joints,
-                                                  bones, bone_r, pc_num, pc_int, pc_dir)
-                    changed_last = changed
-                    restructured |= changed
-                    if changed != 0:
-                        bn[b, k] = new_n
-                        _forget_crossings(pc_num, b, k)   # the pieces moved: search afresh
-                        gmax = 1.0
-                    elif gmax > PATH_TOL or release != 0:
-                        moving = 1
-                elif moving != 0:
-                    for j in range(1, n + 1):
-                        if phase == 1:
-                            if stick[b, k, j, 2] >= 0:
-                                _crease_step(x, b, k, n, j, bx, trial, stick, joints, bones, bone_r,
-                                             pc_num, pc_dir)
-                            else:
-                                _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
-                        else:
-                            moved += _line_search(x, b, k, n, j, na, nb, bx, trial, stick, joints,
-                                                  bones, bone_r, pc_num, pc_int, pc_dir)
-            # shortest, or as short as the length can tell: no trial shortened it
-            # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
-            # and another iteration would repeat this one
-            if gmax <= PATH_TOL or (moving != 0 and moved == 0):
-                stalled = moving
-                break
-            if it == limit - 1 and it > 0 and first_total - total < CRAWL * gmax * total:
-                stalled = 1
-        stalled &= ti.select(restructured == 0, 1, 0)
+                attempt = 2
+                limit = 1
+            else:
+                limit = 0
+            start = it + 1
+            first_total = 0.0
+            restructured = 0
     return total, gmax, n_eval
