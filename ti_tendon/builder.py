@@ -180,7 +180,10 @@ class ModelBuilder:
         """Tension-only elastic string from node ``a`` to ``b``.
 
         ``modulus`` MPa; ``radius`` mm or ``area`` mm²; ``rest_length`` mm
-        (default: initial distance); ``segments`` > 1 lets it wrap over bones;
+        (default: initial distance); ``segments``: the particles its path over
+        the bones is reported at (exact strings, the default: a string wraps
+        whatever ``segments`` says; the legacy chain, ``TI_TENDON_STRINGS=chain``,
+        wraps only with ``segments`` > 1);
         ``law`` a name in `ti_tendon.physics.LAWS` with its parameters by name:
         'linear', or 'toe' (an exponential toe region up to the strain
         ``toe_strain``, default 0.03, shape ``toe_shape``, default 3, then linear
