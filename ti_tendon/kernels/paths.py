@@ -802,10 +802,11 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
     # restructure, and no trial shortening it or the iterations gaining under
     # `CRAWL` × |∇L| × L: the transverse band's point by the MCP crease gained
     # 3.5e-9 mm an iteration at |∇L| = 0.083) is tried afresh from its chord,
-    # the fresh one kept where
-    # it ends valid and shorter (attempt 1; else the stalled one is restored and
-    # evaluated again, attempt 2) — how a point stalled on one bone beside
-    # another's crease finds the crease
+    # the fresh one kept where it ends valid and shorter (attempt 1; else the
+    # stalled one is restored and evaluated once more, attempt 2) — how a
+    # point stalled on one bone beside another's crease finds the crease.  The
+    # attempts are a state of the one iteration loop: as an outer loop round
+    # it they cost 13 s of a small model's cold compile.
     keep_x = ti.Matrix.zero(float, MAX_BRIDGES, 3)
     keep_stick = ti.Matrix.zero(ti.i32, MAX_BRIDGES + 1, 3)
     keep_n = 0
@@ -816,7 +817,7 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
     limit = n_iter
     first_total = 0.0
     restructured = 0
-    for it in range(2 * n_iter + 1):   # (one loop: attempts as a state, not nested)
+    for it in range(2 * n_iter + 1):
         if it - start >= limit:
             break
         n = bn[b, k]
