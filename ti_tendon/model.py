@@ -125,6 +125,9 @@ class Model:
     elements (-1 for fixed nodes): the numbering that keeps Newton's stiffness banded."""
     free_band: int = field(init=False, repr=False, compare=False)
     """Largest rank difference between two free nodes joined by an element."""
+    bone_joints: np.ndarray = field(init=False, repr=False, compare=False)
+    """(P, 3) int32 rows (bone, bone, node): the capsule pairs that share a node
+    (`bone_joints`), where a concave crease can hold an exact string."""
 
     def __post_init__(self):
         n, ends = self.positions.shape[0], self.ends
@@ -148,6 +151,8 @@ class Model:
                                _readonly(np.full(len(self.bone_names), CAPSULE, np.int32)))
         object.__setattr__(self, "has_segmented",
                            any(e.kind == STRING and e.segments > 1 for e in self.elements))
+        object.__setattr__(self, "bone_joints",
+                           _readonly(bone_joints(self.bone_nodes.reshape(-1, 2), self.bone_kind)))
 
     @property
     def n_nodes(self) -> int:

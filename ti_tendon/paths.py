@@ -225,17 +225,22 @@ def crease_turn(X, crease, ds):
     return O + r * (np.cos(ds / r) * e1 + np.sin(ds / r) * np.cross(u, e1))
 
 
+def crease_frame(X, crease):
+    """(tangent, n_big, n_small) at a point X of a crease circle: the unit
+    tangent (`crease_turn`'s sense) and the two capsules' outward normals."""
+    J, O, u, r, R = crease[2], crease[3], crease[4], crease[5], crease[6]
+    return np.cross(u, X - O) / r, (X - J) / R, (X - O) / r
+
+
 def crease_balance(X, crease, d1, d2):
     """(dL/ds, c_big, c_small) of a point X on a crease whose two pieces leave it
     in directions d1, d2: the slope along the circle (`crease_turn`'s sense),
     and the normal part of the pull d₁ + d₂ as c_big n_big + c_small n_small on
     the two capsules' outward normals (positive: pulled off that capsule)."""
-    J, O, u, r, R = crease[2], crease[3], crease[4], crease[5], crease[6]
-    tangent = np.cross(u, X - O) / r
+    tangent, n_big, n_small = crease_frame(X, crease)
     pull = np.asarray(d1) + np.asarray(d2)
     slope = -float(pull @ tangent)
     pull = pull - (pull @ tangent) * tangent
-    n_big, n_small = (X - J) / R, (X - O) / r
     a12 = float(n_big @ n_small)
     det = max(1.0 - a12 * a12, 1e-300)
     return (slope, float(pull @ n_big - a12 * (pull @ n_small)) / det,
@@ -389,12 +394,12 @@ def _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b, max_iter):
                     return crease_balance(Q, cr, string_piece(Q, nodes[j - 1], capsules)[1],
                                           string_piece(Q, nodes[j + 1], capsules)[1])[0]
                 r = cr[5]
-                if abs(slope) <= CREASE_SETTLED and max(c_big, c_small) > CREASE_EXIT:
+                releasing = abs(slope) <= CREASE_SETTLED and max(c_big, c_small) > CREASE_EXIT
+                if releasing:
                     release = True
+                    tangent, n_big, n_small = crease_frame(P, cr)
                     pull = d1 + d2
-                    tangent = np.cross(cr[4], P - cr[3]) / r
                     pull = pull - (pull @ tangent) * tangent
-                    n_big, n_small = (P - cr[2]) / cr[6], (P - cr[3]) / r
                     if c_big <= 0:
                         pull = pull - (pull @ n_big) * n_big
                     elif c_small <= 0:
@@ -416,7 +421,7 @@ def _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b, max_iter):
                     length, ok = valid(trial, j, nodes, skips)
                     if length < now * (1 - 1e-15) and ok:
                         pts[j - 1] = trial
-                        if release:
+                        if releasing:   # (this point's release, not another's)
                             ids[j - 1] = -1
                         moved = True
                         break

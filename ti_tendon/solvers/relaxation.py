@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import runtime
-from ..model import STRING, Model, bone_joints
+from ..model import STRING, Model
 from ..results import Result
 from ..kernels.paths import MAX_BRIDGES, PIECE_SLOTS
 from ..paths import crease_balance, joint_crease
@@ -148,7 +148,7 @@ def bone_press(model: Model, tension, seg_first, pc_n, pc_bone, pc_dir, x, radii
     (`ti_tendon.kernels.strings.crease_pressure`)."""
     batch = tension.shape[0]
     out = np.zeros((batch, len(model.bone_names), 3))
-    joints = bone_joints(model.bone_nodes, model.bone_kind)
+    joints = model.bone_joints
     for k, el in enumerate(model.elements):
         if el.kind != STRING:
             continue
@@ -400,7 +400,7 @@ def model_arrays(model: Model, exact: bool) -> dict:
                 inc_ptr=model.incidence_ptr, inc_elem=model.incidence_element,
                 inc_sign=c(model.incidence_sign), fixed=fixed,
                 plane_n=c(model.plane_normal), plane_p=c(model.plane_point),
-                can_contact=can_contact, bones=bones, joints=bone_joints(model.bone_nodes, model.bone_kind),
+                can_contact=can_contact, bones=bones, joints=model.bone_joints,
                 strs=np.ascontiguousarray(np.column_stack([seg_first, seg_count, str_nodes]),
                                           np.int32))
 

@@ -72,11 +72,11 @@ def taut_lengths(models: list) -> np.ndarray:
     r = finger.solve_networks(held, rest_length=np.stack(rests), max_iter=sweeps)
     out = np.zeros((len(models), len(BAND)))
     for b, h in enumerate(held):
-        # (exact strings: the path's own length — the polyline through its
-        # samples is shorter over the arcs, ~0.1 %, which made a pre-strain of
-        # 0.002 carry 2.50 N for E·A·s = 1.57 N)
-        lengths = (r.length[b] if r.string_length is not None
-                   else finger.path_lengths(h, r.positions[b]))
+        # (the result's own length: with exact strings the path's — the
+        # polyline through its samples is shorter over the arcs, ~0.1 %, which
+        # made a pre-strain of 0.002 carry 2.50 N for E·A·s = 1.57 N; with the
+        # chain the polyline through its particles)
+        lengths = r.length[b]
         out[b] = [lengths[h.element_names.index(n)] for n in BAND]
     return out
 
