@@ -193,3 +193,25 @@ print("VALUE", tension(12.0))
     value = float([ln for ln in lines if ln.startswith("VALUE ")][0].split()[1])
     # T = 2 N/mm × 2 mm = 4 N; packed XX = k = 2 N/mm → 4 + 1000·2
     assert value == pytest.approx(4.0 + 2000.0)
+
+
+@ti.kernel
+def _misspelt() -> ti.f64:
+    y = 1.0
+    return y + not_a_name_anywhere  # noqa: F821
+
+
+def test_a_kernel_error_still_names_its_file_line_and_code():
+    """Taichi's front end labels statements with file, line and code only
+    (`runtime._quick_source_positions`, a compile-time saving): an error in a
+    kernel still says where it is."""
+    runtime.ensure()
+    with pytest.raises(Exception) as err:
+        _misspelt()
+    text = str(err.value)
+    assert f'File "{Path(__file__).resolve()}"' in text or "test_kernels_api.py" in text
+    line = next(i for i, s in enumerate(Path(__file__).read_text().splitlines(), 1)
+                if "not_a_name_anywhere  #" in s)
+    assert f"line {line}" in text
+    assert "return y + not_a_name_anywhere" in text
+    assert "not_a_name_anywhere" in text.splitlines()[-1]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import CAPSULE, bone_surface_point
+from .physics import CAPSULE, bone_surface_point, cross3
 from .wrapping import bone_axis, bone_cut, bone_wrap, bone_wrap_points
 
 # --- exact strings (issue 19): a string's shortest path over several bones -------------
@@ -87,7 +87,7 @@ def piece_side(p, pc, capsules) -> int:
     zp, zq = (pc[5] - a) @ axis, (pc[6] - a) @ axis
     if (zp <= 0.0 and zq <= 0.0) or (zp >= axl and zq >= axl):
         return 0
-    return 1 if np.cross(np.asarray(p) - a, pc[1]) @ axis > 0 else -1
+    return 1 if cross3(np.asarray(p) - a, pc[1]) @ axis > 0 else -1
 
 
 def deepest_cut(p, q, capsules, skip=()):
@@ -211,9 +211,9 @@ def crease_project(p, crease):
     d = np.asarray(p, float) - O
     d = d - (d @ u) * u
     if np.linalg.norm(d) <= 1e-12 * r:
-        d = np.cross(u, [1.0, 0.0, 0.0])
+        d = cross3(u, [1.0, 0.0, 0.0])
         if np.linalg.norm(d) < 0.5:
-            d = np.cross(u, [0.0, 1.0, 0.0])
+            d = cross3(u, [0.0, 1.0, 0.0])
     return O + r * d / np.linalg.norm(d)
 
 
@@ -222,14 +222,14 @@ def crease_turn(X, crease, ds):
     in the sense of u × (X − O)."""
     O, u, r = crease[3], crease[4], crease[5]
     e1 = (np.asarray(X, float) - O) / r
-    return O + r * (np.cos(ds / r) * e1 + np.sin(ds / r) * np.cross(u, e1))
+    return O + r * (np.cos(ds / r) * e1 + np.sin(ds / r) * cross3(u, e1))
 
 
 def crease_frame(X, crease):
     """(tangent, n_big, n_small) at a point X of a crease circle: the unit
     tangent (`crease_turn`'s sense) and the two capsules' outward normals."""
     J, O, u, r, R = crease[2], crease[3], crease[4], crease[5], crease[6]
-    return np.cross(u, X - O) / r, (X - J) / R, (X - O) / r
+    return cross3(u, X - O) / r, (X - J) / R, (X - O) / r
 
 
 def crease_balance(X, crease, d1, d2):

@@ -263,6 +263,14 @@ def unpack_sym3(p) -> np.ndarray:
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b of two 3-vectors: `np.cross`'s own products, without its axis
+    handling — ~50 µs a call there, 2.7 s of the sensitivity study's path
+    sampling (`ti_tendon.wrapping`, 47,000 calls; cProfile)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def capsule_parameter(p, a, b) -> np.ndarray:
     """Parameter t ∈ [0, 1] of the point of segment a–b closest to p (…, 3)."""
     p, a, b = map(np.asarray, (p, a, b))

@@ -107,6 +107,7 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
         raise BackendError(f"arch {arch!r} is not available on this machine "
                            "(Taichi would fall back to the CPU); use --arch cpu")
     ti = import_taichi()
+    _quick_source_positions()
 
     want = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal,
             "gpu": ti.gpu}[arch]
@@ -145,6 +146,29 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
         raise BackendError(f"arch {arch!r} is not available on this machine "
                            "(Taichi fell back to the CPU)")
     _current = (arch, precision)
+
+
+def _quick_source_positions() -> None:
+    """Make Taichi's front end label each statement with its file, line and source
+    line only, not the caret-marked excerpt it formats for every AST node of
+    every kernel (``ASTTransformerContext.get_pos_info``, Taichi 1.7.4): its
+    text wrapping was 4.9 s of the 10.3 s the front end took to build the exact
+    strings' three kernels in `study sensitivity` (cProfile, this 2-core
+    machine) — in every process, the kernel cache warm or not.  A compile error
+    in a kernel still names the file, line and code, without the carets."""
+    from taichi.lang.ast import ast_transformer_utils as utils
+
+    context = getattr(utils, "ASTTransformerContext", None)
+    if context is None or getattr(context, "_ti_tendon_quick", False) \
+            or not hasattr(context, "get_pos_info"):
+        return
+
+    def get_pos_info(self, node):
+        return (f'File "{self.file}", line {node.lineno + self.lineno_offset}, '
+                f"in {self.func.func.__name__}:\n{self.src[node.lineno - 1]}\n")
+
+    context.get_pos_info = get_pos_info
+    context._ti_tendon_quick = True
 
 
 def started() -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import CAPSULE, CYLINDER, SPHERE
+from .physics import CAPSULE, CYLINDER, SPHERE, cross3
 
 
 # --- a string segment wrapped around a capsule (issue 10) -----------------------------
@@ -60,15 +60,15 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
         dz = zq - zp
     else:
         pp, qp = p - origin, q - origin
-        u = np.cross(pp, qp)
+        u = cross3(pp, qp)
         if np.linalg.norm(u) <= 1e-12 * np.linalg.norm(pp) * np.linalg.norm(qp):
-            u = np.cross(pp, [1.0, 0.0, 0.0])
+            u = cross3(pp, [1.0, 0.0, 0.0])
             if np.linalg.norm(u) < 1e-6 * np.linalg.norm(pp):
-                u = np.cross(pp, [0.0, 1.0, 0.0])
+                u = cross3(pp, [0.0, 1.0, 0.0])
         u = u / np.linalg.norm(u)
         zp, dz = 0.0, 0.0
     e1 = pp / max(float(np.linalg.norm(pp)), 1e-300)
-    e2 = np.cross(u, e1)
+    e2 = cross3(u, e1)
     P = np.array([pp @ e1, pp @ e2])
     Q = np.array([qp @ e1, qp @ e2])
     rp, rq = max(float(np.linalg.norm(P)), r), max(float(np.linalg.norm(Q)), r)
@@ -212,11 +212,11 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     # at the crossing point c on the rim circle that makes the path shortest
     swap = (p - end) @ out > (q - end) @ out
     pc, ps = (q, p) if swap else (p, q)
-    e1 = np.cross(u, [1.0, 0.0, 0.0])
+    e1 = cross3(u, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 0.5:
-        e1 = np.cross(u, [0.0, 1.0, 0.0])
+        e1 = cross3(u, [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
+    e2 = cross3(u, e1)
 
     def rim(phi):
         return end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
@@ -346,10 +346,10 @@ def _points_around(p, q, origin, u, r, cylinder, s, side=0):
         rho = tangent_p - origin - ((tangent_p - origin) @ u) * u
     else:
         rho = tangent_p - origin
-        u = np.cross(rho, dir_p)
+        u = cross3(rho, dir_p)
         u = u / np.linalg.norm(u)
     rad = float(np.linalg.norm(rho))
-    w = np.cross(u, rho) / rad
+    w = cross3(u, rho) / rad
     arc = s[on] - straight_p
     psi = (dir_p @ w) * arc / rad
     out[on] = (tangent_p - rho + ((dir_p @ u) * arc)[:, None] * u
