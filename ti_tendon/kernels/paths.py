@@ -434,6 +434,8 @@ def _evaluate(x: ti.template(), b, k, first, count, n, na, nb, bx: ti.template()
         pc_num[b, k, r, 4] = phi
         pc_num[b, k, r, 5] = ti.cast(at, float)
         pc_int[b, k, r, 1] = side
+        for i in ti.static(range(3)):   # (the line search's trial points: `_line_search`)
+            pc_num[b, k, r, 6 + i] = p[i]
         if r <= n:   # the chain's pieces hold the bone and side they wrap
             stick[b, k, r, 0] = c
             stick[b, k, r, 1] = side
@@ -444,21 +446,28 @@ def _piece_cut(x: ti.template(), b, k, r, p, q, node_p, node_q, bones: ti.templa
                bone_r: ti.template(), pc_int: ti.template(), pc_dir: ti.template(),
                pc_num: ti.template()):
     """(bone, u, v, s): a bone that a straight part u → v of piece r (from p to q)
-    cuts, -1 for none, and the part's parameter s there."""
+    cuts, -1 for none, and the part's parameter s there.  (The chord, or a
+    wrap's two straight ends in turn, through one `deepest_cut` call site:
+    each is inlined.)"""
     c = pc_int[b, k, r, 0]
     u = p
     v = q
     cut = -1
     s = 0.0
-    if c < 0:
-        cut, s = deepest_cut(x, b, p, q, c, node_p, node_q, bones, bone_r)
-    else:
-        v = p + pc_num[b, k, r, 2] * _dir(pc_dir, b, k, r, 0)
-        cut, s = deepest_cut(x, b, u, v, c, node_p, -1, bones, bone_r)
-        if cut < 0:
-            u = q + pc_num[b, k, r, 3] * _dir(pc_dir, b, k, r, 1)
+    for part in range(2):
+        if cut < 0 and (part == 0 or c >= 0):
+            end_p = node_p
+            end_q = node_q
+            u = p
             v = q
-            cut, s = deepest_cut(x, b, u, v, c, -1, node_q, bones, bone_r)
+            if c >= 0:
+                if part == 0:
+                    v = p + pc_num[b, k, r, 2] * _dir(pc_dir, b, k, r, 0)
+                    end_q = -1
+                else:
+                    u = q + pc_num[b, k, r, 3] * _dir(pc_dir, b, k, r, 1)
+                    end_p = -1
+            cut, s = deepest_cut(x, b, u, v, c, end_p, end_q, bones, bone_r)
     return cut, u, v, s
 
 
@@ -474,43 +483,44 @@ def _restructure(x: ti.template(), b, k, n, na, nb, bx: ti.template(), trial: ti
     pieces (``stick[…, j, :]``: piece j's bone, side, and the crease of the
     point it starts at)."""
     new_n = n
-    # lift-off: P_j whose neighbours' merged piece is valid and no longer
-    for j in range(1, n + 1):
-        if new_n == n:
-            p, q, node_p, node_q = _chain_ends(x, b, k, n + j, n, na, nb, bx)
-            cut, u, v, s = _piece_cut(x, b, k, n + j, p, q, node_p, node_q, bones, bone_r,
-                                      pc_int, pc_dir, pc_num)
-            # lift-off is a wrap shrinking to nothing: one of the two pieces
-            # straight (or both round one bone); a merge of two wraps round two
-            # bones could carry the path across to the other side of one
-            # (or one of them a wrap shrunk to nothing: `ti_tendon.paths.LIFT_ARC`)
-            c0 = pc_int[b, k, j - 1, 0]
-            c1 = pc_int[b, k, j, 0]
-            lifts = c0 < 0 or c1 < 0 or c0 == c1
-            if not lifts:
-                arc0 = pc_num[b, k, j - 1, 0] - pc_num[b, k, j - 1, 2] - pc_num[b, k, j - 1, 3]
-                arc1 = pc_num[b, k, j, 0] - pc_num[b, k, j, 2] - pc_num[b, k, j, 3]
-                lifts = arc0 <= LIFT_ARC * bone_r[b, c0] or arc1 <= LIFT_ARC * bone_r[b, c1]
-            if lifts and cut < 0 and (pc_num[b, k, n + j, 0]
-                                      <= (pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0])
-                                      * (1.0 + 1e-12)):
-                stick[b, k, j - 1, 0] = pc_int[b, k, n + j, 0]
-                stick[b, k, j - 1, 1] = pc_int[b, k, n + j, 1]
-                for i in range(j, n):
-                    _set_bridge(bx, b, k, i - 1, _get_bridge(bx, b, k, i))
-                    for m in ti.static(range(3)):
-                        stick[b, k, i, m] = stick[b, k, i + 1, m]
-                new_n = n - 1
-    # touch-down: a straight part of a piece cuts another bone (or, where it
-    # leaves a bridge point on the bone its other piece wraps, that point
-    # re-seated where the part leaves the bone: `ti_tendon.paths._reseat_end`)
     changed = 0
-    if new_n == n:
-        for j in range(n + 1):
-            if new_n == n and changed == 0:
-                p, q, node_p, node_q = _chain_ends(x, b, k, j, n, na, nb, bx)
-                cut, u, v, s = _piece_cut(x, b, k, j, p, q, node_p, node_q, bones, bone_r,
-                                          pc_int, pc_dir, pc_num)
+    # requests n+1 … 2n first (lift-off: P_j whose neighbours' merged piece is
+    # valid and no longer), then 0 … n (touch-down: a straight part of a piece
+    # cuts another bone — or, where it leaves a bridge point on the bone its
+    # other piece wraps, that point re-seated where the part leaves the bone:
+    # `ti_tendon.paths._reseat_end`); one loop, so the piece's ends and cut
+    # are inlined once
+    for t in range(2 * n + 1):
+        lifting = t < n
+        j = ti.select(lifting, t + 1, t - n)
+        r = ti.select(lifting, n + t + 1, t - n)
+        if new_n == n and changed == 0:
+            p, q, node_p, node_q = _chain_ends(x, b, k, r, n, na, nb, bx)
+            cut, u, v, s = _piece_cut(x, b, k, r, p, q, node_p, node_q, bones, bone_r,
+                                      pc_int, pc_dir, pc_num)
+            if lifting:
+                # lift-off is a wrap shrinking to nothing: one of the two pieces
+                # straight (or both round one bone); a merge of two wraps round two
+                # bones could carry the path across to the other side of one
+                # (or one of them a wrap shrunk to nothing: `ti_tendon.paths.LIFT_ARC`)
+                c0 = pc_int[b, k, j - 1, 0]
+                c1 = pc_int[b, k, j, 0]
+                lifts = c0 < 0 or c1 < 0 or c0 == c1
+                if not lifts:
+                    arc0 = pc_num[b, k, j - 1, 0] - pc_num[b, k, j - 1, 2] - pc_num[b, k, j - 1, 3]
+                    arc1 = pc_num[b, k, j, 0] - pc_num[b, k, j, 2] - pc_num[b, k, j, 3]
+                    lifts = arc0 <= LIFT_ARC * bone_r[b, c0] or arc1 <= LIFT_ARC * bone_r[b, c1]
+                if lifts and cut < 0 and (pc_num[b, k, r, 0]
+                                          <= (pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0])
+                                          * (1.0 + 1e-12)):
+                    stick[b, k, j - 1, 0] = pc_int[b, k, r, 0]
+                    stick[b, k, j - 1, 1] = pc_int[b, k, r, 1]
+                    for i in range(j, n):
+                        _set_bridge(bx, b, k, i - 1, _get_bridge(bx, b, k, i))
+                        for m in ti.static(range(3)):
+                            stick[b, k, i, m] = stick[b, k, i + 1, m]
+                    new_n = n - 1
+            else:
                 seat = -1
                 if cut >= 0:   # (a point held on a crease is not re-seated)
                     if (j >= 1 and (u - p).norm() == 0.0 and pc_int[b, k, j - 1, 0] == cut
@@ -747,7 +757,8 @@ def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial:
         shortens = (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
                     < now * (1.0 - 1e-15))
         if shortens and moved == 0:
-            point = _trial_point(x, b, k, j, t, trial, stick, joints, bones, bone_r)
+            point = vec3(pc_num[b, k, first + 2 * t, 6], pc_num[b, k, first + 2 * t, 7],
+                         pc_num[b, k, first + 2 * t, 8])
             if shorter == 0 and kind == TRY_FREE:
                 shorter = 1
                 fallback = point

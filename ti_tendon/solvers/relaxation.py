@@ -468,7 +468,7 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 # crossing search is a full one); bone, side; the directions each
                 # piece leaves its two ends in
                 pc_int=pc_int, pc_n=np.zeros((bb, sb), np.int32),
-                pc_num=zeros(bb, sb, PIECE_SLOTS, 6), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
+                pc_num=zeros(bb, sb, PIECE_SLOTS, 9), pc_dir=zeros(bb, sb, PIECE_SLOTS, 6),
                 path_res=zeros(bb, sb),
                 # each bone's axis (the row after the last — a model without bones
                 # has one placeholder, `model_arrays` — the bones' drift, mm) and
