@@ -16,6 +16,7 @@ unless `set_verbose` (the CLI's ``--verbose``) or ``TI_TENDON_VERBOSE=1`` is set
 """
 from __future__ import annotations
 
+import functools
 import os
 
 from .errors import BackendError
@@ -107,7 +108,7 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
         raise BackendError(f"arch {arch!r} is not available on this machine "
                            "(Taichi would fall back to the CPU); use --arch cpu")
     ti = import_taichi()
-    _quick_source_positions()
+    _quick_front_end()
 
     want = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal,
             "gpu": ti.gpu}[arch]
@@ -148,14 +149,20 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
     _current = (arch, precision)
 
 
-def _quick_source_positions() -> None:
-    """Make Taichi's front end label each statement with its file, line and source
-    line only, not the caret-marked excerpt it formats for every AST node of
-    every kernel (``ASTTransformerContext.get_pos_info``, Taichi 1.7.4): its
-    text wrapping was 4.9 s of the 10.3 s the front end took to build the exact
-    strings' three kernels in `study sensitivity` (cProfile, this 2-core
-    machine) — in every process, the kernel cache warm or not.  A compile error
-    in a kernel still names the file, line and code, without the carets."""
+def _quick_front_end() -> None:
+    """Two savings in Taichi 1.7.4's front end, which turns every kernel's Python
+    into its IR in every process (the kernel cache warm or not), each
+    ``ti.func`` once per call site (measured by cProfile on `study sensitivity`,
+    this 2-core machine: 10.3 s for the exact strings' three kernels):
+
+    - each statement is labelled with its file, line and code only, not the
+      caret-marked excerpt Taichi formats for every AST node
+      (``ASTTransformerContext.get_pos_info``; its text wrapping was 4.9 s).
+      A compile error in a kernel still names the file, line and code;
+    - a function's source is read once, not at each of its call sites
+      (``inspect`` tokenising the module's lines again: ~2 s).
+    """
+    from taichi.lang import kernel_impl
     from taichi.lang.ast import ast_transformer_utils as utils
 
     context = getattr(utils, "ASTTransformerContext", None)
@@ -169,6 +176,10 @@ def _quick_source_positions() -> None:
 
     context.get_pos_info = get_pos_info
     context._ti_tendon_quick = True
+    for name in ("getsourcelines", "getsourcefile"):
+        read = getattr(kernel_impl, name, None)
+        if read is not None:
+            setattr(kernel_impl, name, functools.lru_cache(maxsize=None)(read))
 
 
 def started() -> None:

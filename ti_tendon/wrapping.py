@@ -326,11 +326,10 @@ def wrapped_segment(p, q, a, b, radius, side=0):
     return length, first[1], last[2], lever, first[3], last[4], True
 
 
-def _points_around(p, q, origin, u, r, cylinder, s, side=0):
-    """(len(s), 3): the points at lengths ``s`` along `_wrap_around`'s path from
-    p to q (the path found once)."""
-    length, dir_p, dir_q, tangent_p, tangent_q, wraps = _wrap_around(p, q, origin, u, r,
-                                                                      cylinder, side)
+def _points_around(p, q, origin, u, cylinder, s, around):
+    """(len(s), 3): the points at lengths ``s`` along the path ``around`` from p
+    to q (`_wrap_around`'s returns: the path found once)."""
+    length, dir_p, dir_q, tangent_p, tangent_q, wraps = around
     s = np.asarray(s, float)
     out = p + s[:, None] * dir_p
     if not wraps:
@@ -378,14 +377,15 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
     pieces = _capsule_wrap(p, q, a, b, r, side, guess)[0]
     if not pieces:
         return p + fracs[:, None] * (q - p)
-    lengths = [_wrap_around(*pc[:4], r, pc[4], side)[0] for pc in pieces]
+    around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
+    lengths = [w[0] for w in around]
     s = fracs * sum(lengths)
     second = (s > lengths[0]) if len(pieces) > 1 else np.zeros(len(s), bool)
     points = np.empty((len(fracs), 3))
-    points[~second] = _points_around(*pieces[0][:4], r, pieces[0][4], s[~second], side)
+    points[~second] = _points_around(*pieces[0][:4], pieces[0][4], s[~second], around[0])
     if second.any():
-        points[second] = _points_around(*pieces[1][:4], r, pieces[1][4],
-                                        s[second] - lengths[0], side)
+        points[second] = _points_around(*pieces[1][:4], pieces[1][4], s[second] - lengths[0],
+                                        around[1])
     return points
 
 
