@@ -357,9 +357,9 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
     n+1 … 2n: the merged pieces j−1 → j+1 of bridge point j (lift-off);
     2n+1 … 14n, twelve per bridge point j: its two pieces from P_j ± h e_m
     towards P_{j−1} and P_{j+1} (central differences; on a crease, P_j turned
-    ± h along it, for every m); 14n+1 … 24n, ten per
-    bridge point: its two pieces from the line search's trial points (base +
-    α step, ``trial``).  All pieces go through `piece` at this one place: Taichi
+    ± h along it, for every m); 14n+1 … 24n, 2n per line-search trial t
+    (`_trial_request`): every bridge point's two pieces from its trial point t
+    (base + α step, ``trial``).  All pieces go through `piece` at this one place: Taichi
     inlines every call, and each `wrapped_segment` is ~40 s of compile."""
     p, q, node_p, node_q = _chain_ends(x, b, k, r, n, na, nb, bx)
     sb = -1
@@ -389,10 +389,10 @@ def _request(x: ti.template(), b, k, r, n, na, nb, bx: ti.template(), trial: ti.
                                                    bone_r)
                 p = crease_turn(p - e, O, u, rr, sign * FD_STEP)
         else:
-            f = r - 14 * n - 1         # 10 per bridge point: (trial, side)
-            j = f // 10 + 1
+            f = r - 14 * n - 1         # 2n per trial t (`_trial_request`): (point, side)
+            j = (f % (2 * n)) // 2 + 1
             side = f % 2
-            p = _trial_point(x, b, k, j, (f % 10) // 2, trial, stick, joints, bones, bone_r)
+            p = _trial_point(x, b, k, j, f // (2 * n), trial, stick, joints, bones, bone_r)
         q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
         # towards P_{j−1}: piece j−1 run backwards (the other sense of rotation)
         sb = stick[b, k, j - 1 + side, 0]
@@ -655,6 +655,8 @@ def _set_trial(trial: ti.template(), b, k, j, base, step, kind):
         trial[b, k, j - 1, c] = base[c]
         trial[b, k, j - 1, 3 + c] = step[c]
     trial[b, k, j - 1, 6] = ti.cast(kind, float)
+    trial[b, k, j - 1, 7] = 0.0     # searching (`_line_search`)
+    trial[b, k, j - 1, 8] = -1.0    # no shorter trial yet
 
 
 @ti.func
@@ -732,52 +734,67 @@ def crease_balance(X, J, O, u, r, R, d1, d2):
 
 
 @ti.func
-def _line_search(x: ti.template(), b, k, n, j, na, nb, bx: ti.template(), trial: ti.template(),
-                 stick: ti.template(), joints: ti.template(), bones: ti.template(),
-                 bone_r: ti.template(), pc_num: ti.template(), pc_int: ti.template(),
-                 pc_dir: ti.template()):
-    """Bridge point j to the first trial (steps 1, 1/2, 1/4, 1/8, then the
-    bridge's middle alone) that shortens its two pieces and leaves neither
-    cutting another bone — failing that, the first that shortens them (the
-    touch-down follows); else it stays.  Returns 1 if it moved.  (Judged by
-    length alone, a lateral band's point over a flexed PIP was moved to where
-    its next piece ran through the proximal phalanx — shorter, and invalid:
-    a touch-down, a lift-off and the same move again, every sweep.  With
-    valid trials only, points whose every shorter trial cuts a bone stalled:
-    `study robustness --samples 16` converged less often, 75–88 % of samples
-    per variant against 81–94 %.)  A point on a crease takes valid trials only;
-    released, it is a free point."""
+def _trial_request(n, j, t):
+    """The piece request of bridge point j's trial t, towards P_{j−1} (+1: towards
+    P_{j+1}): trial-major, so one trial of every point is one run of requests."""
+    return 14 * n + 1 + 2 * n * t + 2 * (j - 1)
+
+
+@ti.func
+def _line_search(x: ti.template(), b, k, n, j, t, na, nb, bx: ti.template(),
+                 trial: ti.template(), bones: ti.template(), bone_r: ti.template(),
+                 pc_num: ti.template(), pc_int: ti.template(), pc_dir: ti.template()):
+    """Trial t of bridge point j's line search (its pieces evaluated; steps 1,
+    1/2, 1/4, 1/8, then the bridge's middle alone, one trial a phase of
+    `shortest_path`, while the point is searching: ``trial[…, 7]`` 0): the
+    first trial that shortens its two pieces and leaves neither cutting
+    another bone is taken (``trial[…, 7]`` = 1 + t) — failing that, after the
+    last, the first that shortens them (``trial[…, 8]``; the touch-down
+    follows); else the point stays (`_take_trial` moves it, after every
+    point's search, so all are judged against the same neighbours: moved at
+    once, a crease fixture's second point was judged against its first's new
+    place and never settled).  (Judged by length alone, a lateral band's point
+    over a flexed PIP was moved to where its next piece ran through the
+    proximal phalanx — shorter, and invalid: a touch-down, a lift-off and the
+    same move again, every sweep.  With valid trials only, points whose every
+    shorter trial cuts a bone stalled: `study robustness --samples 16`
+    converged less often, 75–88 % of samples per variant against 81–94 %.)  A
+    point on a crease takes valid trials only.  (All five trials evaluated at
+    once, before the first was judged, cost 10 pieces where the Newton step,
+    taken whole, needs 2.)"""
     now = pc_num[b, k, j - 1, 0] + pc_num[b, k, j, 0]
-    kind = ti.cast(trial[b, k, j - 1, 6], ti.i32)
-    first = 14 * n + 1 + 10 * (j - 1)
-    moved = 0
-    shorter = 0
-    fallback = vec3(0.0)
-    for t in range(LINE_STEPS):
-        shortens = (pc_num[b, k, first + 2 * t, 0] + pc_num[b, k, first + 2 * t + 1, 0]
-                    < now * (1.0 - 1e-15))
-        if shortens and moved == 0:
-            point = vec3(pc_num[b, k, first + 2 * t, 6], pc_num[b, k, first + 2 * t, 7],
-                         pc_num[b, k, first + 2 * t, 8])
-            if shorter == 0 and kind == TRY_FREE:
-                shorter = 1
-                fallback = point
-            cuts = 0
-            for side in range(2):
-                q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
-                cut, u, v, s = _piece_cut(x, b, k, first + 2 * t + side, point, q, -1, node_q,
-                                          bones, bone_r, pc_int, pc_dir, pc_num)
-                if cut >= 0:
-                    cuts += 1
-            if cuts == 0:
-                _set_bridge(bx, b, k, j - 1, point)
-                moved = 1
-                if kind == TRY_RELEASE:
-                    stick[b, k, j, 2] = -1
-    if moved == 0 and shorter != 0:
-        _set_bridge(bx, b, k, j - 1, fallback)
-        moved = 1
-    return moved
+    first = _trial_request(n, j, t)
+    if pc_num[b, k, first, 0] + pc_num[b, k, first + 1, 0] < now * (1.0 - 1e-15):
+        point = vec3(pc_num[b, k, first, 6], pc_num[b, k, first, 7], pc_num[b, k, first, 8])
+        if trial[b, k, j - 1, 8] < 0.0 and ti.cast(trial[b, k, j - 1, 6], ti.i32) == TRY_FREE:
+            trial[b, k, j - 1, 8] = ti.cast(t, float)
+        cuts = 0
+        for side in range(2):
+            q, node_q = chain_point(x, b, k, j - 1 + 2 * side, n, na, nb, bx)
+            cut, u, v, s = _piece_cut(x, b, k, first + side, point, q, -1, node_q, bones,
+                                      bone_r, pc_int, pc_dir, pc_num)
+            if cut >= 0:
+                cuts += 1
+        if cuts == 0:
+            trial[b, k, j - 1, 7] = ti.cast(1 + t, float)
+
+
+@ti.func
+def _take_trial(b, k, n, j, bx: ti.template(), trial: ti.template(), stick: ti.template(),
+                pc_num: ti.template()):
+    """Bridge point j to the trial its line search took (`_line_search`), or to its
+    first shorter one; returns 1 if it moved.  A crease point released leaves
+    its crease."""
+    taken = ti.cast(trial[b, k, j - 1, 7], ti.i32) - 1
+    if taken < 0:
+        taken = ti.cast(trial[b, k, j - 1, 8], ti.i32)
+    elif ti.cast(trial[b, k, j - 1, 6], ti.i32) == TRY_RELEASE:
+        stick[b, k, j, 2] = -1
+    if taken >= 0:
+        r = _trial_request(n, j, taken)
+        _set_bridge(bx, b, k, j - 1, vec3(pc_num[b, k, r, 6], pc_num[b, k, r, 7],
+                                           pc_num[b, k, r, 8]))
+    return ti.select(taken >= 0, 1, 0)
 
 
 @ti.func
@@ -835,15 +852,18 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
         n_eval = n
         moving = 0
         moved = 0
-        for phase in range(3):   # (one `_evaluate` call site: see `_request`)
+        searching = 0   # bridge points whose line search goes on (`_line_search`)
+        # phases: 0 the chain's pieces, 1 the central differences, 2 … the line
+        # search's trials one at a time (one `_evaluate` call site: see `_request`)
+        for phase in range(2 + LINE_STEPS):
             first = 0
             count = 2 * n + 1
             if phase == 1:
                 first = 2 * n + 1
                 count = 12 * n * moving
-            elif phase == 2:
-                first = 14 * n + 1
-                count = 10 * n * moving
+            elif phase >= 2:
+                first = _trial_request(n, 1, phase - 2)
+                count = 2 * n * ti.select(searching > 0, 1, 0)
             _evaluate(x, b, k, first, count, n, na, nb, bx, trial, stick, joints, bones, bone_r,
                       pc_num, pc_int, pc_dir)
             if phase == 0:
@@ -877,17 +897,25 @@ def shortest_path(x: ti.template(), b, k, na, nb, n_iter, bx: ti.template(), bn:
                     gmax = 1.0
                 elif gmax > PATH_TOL or release != 0:
                     moving = 1
-            elif moving != 0:
+            elif phase == 1 and moving != 0:
                 for j in range(1, n + 1):
-                    if phase == 1:
-                        if stick[b, k, j, 2] >= 0:
-                            _crease_step(x, b, k, n, j, bx, trial, stick, joints, bones, bone_r,
-                                         pc_num, pc_dir)
-                        else:
-                            _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
+                    if stick[b, k, j, 2] >= 0:
+                        _crease_step(x, b, k, n, j, bx, trial, stick, joints, bones, bone_r,
+                                     pc_num, pc_dir)
                     else:
-                        moved += _line_search(x, b, k, n, j, na, nb, bx, trial, stick, joints,
-                                              bones, bone_r, pc_num, pc_int, pc_dir)
+                        _newton_step(b, k, n, j, bx, trial, pc_num, pc_int, pc_dir)
+                searching = n
+            elif searching > 0:
+                searching = 0
+                for j in range(1, n + 1):
+                    if trial[b, k, j - 1, 7] == 0.0:
+                        _line_search(x, b, k, n, j, phase - 2, na, nb, bx, trial, bones, bone_r,
+                                     pc_num, pc_int, pc_dir)
+                        if trial[b, k, j - 1, 7] == 0.0:
+                            searching += 1
+        if moving != 0:
+            for j in range(1, n + 1):
+                moved += _take_trial(b, k, n, j, bx, trial, stick, pc_num)
         # shortest, or as short as the length can tell: no trial shortened it
         # (|∇L| ~ 5e-8 on the finger, where a step gains < 1e-15 of the length),
         # and another iteration would repeat this one

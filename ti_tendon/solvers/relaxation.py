@@ -462,7 +462,7 @@ def scratch_arrays(model: Model, params: Params, seg_first, dtype, exact: bool) 
                 fe_end=zeros(bb, eb, 3), ke_end=zeros(bb, eb, 6), tension=zeros(batch, E),
                 force=zeros(batch, n, 3), knode=zeros(batch, n, 6),
                 contact_force=zeros(batch, n, 3), own=own,
-                trial=zeros(bb, sb, MAX_BRIDGES, 7),   # line search: base, step, kind
+                trial=zeros(bb, sb, MAX_BRIDGES, 9),   # line search: base, step, kind, state
                 # the piece scratch (kernels/paths.py): length, lever, straight ends,
                 # rim crossing (angle, rim: 0 = `RIM_NONE`, so a solve's first
                 # crossing search is a full one); bone, side; the directions each
