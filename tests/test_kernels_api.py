@@ -203,7 +203,7 @@ def _misspelt() -> ti.f64:
 
 def test_a_kernel_error_still_names_its_file_line_and_code():
     """Taichi's front end labels statements with file, line and code only
-    (`runtime._quick_source_positions`, a compile-time saving): an error in a
+    (`runtime._quick_front_end`, a compile-time saving): an error in a
     kernel still says where it is."""
     runtime.ensure()
     with pytest.raises(Exception) as err:

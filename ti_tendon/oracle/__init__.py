@@ -31,9 +31,17 @@ It shares no code with the kernels or with `ti_tendon.wrapping.wrapped_segment`
 Units: mm, N, N·mm for energies.
 
 The package: `geometry` (gaps, push-out), `interior` (the minimiser),
-`network` (paths and networks).
+`network` (paths and networks), and `fine` — a second, finer path oracle
+(an inscribed polyline of up to 2,048 pieces by active-set SQP, Richardson
+in h², ~1e-8 mm) and `NetworkCheck`, which tests a kernel's answer against
+it (the residual of its nodes under the oracle's lengths and tangents, and
+the oracle's own equilibrium from there): this module's joint minimisation
+is not reliable past ~127 points a string, and its discretisation error on
+the flexed finger (~0.05–0.4 N) was as large as a 1e-3 check of it.
 """
+from .fine import NetworkCheck, fine_path
 from .geometry import outside_capsules, segment_capsule_gap
 from .network import shortest_path, solve_network
 
-__all__ = ["shortest_path", "solve_network", "segment_capsule_gap", "outside_capsules"]
+__all__ = ["shortest_path", "solve_network", "segment_capsule_gap", "outside_capsules",
+           "fine_path", "NetworkCheck"]
