@@ -77,7 +77,9 @@ from ..paths import (CREASE_CAP, CREASE_ENTER, CREASE_EXIT, CREASE_SETTLED,  # n
 PIECE_SLOTS = 1 + 24 * MAX_BRIDGES   # piece requests (`_request`)
 LINE_STEPS = 5     # line search of a bridge point: steps 1, 1/2, 1/4, 1/8, 0
 # what a bridge point's line search tries (`trial[..., 6]`): free steps, turns
-# along its crease, or its release from the crease as a free point
+# along its crease, or its release from the crease as a free point.  (``trial``
+# per point: base 0:3, step 3:6, kind 6; the search's state 7 — 0 searching,
+# 1 + t trial t taken — and 8, its first shorter trial, -1 none: `_line_search`)
 TRY_FREE = 0
 TRY_TURN = 1
 TRY_RELEASE = 2
