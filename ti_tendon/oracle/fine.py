@@ -302,7 +302,7 @@ class NetworkCheck:
         for k in self.strings:     # a named string's internal elements: rest split evenly
             mine = np.flatnonzero(m.owner == k)
             self.string_law[k] = (float(result.rest_length[b][mine].sum()),
-                           float(result.stiffness[b][mine[0]]), law[k], law_params[k])
+                                  float(result.stiffness[b][mine[0]]), law[k], law_params[k])
         self.kernel_paths = {k: np.array(result.path(b, k), float) for k in self.strings}
         self.fixed = np.array(m.fixed[:nu], bool)
         for i, j in m.bone_nodes:  # the bones' end nodes are given
