@@ -540,6 +540,49 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     assert n_wrapped > 100 and n_crossing > 5
 
 
+def test_a_solved_wrap_samples_as_the_searched_one():
+    """`wrapping.solved_wrap_points` — a piece's samples from its solved wrap
+    (straight ends, end directions, rim crossing: what the exact-strings
+    kernel leaves) without the crossing search — gives `bone_wrap_points`'
+    points: on the cylinder, on an end sphere and across a rim.  (On the
+    sensitivity study's 4,083 wrapped pieces, from the kernel's own scratch:
+    within 2.1e-14 mm.)"""
+    rng = np.random.default_rng(12)
+    n = 600
+    a = rng.normal(size=(n, 3)) * 10
+    b = a + rng.normal(size=(n, 3)) * 30
+    r = rng.uniform(2, 8, n)
+    # half of the pieces anywhere along the bone, half from beside its cylinder
+    # by the end at a to beyond that end (across the rim)
+    p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
+    q = p + rng.normal(size=(n, 3)) * 10
+    near = np.arange(n) % 2 == 1
+    u = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
+    side = np.cross(u, rng.normal(size=(n, 3)))
+    side /= np.linalg.norm(side, axis=1)[:, None]
+    rr = r[:, None]
+    p[near] = (a + u * rng.uniform(0.2, 2.0, (n, 1)) * rr
+               + side * rng.uniform(1.2, 2.5, (n, 1)) * rr)[near]
+    q[near] = (a - u * rng.uniform(0.3, 2.0, (n, 1)) * rr
+               - side * rng.uniform(0.0, 1.5, (n, 1)) * rr
+               + np.cross(u, side) * rng.uniform(-1.5, 1.5, (n, 1)) * rr)[near]
+    _push_ends_out(p, q, a, b, r, rng)
+    fracs = np.linspace(0.02, 0.98, 9)
+    kinds = {"cylinder": 0, "sphere": 0, "rim": 0}
+    for i in range(n):
+        pieces, _, crossing = wrapping._capsule_wrap(p[i], q[i], a[i], b[i], r[i])
+        if not pieces:
+            continue
+        length, dp, dq, _, tp, tq, _ = wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
+        solved = (float(np.linalg.norm(tp - p[i])), dp, float(np.linalg.norm(tq - q[i])), dq,
+                  crossing)
+        got = wrapping.solved_wrap_points(p[i], q[i], a[i], b[i], r[i], fracs, solved)
+        want = wrapping.bone_wrap_points(p[i], q[i], a[i], b[i], r[i], fracs)
+        np.testing.assert_allclose(got, want, atol=1e-9 * r[i])
+        kinds["rim" if len(pieces) == 2 else "cylinder" if pieces[0][4] else "sphere"] += 1
+    assert min(kinds.values()) >= 15, kinds   # (55 / 176 / 66)
+
+
 def test_a_flexed_fingers_extensor_path_converges_quadratically():
     """The extensor of a flexed finger over the MCP (a state the exact-string
     relaxation reached; tests/data): its path crosses the metacarpal's rim and

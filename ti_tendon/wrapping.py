@@ -146,6 +146,9 @@ CROSSING_POLISH = 1e-3
 # against 0.25 µs a call, 2 threads) and most of an exact-strings sweep.
 CROSSING_WARM = 0.05
 RIM_NONE, RIM_AT_A, RIM_AT_B = 0, 1, 2   # where a piece crossed a rim: no rim, a's, b's
+# a solved piece's tangent point this far (× r) past a rim still counts as on the
+# cylinder (`solved_wrap_points`; the two surfaces meet there with one tangent plane)
+SOLVED_RIM_SLACK = 1e-9
 
 
 def _crossing_slope(pc, ps, a, u, end, r, e1, e2, phi, side):
@@ -212,11 +215,7 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     # at the crossing point c on the rim circle that makes the path shortest
     swap = (p - end) @ out > (q - end) @ out
     pc, ps = (q, p) if swap else (p, q)
-    e1 = cross3(u, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 0.5:
-        e1 = cross3(u, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = cross3(u, e1)
+    e1, e2 = _rim_frame(u)
 
     def rim(phi):
         return end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
@@ -265,6 +264,16 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
             f2 = through(x2)
     phi = _secant_crossing(slope, 0.5 * (lo + hi))[0]
     return _rim_pieces(pc, ps, rim(phi), a, u, end, swap), lever, (phi, rim_code)
+
+
+def _rim_frame(u):
+    """(e1, e2): the rim circles' frame about the unit axis u (angle φ from e1
+    towards e2)."""
+    e1 = cross3(u, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.5:
+        e1 = cross3(u, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, cross3(u, e1)
 
 
 def _rim_pieces(pc, ps, c, a, u, end, swap):
@@ -372,9 +381,13 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
     point, placing the finger's particles took 90 % of an exact-strings solve);
     ``guess``: a rim crossing to start from (`_capsule_wrap`)."""
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
-    fracs = np.asarray(fracs, float)
-    r = float(radius)
-    pieces = _capsule_wrap(p, q, a, b, r, side, guess)[0]
+    return _points_on(p, q, float(radius), np.asarray(fracs, float),
+                      _capsule_wrap(p, q, a, b, float(radius), side, guess)[0], side)
+
+
+def _points_on(p, q, r, fracs, pieces, side):
+    """(F, 3): the points at fractions ``fracs`` (by length) along the path p → q
+    made of ``pieces`` (`_capsule_wrap`'s primitives; none: the chord)."""
     if not pieces:
         return p + fracs[:, None] * (q - p)
     around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
@@ -430,6 +443,39 @@ def bone_wrap_points(p, q, a, b, radius, fracs, side=0, kind=CAPSULE, guess=(0.0
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
     a2, b2, _, _ = bone_axis(p, q, a, b, float(radius), kind)
     return wrapped_segment_points(p, q, a2, b2, radius, fracs, side, guess)
+
+
+def solved_wrap_points(p, q, a, b, radius, fracs, solved, side=0, kind=CAPSULE):
+    """`bone_wrap_points` of a piece whose wrap is already solved at these very
+    points (the exact-strings kernel's last evaluation): ``solved`` =
+    (straight_p, dir_p, straight_q, dir_q, (φ, rim)) — its straight ends, the
+    directions it leaves p and q in, and its rim crossing (`RIM_NONE`: none).
+    Its primitives come from those (the tangent points' axial coordinates tell
+    the cylinder from an end sphere; a crossing is at its angle) instead of
+    `_capsule_wrap`'s search, whose rim crossings were most of sampling the
+    sensitivity study's paths (secant steps and scans: ~2 of its 2.8 s)."""
+    p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
+    r = float(radius)
+    a, b, _, _ = bone_axis(p, q, a, b, r, kind)
+    straight_p, dir_p, straight_q, dir_q, (phi, rim) = solved
+    ax = b - a
+    axl = float(np.linalg.norm(ax))
+    u = ax / axl if axl > 0.0 else np.zeros(3)
+    if rim == RIM_NONE:
+        z = [(p + straight_p * np.asarray(dir_p) - a) @ u,
+             (q + straight_q * np.asarray(dir_q) - a) @ u]
+        slack = SOLVED_RIM_SLACK * r     # (a tangent point on the rim, to rounding)
+        if axl > 0.0 and min(z) >= -slack and max(z) <= axl + slack:
+            pieces = [(p, q, a, u, True)]
+        else:
+            pieces = [(p, q, b if 0.5 * (z[0] + z[1]) > 0.5 * axl else a, None, False)]
+    else:
+        end, out = (b, u) if rim == RIM_AT_B else (a, -u)
+        swap = (p - end) @ out > (q - end) @ out
+        e1, e2 = _rim_frame(u)
+        c = end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
+        pieces = _rim_pieces(q if swap else p, p if swap else q, c, a, u, end, swap)
+    return _points_on(p, q, r, np.asarray(fracs, float), pieces, side)
 
 
 def bone_cut(p, q, a, b, r, kind=CAPSULE):

@@ -100,13 +100,21 @@ def string_step_cap(model: Model, radii: np.ndarray) -> np.ndarray:
 
 
 def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
-                    pc_n, pc_len, pc_bone, stick, pc_rim) -> None:
+                    pc_n, pc_len, pc_bone, stick, pc_rim, pc_straight, pc_dir,
+                    pc_start, y) -> None:
     """Put every string's particles (the nodes between its segments) evenly by
     length on its path, in place in x (B, N, 3): with exact strings they are
     samples of the path (what a result reports and draws), not unknowns.
-    ``radii``: (B, n_bones) mm; ``pc_rim``: each piece's rim crossing in the
-    kernel's last evaluation (angle, rim), where the search for it starts."""
-    from ..wrapping import bone_wrap_points
+    ``radii``: (B, n_bones) mm; the kernel's last evaluation of each piece
+    (`kernels.paths`' scratch): ``pc_rim`` its rim crossing (angle, rim),
+    ``pc_straight`` its straight ends (mm), ``pc_dir`` the directions it leaves
+    its ends in, ``pc_start`` where it started (mm; the chain's pieces, from
+    A through the bridge points), at the nodes' evaluation point ``y``
+    (B, N, 3): where the piece's ends are those now, its wrap is solved
+    (`wrapping.solved_wrap_points`); else (a bridge point or an end node moved
+    after the evaluation) it is found again from the crossing
+    (`wrapping.bone_wrap_points`)."""
+    from ..wrapping import bone_wrap_points, solved_wrap_points
     for k, el in enumerate(model.elements):
         if el.kind != STRING or seg_count[k] < 2:
             continue
@@ -131,10 +139,17 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                 p, q, c = chain[j], chain[j + 1], int(pc_bone[b, k, j])
                 if c >= 0 and n == int(pc_n[b, k]):
                     a, z = model.bone_nodes[c]
-                    x[b, nodes[on]] = bone_wrap_points(
-                        p, q, x[b, a], x[b, z], radii[b, c], frac[on], int(stick[b, k, j, 1]),
-                        int(model.bone_kind[c]),
-                        (float(pc_rim[b, k, j, 0]), int(pc_rim[b, k, j, 1])))
+                    crossing = (float(pc_rim[b, k, j, 0]), int(pc_rim[b, k, j, 1]))
+                    side, kind = int(stick[b, k, j, 1]), int(model.bone_kind[c])
+                    q_then = pc_start[b, k, j + 1] if j < n else y[b, str_nodes[k, 1]]
+                    if np.array_equal(pc_start[b, k, j], p) and np.array_equal(q_then, q):
+                        solved = (float(pc_straight[b, k, j, 0]), pc_dir[b, k, j, :3],
+                                  float(pc_straight[b, k, j, 1]), pc_dir[b, k, j, 3:], crossing)
+                        x[b, nodes[on]] = solved_wrap_points(
+                            p, q, x[b, a], x[b, z], radii[b, c], frac[on], solved, side, kind)
+                    else:
+                        x[b, nodes[on]] = bone_wrap_points(
+                            p, q, x[b, a], x[b, z], radii[b, c], frac[on], side, kind, crossing)
                 else:
                     x[b, nodes[on]] = p + frac[on, None] * (q - p)
 
@@ -337,7 +352,8 @@ class Relaxation:
         if exact and model.has_segmented:
             place_particles(model, radii, s["x"], strs[:, 0], strs[:, 1], strs[:, 2:],
                             s["bridge_n"], s["bridge_x"], w["pc_n"], w["pc_num"][..., 0],
-                            w["pc_int"][..., 0], s["stick"], w["pc_num"][..., 4:6])
+                            w["pc_int"][..., 0], s["stick"], w["pc_num"][..., 4:6],
+                            w["pc_num"][..., 2:4], w["pc_dir"], w["pc_num"][..., 6:9], w["y"])
         if exact:
             press = bone_press(model, w["tension"], strs[:, 0], w["pc_n"], w["pc_int"][..., 0],
                                w["pc_dir"], s["x"], radii, s["stick"], s["bridge_x"])
