@@ -71,6 +71,32 @@ def _taichi():
     runtime.ensure("cpu", "f64")
 
 
+def _random_pieces(rng, n, by_the_end=False):
+    """(a, b, r, p, q): n random capsules a–b of radius r and segments p → q
+    with their ends outside them, within the capsule's length (a segment
+    reaching past both ends of a bone is not modelled: Known limit in
+    wrapping.wrapped_segment); ``by_the_end``: every other one from beside the
+    cylinder by the end at a to beyond that end (across the rim)."""
+    a = rng.normal(size=(n, 3)) * 10
+    b = a + rng.normal(size=(n, 3)) * 30
+    r = rng.uniform(2, 8, n)
+    p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
+    q = p + rng.normal(size=(n, 3)) * 10
+    if by_the_end:
+        near = np.arange(n) % 2 == 1
+        u = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
+        side = np.cross(u, rng.normal(size=(n, 3)))
+        side /= np.linalg.norm(side, axis=1)[:, None]
+        rr = r[:, None]
+        p[near] = (a + u * rng.uniform(0.2, 2.0, (n, 1)) * rr
+                   + side * rng.uniform(1.2, 2.5, (n, 1)) * rr)[near]
+        q[near] = (a - u * rng.uniform(0.3, 2.0, (n, 1)) * rr
+                   - side * rng.uniform(0.0, 1.5, (n, 1)) * rr
+                   + np.cross(u, side) * rng.uniform(-1.5, 1.5, (n, 1)) * rr)[near]
+    _push_ends_out(p, q, a, b, r, rng)
+    return a, b, r, p, q
+
+
 def _push_ends_out(p, q, a, b, r, rng):
     """Segment ends inside their capsule moved out, in place, 0–3 mm off its surface."""
     for x in (p, q):
@@ -510,14 +536,7 @@ def test_wrapped_path_splits_at_its_points_and_crosses_rims():
     cylinder and an end sphere are among them."""
     rng = np.random.default_rng(11)
     n = 2000
-    a = rng.normal(size=(n, 3)) * 10
-    b = a + rng.normal(size=(n, 3)) * 30
-    r = rng.uniform(2, 8, n)
-    # ends within the capsule's length (a segment reaching past both ends of a
-    # bone is not modelled: Known limit in wrapping.wrapped_segment)
-    p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
-    q = p + rng.normal(size=(n, 3)) * 10
-    _push_ends_out(p, q, a, b, r, rng)
+    a, b, r, p, q = _random_pieces(rng, n)
     frac = rng.uniform(0.05, 0.95, n)
     out = np.zeros((n, 3))
     _wrap_points(p, q, a, b, r, frac, out)
@@ -549,24 +568,7 @@ def test_a_solved_wrap_samples_as_the_searched_one():
     within 2.1e-14 mm.)"""
     rng = np.random.default_rng(12)
     n = 600
-    a = rng.normal(size=(n, 3)) * 10
-    b = a + rng.normal(size=(n, 3)) * 30
-    r = rng.uniform(2, 8, n)
-    # half of the pieces anywhere along the bone, half from beside its cylinder
-    # by the end at a to beyond that end (across the rim)
-    p = a + rng.uniform(-0.1, 1.1, (n, 1)) * (b - a) + rng.normal(size=(n, 3)) * 10
-    q = p + rng.normal(size=(n, 3)) * 10
-    near = np.arange(n) % 2 == 1
-    u = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
-    side = np.cross(u, rng.normal(size=(n, 3)))
-    side /= np.linalg.norm(side, axis=1)[:, None]
-    rr = r[:, None]
-    p[near] = (a + u * rng.uniform(0.2, 2.0, (n, 1)) * rr
-               + side * rng.uniform(1.2, 2.5, (n, 1)) * rr)[near]
-    q[near] = (a - u * rng.uniform(0.3, 2.0, (n, 1)) * rr
-               - side * rng.uniform(0.0, 1.5, (n, 1)) * rr
-               + np.cross(u, side) * rng.uniform(-1.5, 1.5, (n, 1)) * rr)[near]
-    _push_ends_out(p, q, a, b, r, rng)
+    a, b, r, p, q = _random_pieces(rng, n, by_the_end=True)
     fracs = np.linspace(0.02, 0.98, 9)
     kinds = {"cylinder": 0, "sphere": 0, "rim": 0}
     for i in range(n):
