@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .physics import CAPSULE, bone_surface_point, cross3
-from .wrapping import bone_axis, bone_cut, bone_wrap, bone_wrap_points
+from .wrapping import bone_axis, bone_cut, bone_wrap, bone_wrap_points, rim_frame
 
 # --- exact strings (issue 19): a string's shortest path over several bones -------------
 MAX_BRIDGES = 3         # bridge points per string (kernels/paths.py)
@@ -210,10 +210,8 @@ def crease_project(p, crease):
     O, u, r = crease[3], crease[4], crease[5]
     d = np.asarray(p, float) - O
     d = d - (d @ u) * u
-    if np.linalg.norm(d) <= 1e-12 * r:
-        d = cross3(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(d) < 0.5:
-            d = cross3(u, [0.0, 1.0, 0.0])
+    if np.linalg.norm(d) <= 1e-12 * r:   # (p on the axis: any point of the circle)
+        d = rim_frame(u)[0]
     return O + r * d / np.linalg.norm(d)
 
 
@@ -253,8 +251,7 @@ def _positive_definite(h) -> bool:
                 and np.linalg.det(h) > 0)
 
 
-def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100,
-                creases=None):
+def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int = 100):
     """The locally shortest path of a string from a to b outside ``capsules``
     ((a, b, radius) each), the NumPy twin of `ti_tendon.kernels.paths`: a chain
     a → P_1 → … → P_n → b of bridge points, each piece round at most one
@@ -265,8 +262,8 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
     re-centred on it, or along their crease (and released from it where the
     string pulls them off and that is shorter and valid).  A path that ends
     stalled (|∇L| > `RESTART_GRAD`, see `_iterate`) is tried afresh from its chord and the fresh
-    one kept where it is valid and shorter.  ``bridges``: a warm start, with
-    ``creases`` the crease of each (-1: free); ``skip_a``/``skip_b``: capsules
+    one kept where it is valid and shorter.  ``bridges``: a warm start (free
+    points); ``skip_a``/``skip_b``: capsules
     that are no obstacle to the pieces at a / b (a string tied to a bone's node).
 
     Returns ``(length, pieces, bridges, gradient, creases)``: mm; the pieces
@@ -276,24 +273,30 @@ def string_path(a, b, capsules, bridges=(), skip_a=(), skip_b=(), max_iter: int 
     crease); each point's crease."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     crs = crease_circles(capsules)
+    skip_a, skip_b = set(skip_a), set(skip_b)
     pts = [np.asarray(p, float) for p in bridges]
-    ids = list(creases) if creases is not None else [-1] * len(pts)
-    pts = [crease_project(p, crs[c]) if c >= 0 else p for p, c in zip(pts, ids)]
-    gmax, changed, total, stalled = _iterate(a, b, capsules, crs, pts, ids, set(skip_a),
-                                             set(skip_b), max_iter)
+    ids = [-1] * len(pts)
+    gmax, changed, total, stalled = _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b,
+                                             max_iter)
     if stalled and gmax > RESTART_GRAD and pts:
         fresh, fresh_ids = [], []
-        g2, changed2, total2, _ = _iterate(a, b, capsules, crs, fresh, fresh_ids, set(skip_a),
-                                           set(skip_b), max_iter)
+        g2, changed2, total2, _ = _iterate(a, b, capsules, crs, fresh, fresh_ids, skip_a,
+                                           skip_b, max_iter)
         if not changed2 and total2 < total * (1.0 - 1e-12):
             pts, ids, gmax = fresh, fresh_ids, g2
-        else:
-            gmax = _iterate(a, b, capsules, crs, pts, ids, set(skip_a), set(skip_b), 1)[0]
-    skips = [set(skip_a)] + [set()] * len(pts) + [set(skip_b)]
-    nodes = [a] + pts + [b]
-    pcs = [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
-           for j in range(len(nodes) - 1)]
+        else:   # the stalled path kept: one more iteration (its points move on)
+            gmax = _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b, 1)[0]
+    pcs = _chain_pieces(a, b, pts, capsules, skip_a, skip_b)
     return sum(pc[0] for pc in pcs), pcs, np.array(pts).reshape(-1, 3), gmax, list(ids)
+
+
+def _chain_pieces(a, b, pts, capsules, skip_a, skip_b):
+    """The pieces (`string_piece`) of the chain a → ``pts`` → b, a capsule in
+    ``skip_a``/``skip_b`` no obstacle to the piece at a / b."""
+    nodes = [a] + list(pts) + [b]
+    skips = [skip_a] + [set()] * len(pts) + [skip_b]
+    return [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
+            for j in range(len(nodes) - 1)]
 
 
 def _near_crease(p, c, crs):
@@ -317,9 +320,7 @@ def _iterate(a, b, capsules, crs, pts, ids, skip_a, skip_b, max_iter):
         return [a] + pts + [b], [skip_a] + [set()] * len(pts) + [skip_b]
 
     def evaluate():
-        nodes, skips = chain()
-        return [string_piece(nodes[j], nodes[j + 1], capsules, skips[j] | skips[j + 1])
-                for j in range(len(nodes) - 1)]
+        return _chain_pieces(a, b, pts, capsules, skip_a, skip_b)
 
     def valid(trial, j, nodes, skips):
         """(length, valid) of bridge point j's two pieces from ``trial``."""

@@ -186,13 +186,13 @@ def log_network(rec, result, b: int = 0, *, prefix: str = "network",
     # (exact strings: the path over the bones, as a result's JSON has it)
     own = getattr(result, "state", None) if positions is None else state
     snap = 0 if positions is not None else b
+    exact = getattr(result, "string_length", None) is not None
     for k, e in enumerate(m.elements):
         name = esc(e.name)
         if e.kind == BONE:
             continue
         group = "rods" if e.kind == ROD else "strings"
         rad = string_radius * (0.4 + 1.6 * np.clip(ten[k] / scale, 0, 1))
-        exact = own is not None and getattr(result, "string_length", None) is not None
         strip = sampled_path(m, pos, radii, own, snap, k) if exact else pos[m.paths[k]]
         rec.log(f"{prefix}/{group}/{name}", rr.LineStrips3D(
             [strip], colors=colors[k:k + 1], radii=[rad],

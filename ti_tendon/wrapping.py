@@ -213,9 +213,7 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     rim_code = RIM_AT_B if at_b else RIM_AT_A
     # across the rim: from the cylinder (the end nearer the bone) onto the sphere
     # at the crossing point c on the rim circle that makes the path shortest
-    swap = (p - end) @ out > (q - end) @ out
-    pc, ps = (q, p) if swap else (p, q)
-    e1, e2 = _rim_frame(u)
+    swap, pc, ps, e1, e2 = _across(p, q, end, out, u)
 
     def rim(phi):
         return end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
@@ -266,14 +264,23 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     return _rim_pieces(pc, ps, rim(phi), a, u, end, swap), lever, (phi, rim_code)
 
 
-def _rim_frame(u):
-    """(e1, e2): the rim circles' frame about the unit axis u (angle φ from e1
-    towards e2)."""
+def rim_frame(u):
+    """(e1, e2): the frame of circles about the unit axis u (a rim, a crease;
+    angle φ from e1 towards e2)."""
     e1 = cross3(u, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 0.5:
         e1 = cross3(u, [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     return e1, cross3(u, e1)
+
+
+def _across(p, q, end, out, u):
+    """(swap, pc, ps, e1, e2) of a path p → q across the rim at ``end`` (``out``
+    the axis away from the bone there): pc the end on the cylinder's side, ps
+    the other (swapped where that is q), and the rim's frame (`rim_frame`)."""
+    swap = (p - end) @ out > (q - end) @ out
+    pc, ps = (q, p) if swap else (p, q)
+    return (swap, pc, ps) + rim_frame(u)
 
 
 def _rim_pieces(pc, ps, c, a, u, end, swap):
@@ -471,10 +478,9 @@ def solved_wrap_points(p, q, a, b, radius, fracs, solved, side=0, kind=CAPSULE):
             pieces = [(p, q, b if 0.5 * (z[0] + z[1]) > 0.5 * axl else a, None, False)]
     else:
         end, out = (b, u) if rim == RIM_AT_B else (a, -u)
-        swap = (p - end) @ out > (q - end) @ out
-        e1, e2 = _rim_frame(u)
-        c = end + r * (np.cos(phi) * e1 + np.sin(phi) * e2)
-        pieces = _rim_pieces(q if swap else p, p if swap else q, c, a, u, end, swap)
+        swap, pc, ps, e1, e2 = _across(p, q, end, out, u)
+        pieces = _rim_pieces(pc, ps, end + r * (np.cos(phi) * e1 + np.sin(phi) * e2), a, u,
+                             end, swap)
     return _points_on(p, q, r, np.asarray(fracs, float), pieces, side)
 
 

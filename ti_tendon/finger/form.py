@@ -216,20 +216,17 @@ def finger_step_caps(models: list) -> np.ndarray:
     """(len(models), N) mm: the relaxation step caps of each network — those of
     the first network in ``models`` with the same bone radii (the same finger):
     what each network had when every finger was solved in a call of its own
-    (a call takes its step caps from its first model: with exact strings
-    `solvers.relaxation.string_step_cap`, else the model's own)."""
-    from ..solvers.relaxation import default_string_model, string_step_cap
+    (a call takes its step caps from its first model,
+    `solvers.relaxation.default_step_cap`)."""
+    from ..solvers.relaxation import default_step_cap, default_string_model
 
-    def caps(m):
-        if default_string_model() == "exact" and m.has_bones:
-            return string_step_cap(m, m.bone_radius[None])
-        return m.step_cap
+    exact = default_string_model() == "exact"
     first: dict = {}
     out = []
     for m in models:
         key = tuple(m.bone_radius)
         if key not in first:
-            first[key] = caps(m)
+            first[key] = default_step_cap(m, m.bone_radius[None], exact and m.has_bones)
         out.append(first[key])
     return np.stack(out)
 

@@ -52,11 +52,11 @@ start.  Capsule and sphere bones only (no infinite cylinders).
 
 It shares no code with `ti_tendon.paths`, `ti_tendon.wrapping` or the
 kernels; from `ti_tendon.physics` it takes the element law only.  Units: mm,
-N.  ``python -m ti_tendon.oracle.fine [case indices]`` checks the finger cases.
+N.  ``python -m ti_tendon.studies.oracle_check [case indices]`` checks the finger
+cases.
 """
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -312,6 +312,7 @@ class NetworkCheck:
         self.contact = {i: int(contact[i]) for i in range(nu)
                         if contact[i] >= 0 and not self.fixed[i]}
         self.tmax = float(max(self.tension_kernel[k] for k in self.strings))
+        self._at_kernel = None   # `residual_check`'s ladders at the kernel's nodes
 
     # ---- strings and forces
     def capsules(self, x):
@@ -402,6 +403,8 @@ class NetworkCheck:
         self._start = {k: p.copy() for k, p in self.kernel_paths.items()}
         x = self.x_kernel
         paths = self._paths_at(x)
+        # (`outer_solve` starts here: the same ladders, its warm starts after them)
+        self._at_kernel = (x.copy(), paths, {k: p.copy() for k, p in self._start.items()})
         dT = {k: paths[k]["T"] - self.tension_kernel[k] for k in self.strings}
         worst = max(dT, key=lambda k: abs(dT[k]))
         res, pull = self._unbalanced(x, self._node_forces(paths))
@@ -498,9 +501,15 @@ class NetworkCheck:
         self._setup_dofs(x0)
         z = np.zeros(self._n_dofs)
         history, J = [], None
-        for _ in range(max_newton):
+        for step in range(max_newton):
             x = self._positions(z, x0)
-            R = self._generalised_residual(z, x0, self._node_forces(self._paths_at(x)))
+            done = self._at_kernel
+            if step == 0 and done is not None and np.array_equal(x, done[0]):
+                paths = done[1]     # (`residual_check` solved these already)
+                self._start = {k: p.copy() for k, p in done[2].items()}
+            else:
+                paths = self._paths_at(x)
+            R = self._generalised_residual(z, x0, self._node_forces(paths))
             history.append(float(np.abs(R).max(initial=0.0)) / self.tmax)
             if history[-1] < tol:
                 break
@@ -526,47 +535,3 @@ class NetworkCheck:
                     seconds=time.perf_counter() - t0,
                     T_oracle={names[k]: paths[k]["T"] for k in self.strings},
                     x_oracle=x.tolist())
-
-
-# ---------------------------------------------------------------- the finger cases
-def main(argv=None) -> int:
-    """Solve the default variant's 24 finger cases with the kernel and check
-    those named by index (default all): one line per case and check, then the
-    worst values."""
-    from .. import finger
-    from ..studies.sensitivity import build_cases, solve_cases
-
-    argv = sys.argv[1:] if argv is None else argv
-    built = build_cases([finger.DEFAULT_VARIANT], finger.POSTURES)
-    results = solve_cases(built)
-    cases = [(c, results[key], b) for key, (cs, _) in built.items() for b, c in enumerate(cs)]
-    worst = dict(rc_dT=0.0, rc_res=0.0, os_dT=0.0, os_dx=0.0, os_res=0.0, T_err=0.0)
-    for index in [int(a) for a in argv] or range(len(cases)):
-        case, result, b = cases[index]
-        check = NetworkCheck(result, b)
-        rc = check.residual_check()
-        os_ = check.outer_solve()
-        pull = max([*rc["pull"].values(), *os_["pull"].values(), 0.0]) / rc["tmax"]
-        print(f"[{index:2d}] {'-'.join(case[k] for k in ('topology', 'insertion', 'posture', 'loading'))}"
-              f"  Tmax={rc['tmax']:.1f} N\n"
-              f"  residual check: dT/Tmax={rc['dT']:.2e} ({rc['dT_worst']}) "
-              f"max|dL|={rc['dL']:.2e} mm residual/Tmax={rc['residual']:.2e} "
-              f"({rc['residual_node']}) oracle L_err={rc['L_err']:.1e} mm "
-              f"T_err/Tmax={rc['T_err']:.1e} {rc['seconds']:.1f} s\n"
-              f"  outer solve:    dT/Tmax={os_['dT']:.2e} ({os_['dT_worst']}) "
-              f"max|dx|={os_['dx']:.2e} mm ({os_['dx_node']}) "
-              f"residual/Tmax={os_['residual']:.1e} newton steps={len(os_['newton'])} "
-              f"min_gap_free={os_['min_gap_free']:.1e} mm max pull/Tmax={pull:.1e} "
-              f"T_err/Tmax={os_['T_err']:.1e} {os_['seconds']:.1f} s", flush=True)
-        for key, value in (("rc_dT", rc["dT"]), ("rc_res", rc["residual"]), ("os_dT", os_["dT"]),
-                           ("os_dx", os_["dx"]), ("os_res", os_["residual"]),
-                           ("T_err", max(rc["T_err"], os_["T_err"]))):
-            worst[key] = max(worst[key], value)
-    print(f"worst: residual check dT/Tmax={worst['rc_dT']:.2e} residual/Tmax={worst['rc_res']:.2e}"
-          f"; outer solve dT/Tmax={worst['os_dT']:.2e} max|dx|={worst['os_dx']:.2e} mm "
-          f"residual/Tmax={worst['os_res']:.1e}; oracle T_err/Tmax={worst['T_err']:.1e}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

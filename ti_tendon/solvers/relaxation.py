@@ -99,6 +99,12 @@ def string_step_cap(model: Model, radii: np.ndarray) -> np.ndarray:
     return cap
 
 
+def default_step_cap(model: Model, radii: np.ndarray, exact: bool) -> np.ndarray:
+    """(N,) mm: a network's relaxation step caps unless given — `string_step_cap`
+    with exact strings over bones, else the model's own (`Model.step_cap`)."""
+    return string_step_cap(model, radii) if exact else model.step_cap
+
+
 def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
                     pc_n, pc_len, pc_bone, stick, pc_rim, pc_straight, pc_dir,
                     pc_start, y) -> None:
@@ -428,7 +434,7 @@ def param_arrays(model: Model, params: Params, tol_b, radii, exact: bool) -> dic
     c = contiguous
     k_axial = c(params.k_axial)
     bone_r = c(radii) if model.has_bones else c(np.zeros((params.batch, 1)))
-    step_cap = params.caps(model.step_cap if not exact else string_step_cap(model, radii))
+    step_cap = params.caps(default_step_cap(model, radii, exact))
     return dict(load=c(params.loads), rest=c(params.rest_length), k_axial=k_axial,
                 k_floor=c(stiffness_floor(model, k_axial)), bone_r=bone_r,
                 step_cap=c(step_cap), tol=c(tol_b))
