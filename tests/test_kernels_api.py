@@ -215,3 +215,37 @@ def test_a_kernel_error_still_names_its_file_line_and_code():
     assert f"line {line}" in text
     assert "return y + not_a_name_anywhere" in text
     assert "not_a_name_anywhere" in text.splitlines()[-1]
+
+
+def test_kernels_in_a_class_still_take_self():
+    """Taichi's decorators ask whether they stand in a class body by the
+    caller's source line (`runtime.quick_decorators`, an import-time saving):
+    a ``ti.kernel`` method of a ``ti.data_oriented`` class still binds its
+    object, and a module-level one does not."""
+    import taichi as ti
+    from taichi.lang import kernel_impl
+
+    runtime.ensure()
+    assert getattr(kernel_impl._inside_class, "_ti_tendon_quick", False)
+
+    @ti.data_oriented
+    class Scaled:
+        def __init__(self, factor):
+            self.factor = factor
+
+        @ti.kernel
+        def fill(self, out: ti.types.ndarray()):
+            for i in range(out.shape[0]):
+                out[i] = self.factor * i
+
+    out = np.zeros(4)
+    Scaled(2.5).fill(out)
+    np.testing.assert_array_equal(out, [0.0, 2.5, 5.0, 7.5])
+
+    @ti.kernel
+    def plain(out: ti.types.ndarray()):
+        for i in range(out.shape[0]):
+            out[i] = 1.0
+
+    plain(out)
+    np.testing.assert_array_equal(out, 1.0)

@@ -576,8 +576,8 @@ def test_a_solved_wrap_samples_as_the_searched_one():
         if not pieces:
             continue
         length, dp, dq, _, tp, tq, _ = wrapping.wrapped_segment(p[i], q[i], a[i], b[i], r[i])
-        solved = (float(np.linalg.norm(tp - p[i])), dp, float(np.linalg.norm(tq - q[i])), dq,
-                  crossing)
+        solved = (length, float(np.linalg.norm(tp - p[i])), dp, float(np.linalg.norm(tq - q[i])),
+                  dq, crossing)
         got = wrapping.solved_wrap_points(p[i], q[i], a[i], b[i], r[i], fracs, solved)
         want = wrapping.bone_wrap_points(p[i], q[i], a[i], b[i], r[i], fracs)
         np.testing.assert_allclose(got, want, atol=1e-9 * r[i])

@@ -80,6 +80,7 @@ the drawing (finger/draw.py, recording.py) falls back to its axis' capsule.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -269,6 +270,13 @@ def cross3(a, b) -> np.ndarray:
     sampling (`ti_tendon.wrapping`, 47,000 calls; cProfile)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
+
+
+def norm3(v) -> float:
+    """|v| of one small vector: `np.linalg.norm`'s own √(v·v), bit for bit,
+    without its argument handling (~3 of its ~4 µs a call; the sampled wraps
+    of `ti_tendon.wrapping` call it ~30,000 times a sensitivity study)."""
+    return math.sqrt(float(v @ v))
 
 
 def capsule_parameter(p, a, b) -> np.ndarray:

@@ -17,7 +17,10 @@ unless `set_verbose` (the CLI's ``--verbose``) or ``TI_TENDON_VERBOSE=1`` is set
 from __future__ import annotations
 
 import functools
+import linecache
 import os
+import sys
+import textwrap
 
 from .errors import BackendError
 
@@ -71,7 +74,6 @@ def probe(arch: str) -> str:
     if arch in _probed:
         return _probed[arch]
     import subprocess
-    import sys
 
     try:
         proc = subprocess.run([sys.executable, "-c", _PROBE_CODE, arch], capture_output=True,
@@ -114,7 +116,6 @@ def ensure(arch: str = "cpu", precision: str = "f64") -> None:
             "gpu": ti.gpu}[arch]
     import contextlib
     import io
-    import sys
 
     # ti.init prints "[Taichi] Starting on arch=…" on stdout: to stderr when verbose, else nowhere
     with contextlib.redirect_stdout(sys.stderr if verbose() else io.StringIO()):
@@ -160,7 +161,9 @@ def _quick_front_end() -> None:
       (``ASTTransformerContext.get_pos_info``; its text wrapping was 4.9 s).
       A compile error in a kernel still names the file, line and code;
     - a function's source is read once, not at each of its call sites
-      (``inspect`` tokenising the module's lines again: ~2 s).
+      (``inspect`` tokenising the module's lines again: ~2 s), and its lines
+      are tab-expanded and dedented once (``textwrap``, per line at every call
+      site: 0.5 s of cProfile's 1.0 s in ``_get_tree_and_ctx``).
     """
     from taichi.lang import kernel_impl
     from taichi.lang.ast import ast_transformer_utils as utils
@@ -180,6 +183,47 @@ def _quick_front_end() -> None:
         read = getattr(kernel_impl, name, None)
         if read is not None:
             setattr(kernel_impl, name, functools.lru_cache(maxsize=None)(read))
+    if getattr(kernel_impl, "textwrap", None) is textwrap:
+        kernel_impl.textwrap = _RememberedTextwrap()
+
+
+class _RememberedTextwrap:
+    """``textwrap`` for Taichi's front end, its ``fill`` and ``dedent`` remembered
+    (pure functions of their arguments: the same lines at every call site)."""
+
+    fill = staticmethod(functools.lru_cache(maxsize=None)(textwrap.fill))
+    dedent = staticmethod(functools.lru_cache(maxsize=None)(textwrap.dedent))
+
+    def __getattr__(self, name):
+        return getattr(textwrap, name)
+
+
+def quick_decorators() -> None:
+    """Taichi 1.7.4's ``ti.func`` and ``ti.kernel`` decorators ask whether they
+    stand in a class body by ``inspect.getframeinfo`` of the caller's frame,
+    which finds the module of every frame's file anew (``inspect.getmodule``
+    over ``sys.modules``): 0.55 s (cProfile) of importing this package's
+    kernels, in every process.  The same question by the frame's line alone
+    (``linecache``).  Call before the kernels' modules are imported
+    (`ti_tendon.kernels` does)."""
+    import_taichi()
+    from taichi.lang import kernel_impl
+
+    original = getattr(kernel_impl, "_inside_class", None)
+    patterns = getattr(kernel_impl, "_KERNEL_CLASS_STACKFRAME_STMT_RES", None)
+    if original is None or patterns is None or getattr(original, "_ti_tendon_quick", False):
+        return
+
+    def inside_class(level_of_class_stackframe):
+        try:
+            frame = sys._getframe(level_of_class_stackframe)
+        except ValueError:
+            return False
+        line = linecache.getline(frame.f_code.co_filename, frame.f_lineno).strip()
+        return any(pattern.match(line) for pattern in patterns)
+
+    inside_class._ti_tendon_quick = True
+    kernel_impl._inside_class = inside_class
 
 
 def started() -> None:

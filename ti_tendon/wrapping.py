@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import CAPSULE, CYLINDER, SPHERE, cross3
+from .physics import CAPSULE, CYLINDER, SPHERE, cross3, norm3
 
 
 # --- a string segment wrapped around a capsule (issue 10) -----------------------------
@@ -52,7 +52,7 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     on the surface).  Returns ``(length, dir_p, dir_q, tangent_p, tangent_q,
     wraps)``; a chord that misses the primitive is the path (wraps False)."""
     d = q - p
-    chord = float(np.linalg.norm(d))
+    chord = norm3(d)
     straight = (chord, d / max(chord, 1e-300), -d / max(chord, 1e-300), p, q, False)
     if cylinder:
         zp, zq = (p - origin) @ u, (q - origin) @ u
@@ -61,17 +61,17 @@ def _wrap_around(p, q, origin, u, r, cylinder, side_in=0):
     else:
         pp, qp = p - origin, q - origin
         u = cross3(pp, qp)
-        if np.linalg.norm(u) <= 1e-12 * np.linalg.norm(pp) * np.linalg.norm(qp):
+        if norm3(u) <= 1e-12 * norm3(pp) * norm3(qp):
             u = cross3(pp, [1.0, 0.0, 0.0])
-            if np.linalg.norm(u) < 1e-6 * np.linalg.norm(pp):
+            if norm3(u) < 1e-6 * norm3(pp):
                 u = cross3(pp, [0.0, 1.0, 0.0])
-        u = u / np.linalg.norm(u)
+        u = u / norm3(u)
         zp, dz = 0.0, 0.0
-    e1 = pp / max(float(np.linalg.norm(pp)), 1e-300)
+    e1 = pp / max(norm3(pp), 1e-300)
     e2 = cross3(u, e1)
     P = np.array([pp @ e1, pp @ e2])
     Q = np.array([qp @ e1, qp @ e2])
-    rp, rq = max(float(np.linalg.norm(P)), r), max(float(np.linalg.norm(Q)), r)
+    rp, rq = max(norm3(P), r), max(norm3(Q), r)
     lp, lq = np.sqrt(rp * rp - r * r), np.sqrt(rq * rq - r * r)
     # the tangent half-angles, atan2(l, r): acos(r/ρ) loses half the digits for
     # an end near the surface (its slope is 1/γ), ~1e-8 mm of noise in the length
@@ -191,10 +191,10 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     this one starts (`CROSSING_WARM`).  See `wrapped_segment`."""
     s, t = segment_axis_parameters(p, q, a, b)
     ax = b - a
-    axl = float(np.linalg.norm(ax))
+    axl = norm3(ax)
     u = ax / axl if axl > 0.0 else np.zeros(3)   # (a zero axis: a sphere, `bone_axis`)
     none = (0.0, RIM_NONE)
-    gap = float(np.linalg.norm(p + s * (q - p) - (a + t * ax)))
+    gap = norm3(p + s * (q - p) - (a + t * ax))
     if side == 0 and (gap >= r or (gap >= r * (1.0 - END_TOUCH) and (s <= 0.0 or s >= 1.0))):
         return [], t, none
     cyl = _wrap_around(p, q, a, u, r, True, side)
@@ -234,7 +234,7 @@ def _capsule_wrap(p, q, a, b, r, side=0, guess=(0.0, RIM_NONE)):
     # written, a segment near the tip could be sent the long way round: 7.7 mm
     # for a 2.4 mm segment of the finger's lateral band)
     mid = 0.5 * (pc + ps) - end
-    half = min(np.pi, float(np.linalg.norm(ps - pc)) / r + CROSSING_MARGIN)
+    half = min(np.pi, norm3(ps - pc) / r + CROSSING_MARGIN)
     centre = float(np.arctan2(mid @ e2, mid @ e1))
     lo, hi = centre - half, centre + half
     slope = lambda f: _crossing_slope(pc, ps, a, u, end, r, e1, e2, f, side_c)  # noqa: E731
@@ -268,9 +268,9 @@ def rim_frame(u):
     """(e1, e2): the frame of circles about the unit axis u (a rim, a crease;
     angle φ from e1 towards e2)."""
     e1 = cross3(u, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 0.5:
+    if norm3(e1) < 0.5:
         e1 = cross3(u, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
+    e1 /= norm3(e1)
     return e1, cross3(u, e1)
 
 
@@ -333,7 +333,7 @@ def wrapped_segment(p, q, a, b, radius, side=0):
     pieces, lever, _ = _capsule_wrap(p, q, a, b, r, side)
     if not pieces:
         d = q - p
-        chord = float(np.linalg.norm(d))
+        chord = norm3(d)
         return chord, d / chord, -d / chord, lever, p, q, False
     first = _wrap_around(*pieces[0][:4], r, pieces[0][4], side)
     last = (_wrap_around(*pieces[-1][:4], r, pieces[-1][4], side) if len(pieces) > 1
@@ -350,8 +350,8 @@ def _points_around(p, q, origin, u, cylinder, s, around):
     out = p + s[:, None] * dir_p
     if not wraps:
         return out
-    straight_p = float(np.linalg.norm(tangent_p - p))
-    straight_q = float(np.linalg.norm(tangent_q - q))
+    straight_p = norm3(tangent_p - p)
+    straight_q = norm3(tangent_q - q)
     last = s >= length - straight_q
     out[last] = q + (length - s[last])[:, None] * dir_q
     on = (s > straight_p) & ~last
@@ -362,8 +362,8 @@ def _points_around(p, q, origin, u, cylinder, s, around):
     else:
         rho = tangent_p - origin
         u = cross3(rho, dir_p)
-        u = u / np.linalg.norm(u)
-    rad = float(np.linalg.norm(rho))
+        u = u / norm3(u)
+    rad = norm3(rho)
     w = cross3(u, rho) / rad
     arc = s[on] - straight_p
     psi = (dir_p @ w) * arc / rad
@@ -392,12 +392,14 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
                       _capsule_wrap(p, q, a, b, float(radius), side, guess)[0], side)
 
 
-def _points_on(p, q, r, fracs, pieces, side):
+def _points_on(p, q, r, fracs, pieces, side, around=None):
     """(F, 3): the points at fractions ``fracs`` (by length) along the path p → q
-    made of ``pieces`` (`_capsule_wrap`'s primitives; none: the chord)."""
+    made of ``pieces`` (`_capsule_wrap`'s primitives; none: the chord);
+    ``around``: their `_wrap_around` paths where already known."""
     if not pieces:
         return p + fracs[:, None] * (q - p)
-    around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
+    if around is None:
+        around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
     lengths = [w[0] for w in around]
     s = fracs * sum(lengths)
     second = (s > lengths[0]) if len(pieces) > 1 else np.zeros(len(s), bool)
@@ -428,7 +430,7 @@ def bone_axis(p, q, a, b, r, kind=CAPSULE):
         ab = b - a
         ll = float(ab @ ab)
         tp, tq = float((p - a) @ ab) / ll, float((q - a) @ ab) / ll
-        m = CYLINDER_REACH + (r + float(np.linalg.norm(q - p))) / np.sqrt(ll)
+        m = CYLINDER_REACH + (r + norm3(q - p)) / np.sqrt(ll)
         t0, t1 = min(tp, tq) - m, max(tp, tq) + m
         return a + t0 * ab, a + t1 * ab, t0, t1
     if kind == SPHERE:
@@ -455,33 +457,38 @@ def bone_wrap_points(p, q, a, b, radius, fracs, side=0, kind=CAPSULE, guess=(0.0
 def solved_wrap_points(p, q, a, b, radius, fracs, solved, side=0, kind=CAPSULE):
     """`bone_wrap_points` of a piece whose wrap is already solved at these very
     points (the exact-strings kernel's last evaluation): ``solved`` =
-    (straight_p, dir_p, straight_q, dir_q, (φ, rim)) — its straight ends, the
-    directions it leaves p and q in, and its rim crossing (`RIM_NONE`: none).
-    Its primitives come from those (the tangent points' axial coordinates tell
-    the cylinder from an end sphere; a crossing is at its angle) instead of
-    `_capsule_wrap`'s search, whose rim crossings were most of sampling the
-    sensitivity study's paths (secant steps and scans: ~2 of its 2.8 s)."""
+    (length, straight_p, dir_p, straight_q, dir_q, (φ, rim)) — its length, its
+    straight ends, the directions it leaves p and q in, and its rim crossing
+    (`RIM_NONE`: none).  Its primitives come from those (the tangent points'
+    axial coordinates tell the cylinder from an end sphere; a crossing is at
+    its angle) instead of `_capsule_wrap`'s search, whose rim crossings were
+    most of sampling the sensitivity study's paths (secant steps and scans: ~2
+    of its 2.8 s); a wrap on one primitive is that path itself, not solved
+    again (`_wrap_around`: 0.3 s more of the study's 1.1 s of sampling)."""
     p, q, a, b = (np.asarray(v, float) for v in (p, q, a, b))
     r = float(radius)
     a, b, _, _ = bone_axis(p, q, a, b, r, kind)
-    straight_p, dir_p, straight_q, dir_q, (phi, rim) = solved
+    length, straight_p, dir_p, straight_q, dir_q, (phi, rim) = solved
     ax = b - a
-    axl = float(np.linalg.norm(ax))
+    axl = norm3(ax)
     u = ax / axl if axl > 0.0 else np.zeros(3)
+    fracs = np.asarray(fracs, float)
     if rim == RIM_NONE:
-        z = [(p + straight_p * np.asarray(dir_p) - a) @ u,
-             (q + straight_q * np.asarray(dir_q) - a) @ u]
+        dir_p, dir_q = np.asarray(dir_p, float), np.asarray(dir_q, float)
+        tangent_p, tangent_q = p + straight_p * dir_p, q + straight_q * dir_q
+        z = [(tangent_p - a) @ u, (tangent_q - a) @ u]
         slack = SOLVED_RIM_SLACK * r     # (a tangent point on the rim, to rounding)
         if axl > 0.0 and min(z) >= -slack and max(z) <= axl + slack:
             pieces = [(p, q, a, u, True)]
         else:
             pieces = [(p, q, b if 0.5 * (z[0] + z[1]) > 0.5 * axl else a, None, False)]
-    else:
-        end, out = (b, u) if rim == RIM_AT_B else (a, -u)
-        swap, pc, ps, e1, e2 = _across(p, q, end, out, u)
-        pieces = _rim_pieces(pc, ps, end + r * (np.cos(phi) * e1 + np.sin(phi) * e2), a, u,
-                             end, swap)
-    return _points_on(p, q, r, np.asarray(fracs, float), pieces, side)
+        around = [(float(length), dir_p, dir_q, tangent_p, tangent_q, True)]
+        return _points_on(p, q, r, fracs, pieces, side, around)
+    end, out = (b, u) if rim == RIM_AT_B else (a, -u)
+    swap, pc, ps, e1, e2 = _across(p, q, end, out, u)
+    pieces = _rim_pieces(pc, ps, end + r * (np.cos(phi) * e1 + np.sin(phi) * e2), a, u,
+                         end, swap)
+    return _points_on(p, q, r, fracs, pieces, side)
 
 
 def bone_cut(p, q, a, b, r, kind=CAPSULE):

@@ -54,12 +54,16 @@ The package's own kernels (`relax`, `planar`, `newton`) are in the modules of th
 same names; examples/custom_kernel.py writes a relaxation of its own from these.
 """
 from ..errors import BackendError
-from .contact import bone_gap, capsule_gap, contact_forces, onto_bone_crease, onto_crease
-from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,
+from ..runtime import quick_decorators
+
+quick_decorators()   # before the kernels' modules below decorate their functions
+from .contact import (bone_gap, capsule_gap, contact_forces, onto_bone_crease,  # noqa: E402
+                      onto_crease)
+from .node import (capped, capped_step, capped_step2, converged, nesterov_beta,  # noqa: E402
                    project_to_plane, restrict_to_plane, tangential)
-from .physics import (BONE, CAPSULE, CYLINDER, LAW_SLOTS, LINEAR, ROD, SPHERE, STRING, TOE,
-                      TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ, bone_axis, bone_parameter,
-                      capsule_parameter, capsule_surface_point, element_energy,
+from .physics import (BONE, CAPSULE, CYLINDER, LAW_SLOTS, LINEAR, ROD, SPHERE,  # noqa: E402
+                      STRING, TOE, TOE_SHAPE, TOE_STRAIN, XX, XY, XZ, YY, YZ, ZZ, bone_axis,
+                      bone_parameter, capsule_parameter, capsule_surface_point, element_energy,
                       element_stiffness, element_tension, element_tension_and_stiffness,
                       lever_weights, solve_sym2, solve_sym3, unpack_sym3)
 

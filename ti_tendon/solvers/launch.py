@@ -17,10 +17,43 @@ launch, and the solver mirrors its arrays on the device once per solve
 (`DeviceArrays`; tried on the CPU, it gives the same bits — no GPU here to
 time it on).  Written against ``taichi==1.7.4`` (pinned in pyproject.toml);
 `tests/test_engine.py` checks a bound run against plain launches bit for bit.
+
+A launcher can also name Taichi compile settings for its kernel
+(`compile_settings`): they hold while a launch may compile it — the first one
+of a `BoundKernel`, every one of a `plain_launch` (Taichi keys its compiled
+kernels, in memory and in the offline cache, by the whole compile config, so
+a later launch under other settings would compile the kernel again).
 """
 from __future__ import annotations
 
+import contextlib
+
 from .. import runtime
+
+# Taichi's own IR optimisation at level 0 (``CompileConfig.opt_level``): no
+# whole-kernel CSE, the pass that grows fastest with a kernel's size; LLVM's
+# optimiser still runs.  For kernels that cost little per launch against
+# their compile (see `RelaxationSolver._staged` for the measurements).
+QUICK_COMPILE = {"opt_level": 0}
+
+
+@contextlib.contextmanager
+def compile_settings(settings: dict | None):
+    """Taichi's compile config with ``settings`` (field: value) while inside."""
+    if not settings:
+        yield
+        return
+    from taichi.lang import impl
+
+    cfg = impl.current_cfg()
+    before = {name: getattr(cfg, name) for name in settings}
+    for name, value in settings.items():
+        setattr(cfg, name, value)
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            setattr(cfg, name, value)
 
 
 class _Recorder:
@@ -54,7 +87,8 @@ class BoundKernel:
     re-launching its launch context with only those re-set.  The arrays must
     stay alive and C-contiguous (they are held here)."""
 
-    def __init__(self, kernel, args: tuple, changing: tuple[str, ...]):
+    def __init__(self, kernel, args: tuple, changing: tuple[str, ...],
+                 settings: dict | None = None):
         import numpy as np
         from taichi.types import primitive_types
         from taichi.types.annotations import template
@@ -78,6 +112,7 @@ class BoundKernel:
             raise ValueError(f"no scalar argument {sorted(missing)} in {primal.func.__name__}")
         self._kernel = kernel
         self._args = args   # keeps the packs and their arrays alive
+        self._settings = settings
         self._ctx = None
 
     def __call__(self, **values):
@@ -88,7 +123,8 @@ class BoundKernel:
             recorder = _Recorder(rt.prog)
             rt.prog = recorder
             try:
-                self._kernel(*_arguments(self._kernel, self._args, values))
+                with compile_settings(self._settings):
+                    self._kernel(*_arguments(self._kernel, self._args, values))
             finally:
                 rt.prog = recorder.prog
             self._data, self._ctx = recorder.launched
@@ -103,21 +139,24 @@ class BoundKernel:
         self._prog.launch_kernel(self._data, self._ctx)
 
 
-def plain_launch(kernel, args: tuple, changing: tuple[str, ...]):
+def plain_launch(kernel, args: tuple, changing: tuple[str, ...], settings: dict | None = None):
     """`bind`'s call signature over Taichi's own launch (every argument set at
     every call)."""
     def launch(**values):
-        kernel(*_arguments(kernel, args, values))
+        with compile_settings(settings):
+            kernel(*_arguments(kernel, args, values))
 
     return launch
 
 
-def bind(kernel, args: tuple, changing: tuple[str, ...]):
+def bind(kernel, args: tuple, changing: tuple[str, ...], settings: dict | None = None):
     """A launcher of ``kernel`` on ``args`` whose scalars ``changing`` are given by
-    keyword at each call.  On the CPU a `BoundKernel`; elsewhere `plain_launch`."""
+    keyword at each call, compiled under ``settings`` (`compile_settings`; None:
+    Taichi's config as it is).  On the CPU a `BoundKernel`; elsewhere
+    `plain_launch`."""
     if runtime.on_cpu():
-        return BoundKernel(kernel, args, changing)
-    return plain_launch(kernel, args, changing)
+        return BoundKernel(kernel, args, changing, settings)
+    return plain_launch(kernel, args, changing, settings)
 
 
 class DeviceArrays:

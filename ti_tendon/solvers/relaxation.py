@@ -24,7 +24,7 @@ from ..kernels.paths import MAX_BRIDGES, PIECE_SLOTS
 from ..paths import crease_balance, joint_crease
 from ..state import Params, State
 from .common import ALPHA, BETA_MAX, SolverOptions, contiguous, precision, stiffness_floor
-from .launch import DeviceArrays, bind
+from .launch import QUICK_COMPILE, DeviceArrays, bind
 
 STRING_MODELS = ("exact", "chain")
 # On a GPU, exact strings' sweeps read back whether every network is done this often
@@ -126,6 +126,7 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
             continue
         e0, n_seg = seg_first[k], seg_count[k]
         nodes = model.ends[e0:e0 + n_seg - 1, 1]
+        steps = np.arange(1, n_seg)
         for b in range(x.shape[0]):
             n = int(pc_n[b, k])
             chain = ([x[b, str_nodes[k, 0]]] + list(bridge_x[b, k, :int(bridge_n[b, k])][:n])
@@ -135,13 +136,15 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                 chain = [chain[0], chain[-1]]
                 n, lengths = 0, [float(np.linalg.norm(chain[1] - chain[0]))]
             ends = np.cumsum(lengths)
-            s_along = ends[-1] * np.arange(1, n_seg) / n_seg
+            s_along = ends[-1] * steps / n_seg
             piece = np.minimum(np.searchsorted(ends, s_along), n)
             before = np.where(piece > 0, ends[piece - 1], 0.0)
             frac = np.clip((s_along - before) / np.maximum(np.asarray(lengths)[piece], 1e-30),
                            0.0, 1.0)
-            for j in np.unique(piece):        # one wrap per piece, all its particles
+            for j in range(n + 1):        # one wrap per piece, all its particles
                 on = piece == j
+                if not on.any():
+                    continue
                 p, q, c = chain[j], chain[j + 1], int(pc_bone[b, k, j])
                 if c >= 0 and n == int(pc_n[b, k]):
                     a, z = model.bone_nodes[c]
@@ -149,7 +152,8 @@ def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bri
                     side, kind = int(stick[b, k, j, 1]), int(model.bone_kind[c])
                     q_then = pc_start[b, k, j + 1] if j < n else y[b, str_nodes[k, 1]]
                     if np.array_equal(pc_start[b, k, j], p) and np.array_equal(q_then, q):
-                        solved = (float(pc_straight[b, k, j, 0]), pc_dir[b, k, j, :3],
+                        solved = (float(lengths[j]), float(pc_straight[b, k, j, 0]),
+                                  pc_dir[b, k, j, :3],
                                   float(pc_straight[b, k, j, 1]), pc_dir[b, k, j, 3:], crossing)
                         x[b, nodes[on]] = solved_wrap_points(
                             p, q, x[b, a], x[b, z], radii[b, c], frac[on], solved, side, kind)
@@ -328,13 +332,21 @@ class Relaxation:
         mirror = None if runtime.on_cpu() else DeviceArrays(*arrays)
         packs = _packs(mirror.device if mirror else arrays)
         done = arrays[2]["done"]
+        # The light stages compile at Taichi's opt_level 0 (`QUICK_COMPILE`):
+        # `study sensitivity --no-rerun` cold 32.7 → 29.4 s, warm unchanged
+        # (19.4 s; the two run ~3 s of its ~13 s in kernels), tensions within
+        # 3.4e-4 N.  Not `sweep_paths`: at level 0 its compile is ~2 s shorter
+        # but it runs 17 % slower (solving 9.6 → 11.2 s), and one bistable
+        # flexed case lands in its other equilibrium.  (Taichi's
+        # `advanced_optimization` off for the two instead: no faster, and
+        # tensions up to 5.5e-3 N off.)
         stage_open = bind(sweep_open, (*packs, 0, BETA_MAX, 1 if self.momentum else 0,
-                                       contact_eps, grain), ("init_contacts",))
+                                       contact_eps, grain), ("init_contacts",), QUICK_COMPILE)
         stage_paths = bind(sweep_paths, (*packs, STRAIGHT_FLOOR, PATH_ITER, model.nonlinear_law,
                                          grain), ())
         stage_close = bind(sweep_close, (*packs, 0, 0, 0, ALPHA[self.momentum], contact_eps,
                                          model.has_planes, model.nonlinear_law, grain),
-                           ("it", "max_iter", "final"))
+                           ("it", "max_iter", "final"), QUICK_COMPILE)
 
         def launch(max_iter: int, final: int, init_contacts: int):
             for it in range(max_iter + 1):
