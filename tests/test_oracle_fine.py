@@ -130,3 +130,28 @@ def test_kernel_network_agrees_with_the_oracle():
     os_ = check.outer_solve()
     assert os_["dT"] <= 1e-5 and os_["residual"] <= 1e-8
     assert os_["dx"] <= 1e-4 and os_["min_gap_free"] > 0
+
+
+def test_vertices_resting_on_a_bone_without_force_do_not_cycle():
+    """A finger path at the oracle's finest level (2,048 pieces, four capsules;
+    tests/data, from "with the band, proximal, flexed, interosseous"): ~1,300
+    of its vertices rest on bones with multipliers of round-off, ~1e-15, of
+    either sign.  Released at any negative multiplier, they were caught again
+    on the next pass and the active set cycled for 200 iterations — with
+    Taichi started in the process, whose floating-point settings change
+    NumPy's last bits (not without it).  Released only below −`PULL_TOL` ×
+    the scale, it converges in a few iterations with every vertex outside
+    every capsule to round-off."""
+    from pathlib import Path
+
+    from ti_tendon import runtime
+    from ti_tendon.oracle import fine
+
+    runtime.ensure()
+    data = np.load(Path(__file__).parent / "data" / "oracle_resting_contacts.npz")
+    start = fine._midpoints(data["coarse"])
+    caps = [(c[:3], c[3:6], float(c[6])) for c in data["capsules"]]
+    path, info = fine._solve_polyline(start, caps)
+    assert info["iterations"] < 20
+    assert info["kkt"] < 1e-12 and info["min_gap"] > -1e-12
+    assert np.array_equal(path[[0, -1]], start[[0, -1]])

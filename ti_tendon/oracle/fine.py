@@ -68,6 +68,13 @@ from ..physics import element_tension_and_stiffness
 from .network import _end_tangent, _midpoints, _resample, _richardson
 
 LEVELS = (256, 512, 1024, 2048)
+# a contact pulls (and is released) where its multiplier is below −PULL_TOL × the
+# problem's scale (mm; a multiplier is a force on a vertex of ½Σ|Δp|², mm: ~1e-4
+# on the finger's finest paths): a vertex resting on a capsule with no force has
+# a multiplier of round-off, ~1e-15, of either sign — released and caught again
+# on each pass, one of the finger's paths cycled for 200 iterations (with Taichi
+# started in the process: its floating-point settings change NumPy's last bits)
+PULL_TOL = 1e-12
 
 
 class NotConverged(RuntimeError):
@@ -195,7 +202,7 @@ def _solve_polyline(P, caps, max_iter=200, tol=1e-12):
         stalled = (len(full_steps) >= 4 and dmax < 1e-10 * scale
                    and dmax >= 0.5 * min(full_steps[-4:-1]))
         if step == 1.0 and (dmax < tol * scale or stalled):
-            pulling = active & (lam < 0)
+            pulling = active & (lam < -PULL_TOL * scale)
             if not pulling.any():
                 break
             active &= ~pulling
