@@ -116,9 +116,10 @@ def test_exact_strings_bound_launches_are_taichis_own(monkeypatch):
 def test_relaxation_stays_in_bounds_under_taichi_debug():
     """Every array access of the relaxation kernel in bounds (Taichi's debug mode
     checks each one, ``TI_DEBUG=1`` in a child process): a model without bones
-    (its placeholder bone) and a finger network with bones, chain strings.  It
-    caught a read and a write of the bones' drift one row past a boneless
-    model's bone axes (issue 22's skin)."""
+    (its placeholder bone) and a finger network with bones, its strings the
+    default exact ones (the three staged kernels).  It caught a read and a
+    write of the bones' drift one row past a boneless model's bone axes
+    (issue 22's skin)."""
     import subprocess
     import sys
     import textwrap
