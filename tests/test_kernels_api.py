@@ -222,7 +222,6 @@ def test_kernels_in_a_class_still_take_self():
     caller's source line (`runtime.quick_decorators`, an import-time saving):
     a ``ti.kernel`` method of a ``ti.data_oriented`` class still binds its
     object, and a module-level one does not."""
-    import taichi as ti
     from taichi.lang import kernel_impl
 
     runtime.ensure()

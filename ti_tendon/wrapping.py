@@ -392,14 +392,12 @@ def wrapped_segment_points(p, q, a, b, radius, fracs, side=0, guess=(0.0, RIM_NO
                       _capsule_wrap(p, q, a, b, float(radius), side, guess)[0], side)
 
 
-def _points_on(p, q, r, fracs, pieces, side, around=None):
+def _points_on(p, q, r, fracs, pieces, side):
     """(F, 3): the points at fractions ``fracs`` (by length) along the path p → q
-    made of ``pieces`` (`_capsule_wrap`'s primitives; none: the chord);
-    ``around``: their `_wrap_around` paths where already known."""
+    made of ``pieces`` (`_capsule_wrap`'s primitives; none: the chord)."""
     if not pieces:
         return p + fracs[:, None] * (q - p)
-    if around is None:
-        around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
+    around = [_wrap_around(*pc[:4], r, pc[4], side) for pc in pieces]
     lengths = [w[0] for w in around]
     s = fracs * sum(lengths)
     second = (s > lengths[0]) if len(pieces) > 1 else np.zeros(len(s), bool)
@@ -478,12 +476,11 @@ def solved_wrap_points(p, q, a, b, radius, fracs, solved, side=0, kind=CAPSULE):
         tangent_p, tangent_q = p + straight_p * dir_p, q + straight_q * dir_q
         z = [(tangent_p - a) @ u, (tangent_q - a) @ u]
         slack = SOLVED_RIM_SLACK * r     # (a tangent point on the rim, to rounding)
-        if axl > 0.0 and min(z) >= -slack and max(z) <= axl + slack:
-            pieces = [(p, q, a, u, True)]
-        else:
-            pieces = [(p, q, b if 0.5 * (z[0] + z[1]) > 0.5 * axl else a, None, False)]
-        around = [(float(length), dir_p, dir_q, tangent_p, tangent_q, True)]
-        return _points_on(p, q, r, fracs, pieces, side, around)
+        on_cylinder = axl > 0.0 and min(z) >= -slack and max(z) <= axl + slack
+        origin = a if on_cylinder or 0.5 * (z[0] + z[1]) <= 0.5 * axl else b
+        return _points_around(p, q, origin, u if on_cylinder else None, on_cylinder,
+                              fracs * float(length),
+                              (float(length), dir_p, dir_q, tangent_p, tangent_q, True))
     end, out = (b, u) if rim == RIM_AT_B else (a, -u)
     swap, pc, ps, e1, e2 = _across(p, q, end, out, u)
     pieces = _rim_pieces(pc, ps, end + r * (np.cos(phi) * e1 + np.sin(phi) * e2), a, u,

@@ -226,7 +226,7 @@ def finger_step_caps(models: list) -> np.ndarray:
     for m in models:
         key = tuple(m.bone_radius)
         if key not in first:
-            first[key] = default_step_cap(m, m.bone_radius[None], exact and m.has_bones)
+            first[key] = default_step_cap(m, m.bone_radius[None], exact)
         out.append(first[key])
     return np.stack(out)
 

@@ -275,7 +275,8 @@ def fine_path(a, b, capsules, start=None, levels=LEVELS, return_points=False) ->
                                  np.linalg.norm(out["tb"] - unit(limit("tb", -2)))))
     else:
         out["L_err"] = float(abs(records[1]["L"] - records[0]["L"]))
-        out["t_err"] = float(np.linalg.norm(records[1]["ta"] - records[0]["ta"]))
+        out["t_err"] = float(max(np.linalg.norm(records[1]["ta"] - records[0]["ta"]),
+                                 np.linalg.norm(records[1]["tb"] - records[0]["tb"])))
     return out
 
 
@@ -508,23 +509,28 @@ class NetworkCheck:
         self._setup_dofs(x0)
         z = np.zeros(self._n_dofs)
         history, J = [], None
+        converged = False
         for step in range(max_newton):
             x = self._positions(z, x0)
             done = self._at_kernel
-            if step == 0 and done is not None and np.array_equal(x, done[0]):
-                paths = done[1]     # (`residual_check` solved these already)
+            # (`residual_check` solved these already: its nodes are the kernel's,
+            # placed here again to within ~1e-15 mm)
+            if step == 0 and done is not None and np.allclose(x, done[0], rtol=0.0, atol=1e-12):
+                paths = done[1]
                 self._start = {k: p.copy() for k, p in done[2].items()}
             else:
                 paths = self._paths_at(x)
             R = self._generalised_residual(z, x0, self._node_forces(paths))
             history.append(float(np.abs(R).max(initial=0.0)) / self.tmax)
             if history[-1] < tol:
+                converged = True
                 break
             if J is None:
                 J = self._jacobian(z, x0, x)
             z = z - np.linalg.lstsq(J, R, rcond=None)[0]
-        x = self._positions(z, x0)
-        paths = self._paths_at(x)
+        if not converged:   # (the last step moved the nodes: their paths afresh)
+            x = self._positions(z, x0)
+            paths = self._paths_at(x)
         res, pull = self._unbalanced(x, self._node_forces(paths))
         caps = self.capsules(x)
         free = np.nonzero(~self.fixed)[0]

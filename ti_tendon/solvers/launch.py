@@ -33,7 +33,7 @@ from .. import runtime
 # Taichi's own IR optimisation at level 0 (``CompileConfig.opt_level``): no
 # whole-kernel CSE, the pass that grows fastest with a kernel's size; LLVM's
 # optimiser still runs.  For kernels that cost little per launch against
-# their compile (see `RelaxationSolver._staged` for the measurements).
+# their compile (see `Relaxation._staged` for the measurements).
 QUICK_COMPILE = {"opt_level": 0}
 
 

@@ -101,8 +101,9 @@ def string_step_cap(model: Model, radii: np.ndarray) -> np.ndarray:
 
 def default_step_cap(model: Model, radii: np.ndarray, exact: bool) -> np.ndarray:
     """(N,) mm: a network's relaxation step caps unless given — `string_step_cap`
-    with exact strings over bones, else the model's own (`Model.step_cap`)."""
-    return string_step_cap(model, radii) if exact else model.step_cap
+    with exact strings (``exact``) over bones, else the model's own
+    (`Model.step_cap`)."""
+    return string_step_cap(model, radii) if exact and model.has_bones else model.step_cap
 
 
 def place_particles(model: Model, radii, x, seg_first, seg_count, str_nodes, bridge_n, bridge_x,
